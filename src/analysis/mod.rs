@@ -1,0 +1,6 @@
+//! Pure signal analysis: Welch PSD and cab kinematics from floor sensors.
+//!
+//! Plain slices in, numbers out. No I/O, no clock, no global state.
+
+pub mod kinematics;
+pub mod psd;

@@ -1,0 +1,115 @@
+//! clap subcommands. Errors are reported once, here, with `anyhow` context.
+
+mod modes;
+mod simulate;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use roller_hil::config::rig::{self, TerrainCatalog};
+use roller_hil::model::{MountKind, Params, Scenario};
+
+#[derive(Parser)]
+#[command(name = "roller-hil", version, about = "Ride-vibration HIL bridge for a single-drum vibratory roller")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the ride model offline and write a 1 kHz CSV.
+    Simulate(simulate::SimulateArgs),
+    /// Undamped natural frequencies and dominant DOFs about static equilibrium.
+    Modes(modes::ModesArgs),
+}
+
+/// Cab mount type.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum MountArg {
+    Rubber,
+    Hydraulic,
+    Pneumatic,
+}
+
+impl From<MountArg> for MountKind {
+    fn from(m: MountArg) -> Self {
+        match m {
+            MountArg::Rubber => MountKind::Rubber,
+            MountArg::Hydraulic => MountKind::Hydraulic,
+            MountArg::Pneumatic => MountKind::Pneumatic,
+        }
+    }
+}
+
+/// Options shared by every command that builds a model.
+#[derive(Args, Clone, Debug)]
+pub struct ModelArgs {
+    /// Scenario preset (travel, compact-28, compact-35) or a scenario TOML file.
+    #[arg(long, default_value = "travel")]
+    pub scenario: String,
+    /// Cab mount type.
+    #[arg(long, value_enum, default_value = "rubber")]
+    pub mount: MountArg,
+    /// Rig description (default: the embedded rig/xs120.toml).
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
+    /// Terrain classes and synthesis settings (default: the embedded rig/terrain.toml).
+    #[arg(long)]
+    pub terrain_classes: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    pub fn mount_name(&self) -> &'static str {
+        MountKind::from(self.mount).name()
+    }
+
+    /// Loads rig, terrain catalogue and scenario, embedded or from files.
+    pub fn load(&self) -> Result<(Params, TerrainCatalog, Scenario)> {
+        let params = match &self.rig {
+            Some(p) => rig::parse_rig(&p.display().to_string(), &rig::read_file(p)?)?,
+            None => rig::parse_rig("rig/xs120.toml (embedded)", rig::EMBEDDED_RIG)?,
+        };
+        let catalog = match &self.terrain_classes {
+            Some(p) => rig::parse_terrain(&p.display().to_string(), &rig::read_file(p)?)?,
+            None => rig::parse_terrain("rig/terrain.toml (embedded)", rig::EMBEDDED_TERRAIN)?,
+        };
+        let scenario = match rig::EMBEDDED_SCENARIOS.iter().find(|(n, _)| *n == self.scenario) {
+            Some((name, text)) => {
+                rig::parse_scenario(&format!("rig/scenarios/{name}.toml (embedded)"), text, &params, &catalog)?
+            }
+            None => {
+                let path = PathBuf::from(&self.scenario);
+                if !path.exists() {
+                    anyhow::bail!(
+                        "scenario `{}` is neither a preset ({}) nor an existing file",
+                        self.scenario,
+                        rig::EMBEDDED_SCENARIOS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                    );
+                }
+                let text = rig::read_file(&path)?;
+                rig::parse_scenario(&path.display().to_string(), &text, &params, &catalog)
+                    .with_context(|| format!("loading scenario {}", path.display()))?
+            }
+        };
+        Ok((params, catalog, scenario))
+    }
+}
+
+pub fn run() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.cmd {
+        Cmd::Simulate(a) => simulate::run(a),
+        Cmd::Modes(a) => modes::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("roller-hil: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

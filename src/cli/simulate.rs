@@ -1,0 +1,146 @@
+//! `roller-hil simulate`: an offline batch run through the same
+//! `Simulator::step_tick` the real-time loop calls.
+
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use roller_hil::config::rig::read_file;
+use roller_hil::csvout;
+use roller_hil::model::{MountKind, Phase, Terrain};
+use roller_hil::session::{self, TerrainSource};
+
+use super::ModelArgs;
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Simulated time, s (default: the scenario's, 55 s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seed of the synthetic terrain.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Measured terrain profile, CSV `s_m,left_m,right_m` on a uniform grid.
+    #[arg(long)]
+    pub terrain_file: Option<PathBuf>,
+    /// Treat the terrain file as periodic instead of refusing a run longer than it.
+    #[arg(long)]
+    pub terrain_wrap: bool,
+    /// Write the terrain profile used by this run (same CSV format as --terrain-file).
+    #[arg(long)]
+    pub export_terrain: Option<PathBuf>,
+    /// Output CSV (1 row per tick); `-` for standard output.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar or summary.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn run(a: SimulateArgs) -> Result<ExitCode> {
+    let (params, _, scenario) = a.model.load()?;
+    let mount: MountKind = a.model.mount.into();
+    let duration_s = a.duration.unwrap_or(scenario.duration_s);
+    anyhow::ensure!(duration_s.is_finite() && duration_s > 0.0, "--duration must be a positive number of seconds");
+    let source = match &a.terrain_file {
+        Some(p) => {
+            let name = p.display().to_string();
+            let terrain = Terrain::from_csv(&name, &read_file(p)?)?;
+            TerrainSource::Measured { terrain, wrap: a.terrain_wrap }
+        }
+        None => TerrainSource::Synthetic { seed: a.seed },
+    };
+    let mut sim = session::build(&params, &scenario, mount, source, duration_s)?;
+    let eq = sim.equilibrium();
+    if !a.quiet {
+        eprintln!(
+            "{} / {}: static equilibrium residual {:.2e} of weight ({} iterations), support {:.1} N of {:.1} N",
+            scenario.name,
+            mount.name(),
+            eq.residual_rel,
+            eq.iterations,
+            eq.support_n(),
+            eq.weight_n
+        );
+    }
+
+    if let Some(path) = &a.export_terrain {
+        let (from, to) = sim.model().terrain_span_m(duration_s);
+        let (lo, hi) = sim.model().terrain.range_m();
+        let (from, to) = if sim.model().terrain.is_periodic() { (from.min(lo), to.max(hi)) } else { (lo, hi) };
+        std::fs::write(path, sim.model().terrain.to_csv(from.max(0.0).min(lo.max(0.0)), to))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+
+    let sink: Box<dyn Write> = if a.out.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(File::create(&a.out).with_context(|| format!("creating {}", a.out.display()))?)
+    };
+    let mut w = BufWriter::with_capacity(1 << 20, sink);
+    writeln!(w, "{}", csvout::header())?;
+
+    let ticks = session::ticks_for(duration_s, scenario.dt_tick_s);
+    let decimals = csvout::time_decimals(scenario.dt_tick_s);
+    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(ticks);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent}% sim {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let started = Instant::now();
+    let mut buf = String::with_capacity(512);
+    let mut hops = [0u64; 2];
+    let mut peak_soil = 0.0f64;
+    let mut fault = None;
+    for k in 0..ticks {
+        match sim.step_tick() {
+            Ok(o) => {
+                buf.clear();
+                csvout::push_row(&mut buf, &o, decimals);
+                w.write_all(buf.as_bytes())?;
+                for j in 0..2 {
+                    hops[j] += (o.drum_phase[j] == Phase::Hop) as u64;
+                }
+                peak_soil = peak_soil.max(o.forces.drum_soil_n[0] + o.forces.drum_soil_n[1]);
+            }
+            Err(f) => {
+                fault = Some(f);
+                break;
+            }
+        }
+        if let Some(b) = &bar
+            && k % 500 == 0
+        {
+            b.set_position(k);
+            b.set_message(format!("{:.1} s", k as f64 * scenario.dt_tick_s));
+        }
+    }
+    w.flush()?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if let Some(f) = fault {
+        // The rows before the fault are kept; the run is reported failed.
+        anyhow::bail!("{f}; {} rows before it were written to {}", sim.tick(), a.out.display());
+    }
+    if !a.quiet {
+        let wall = started.elapsed().as_secs_f64();
+        eprintln!(
+            "{ticks} ticks ({duration_s} s) in {wall:.2} s wall: {:.0}x real time; peak drum soil force {:.0} N; drum-hop ticks {:?}",
+            duration_s / wall,
+            peak_soil,
+            hops
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

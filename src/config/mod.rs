@@ -1,0 +1,10 @@
+//! Configuration: `rig/*.toml` and scenario presets into typed parameters.
+//!
+//! Errors name the file, line and key. Nothing here holds a default value for
+//! a physical parameter: the numbers live in the files under `rig/`.
+
+pub mod doc;
+pub mod error;
+pub mod rig;
+
+pub use error::ConfigError;

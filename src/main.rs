@@ -1,0 +1,8 @@
+//! The `roller-hil` command line: the one place where files, terminals and
+//! (later) sockets are wired to the pure core.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    cli::run()
+}

@@ -1,0 +1,341 @@
+//! The right-hand side of the 11-DOF ride model (MODEL.md §2–§5).
+//!
+//! [`Model::eval`] maps (t, state, soil phases) to the state derivative and
+//! the element forces. It is pure, allocation-free and real-time safe; the
+//! only heap data it reads is the terrain table built at construction.
+
+use std::f64::consts::PI;
+
+use super::adam_kopf::{self, HalfSoil, HalfState, Phase};
+use super::bekker::{self, Gl12};
+use super::dof::*;
+use super::params::*;
+use super::terrain::Terrain;
+
+/// How the drum meets the ground, with per-half constants resolved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ground {
+    Bekker(BekkerSoil),
+    AdamKopf(HalfSoil),
+}
+
+/// Attachment geometry in body coordinates (MODEL.md §2), m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry {
+    /// Seat on the cab `(x, y)`.
+    pub seat_xy_m: [f64; 2],
+    /// Cab mounts on the cab, `x_c`.
+    pub mount_x_cab_m: [f64; 4],
+    /// Cab mounts on the rear frame, `x_r`.
+    pub mount_x_frame_m: [f64; 4],
+    /// Cab mount lateral positions `y` (same on cab and frame).
+    pub mount_y_m: [f64; 4],
+    /// Articulation on the rear frame, `x_a = −(l6 + l8)`.
+    pub articulation_x_m: f64,
+    /// Rear tyres on the rear frame, `x_t = +l7`.
+    pub tyre_x_m: f64,
+    /// Rear tyre lateral positions `(−b6, +b7)`.
+    pub tyre_y_m: [f64; 2],
+    /// Drum mounts `(−b4, +b5)`.
+    pub drum_mount_y_m: [f64; 2],
+    /// Drum-half contact centres `(−B_d/4, +B_d/4)`.
+    pub drum_half_y_m: [f64; 2],
+}
+
+impl Geometry {
+    pub fn new(p: &Params) -> Self {
+        let l = &p.lengths;
+        let y = [-l.b2_m, l.b3_m, -l.b2_m, l.b3_m];
+        let q = 0.25 * p.drum.width_m;
+        Self {
+            seat_xy_m: [l.l1_m, l.b1_m],
+            mount_x_cab_m: [-l.l2_m, -l.l2_m, l.l3_m, l.l3_m],
+            mount_x_frame_m: [-l.l5_m, -l.l5_m, -l.l4_m, -l.l4_m],
+            mount_y_m: y,
+            articulation_x_m: -(l.l6_m + l.l8_m),
+            tyre_x_m: l.l7_m,
+            tyre_y_m: [-l.b6_m, l.b7_m],
+            drum_mount_y_m: [-l.b4_m, l.b5_m],
+            drum_half_y_m: [-q, q],
+        }
+    }
+}
+
+/// Element forces at one evaluation, all positive in compression, N.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Forces {
+    pub seat_n: f64,
+    pub cab_mount_n: [f64; 4],
+    pub articulation_n: f64,
+    pub drum_mount_n: [f64; 2],
+    /// Soil force under each rear tyre (= force on the rear frame).
+    pub tyre_n: [f64; 2],
+    /// Soil force under each drum half.
+    pub drum_soil_n: [f64; 2],
+    /// Exciter force on the drum, positive down.
+    pub exciter_n: f64,
+    /// Start-up ramp value `r(t)`.
+    pub ramp: f64,
+    /// Drum-half penetration `Z_j + q_j` and its rate (used by the phase switch).
+    pub drum_pen_m: [f64; 2],
+    pub drum_pen_rate_m_s: [f64; 2],
+}
+
+/// The assembled model: parameters, geometry, ground, terrain and exciter.
+#[derive(Debug, Clone)]
+pub struct Model {
+    pub params: Params,
+    pub mount: MountKind,
+    pub geometry: Geometry,
+    /// Generalised masses, MODEL.md §0 order.
+    pub mass: [f64; NQ],
+    pub ground: Ground,
+    pub tyre_soil: BekkerSoil,
+    pub terrain: Terrain,
+    pub exciter: Option<Exciter>,
+    pub speed_m_s: f64,
+    pub s_offset_m: f64,
+    pub ramp_s: f64,
+    mounts: [CabMount; 4],
+    /// Weight of track 2 when interpolating the terrain at each drum half.
+    half_track2_weight: [f64; 2],
+    gl: Gl12,
+}
+
+impl Model {
+    pub fn new(params: Params, scenario: &Scenario, mount: MountKind, terrain: Terrain) -> Self {
+        let geometry = Geometry::new(&params);
+        let b = &params.bodies;
+        let mass = [
+            b.m_s_kg, b.m_c_kg, b.i_cy_kg_m2, b.i_cx_kg_m2, b.m_rf_kg, b.i_rfy_kg_m2, b.i_rfx_kg_m2, b.m_ff_kg,
+            b.i_ffx_kg_m2, b.m_d_kg, b.i_dx_kg_m2,
+        ];
+        let ground = match scenario.drum_ground {
+            DrumGround::Bekker(s) => Ground::Bekker(s),
+            DrumGround::AdamKopf(s) => Ground::AdamKopf(HalfSoil::new(&s, scenario.speed_m_s)),
+        };
+        let (y1, y2) = (geometry.tyre_y_m[0], geometry.tyre_y_m[1]);
+        let w = |y: f64| (y - y1) / (y2 - y1);
+        let f = params.cab_mount_front;
+        let r = params.cab_mount_rear;
+        Self {
+            mount,
+            geometry,
+            mass,
+            ground,
+            tyre_soil: scenario.tyre_soil,
+            terrain,
+            exciter: scenario.exciter,
+            speed_m_s: scenario.speed_m_s,
+            s_offset_m: scenario.s_offset_m,
+            ramp_s: scenario.ramp_s,
+            mounts: [f, f, r, r],
+            half_track2_weight: [w(geometry.drum_half_y_m[0]), w(geometry.drum_half_y_m[1])],
+            gl: Gl12::new(),
+            params,
+        }
+    }
+
+    /// Whether the pneumatic air-mass states are live.
+    pub fn has_air_masses(&self) -> bool {
+        self.mount == MountKind::Pneumatic
+    }
+
+    /// Whether the Adam–Kopf states are live.
+    pub fn is_compaction(&self) -> bool {
+        matches!(self.ground, Ground::AdamKopf(_))
+    }
+
+    /// Drum distance along the terrain at time `t_s`, m (MODEL.md §6).
+    pub fn drum_distance_m(&self, t_s: f64) -> f64 {
+        self.s_offset_m + self.speed_m_s * t_s
+    }
+
+    /// Terrain span `[from, to]` that a run of `duration_s` reads, m.
+    pub fn terrain_span_m(&self, duration_s: f64) -> (f64, f64) {
+        let ahead = self.params.drum.radius_m.max(self.params.tyre.radius_m);
+        (self.s_offset_m - self.params.wheelbase_m(), self.drum_distance_m(duration_s) + ahead)
+    }
+
+    /// Start-up ramp `r(t)` and its rate (MODEL.md §7).
+    #[inline]
+    pub fn ramp(&self, t_s: f64) -> (f64, f64) {
+        if t_s >= self.ramp_s {
+            return (1.0, 0.0);
+        }
+        if t_s <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let a = PI * t_s / self.ramp_s;
+        (0.5 * (1.0 - libm::cos(a)), 0.5 * PI / self.ramp_s * libm::sin(a))
+    }
+
+    /// Deflection and rate of cab mount `i`, `d_i` (MODEL.md §3).
+    #[inline]
+    pub fn mount_deflection(&self, x: &State, i: usize) -> (f64, f64) {
+        let g = &self.geometry;
+        let rel = |o: usize| {
+            (x[o + Z_C] + g.mount_x_cab_m[i] * x[o + PHI_C] + g.mount_y_m[i] * x[o + THETA_C])
+                - (x[o + Z_RF] + g.mount_x_frame_m[i] * x[o + PHI_RF] + g.mount_y_m[i] * x[o + THETA_RF])
+        };
+        (rel(slot::Q), rel(slot::QD))
+    }
+
+    /// Rear-tyre hub depth `z_hj` and rate.
+    #[inline]
+    pub fn hub(&self, x: &State, j: usize) -> (f64, f64) {
+        let g = &self.geometry;
+        let at = |o: usize| x[o + Z_RF] + g.tyre_x_m * x[o + PHI_RF] + g.tyre_y_m[j] * x[o + THETA_RF];
+        (at(slot::Q), at(slot::QD))
+    }
+
+    /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.
+    #[inline]
+    pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
+        let (r, _) = self.ramp(t_s);
+        let s = self.drum_distance_m(t_s) - self.params.wheelbase_m();
+        bekker::tyre_force(&self.gl, &self.tyre_soil, &self.params.tyre, z_g, delta, |x| {
+            r * self.terrain.sample(s + x).q_m[j]
+        })
+    }
+
+    /// Bekker soil force under drum half `j` at depth `depth` (travel).
+    #[inline]
+    pub fn drum_bekker_force(&self, soil: &BekkerSoil, t_s: f64, j: usize, depth: f64) -> f64 {
+        let (r, _) = self.ramp(t_s);
+        let s = self.drum_distance_m(t_s);
+        let w2 = self.half_track2_weight[j];
+        bekker::drum_half_force(&self.gl, soil, &self.params.drum, depth, |x| {
+            let q = self.terrain.sample(s + x).q_m;
+            r * (q[0] + w2 * (q[1] - q[0]))
+        })
+    }
+
+    /// Adam–Kopf inputs of drum half `j`: penetration `Z_j + q_j`, its rate,
+    /// and the element states, as the phase switch needs them after a step.
+    #[inline]
+    pub fn drum_half_state(&self, t_s: f64, x: &State, j: usize) -> HalfState {
+        let ys = self.geometry.drum_half_y_m[j];
+        let (q, qd) = self.drum_terrain(t_s, j);
+        HalfState {
+            pen_m: x[slot::Q + Z_D] + ys * x[slot::Q + THETA_D] + q,
+            v_m_s: x[slot::QD + Z_D] + ys * x[slot::QD + THETA_D] + qd,
+            z_se_m: x[slot::ZSE + j],
+            u_m: x[slot::U + j],
+        }
+    }
+
+    /// Ramped terrain elevation under drum half `j` and its time rate.
+    #[inline]
+    fn drum_terrain(&self, t_s: f64, j: usize) -> (f64, f64) {
+        let (r, rd) = self.ramp(t_s);
+        let p = self.terrain.sample(self.drum_distance_m(t_s));
+        let w2 = self.half_track2_weight[j];
+        let q = p.q_m[0] + w2 * (p.q_m[1] - p.q_m[0]);
+        let dq = p.dq_ds[0] + w2 * (p.dq_ds[1] - p.dq_ds[0]);
+        (r * q, r * dq * self.speed_m_s + rd * q)
+    }
+
+    /// Evaluates the state derivative `dx` and the element forces.
+    /// Real-time safe.
+    pub fn eval(&self, t_s: f64, x: &State, phase: &[Phase; 2], dx: &mut State) -> Forces {
+        let p = &self.params;
+        let g = &self.geometry;
+        let (qo, vo) = (slot::Q, slot::QD);
+        let mut f = Forces { ramp: self.ramp(t_s).0, ..Forces::default() };
+        *dx = [0.0; slot::N];
+
+        // Seat (4.1).
+        let seat = |o: usize| x[o + Z_S] - (x[o + Z_C] + g.seat_xy_m[0] * x[o + PHI_C] + g.seat_xy_m[1] * x[o + THETA_C]);
+        f.seat_n = p.seat.k_n_m * seat(qo) + p.seat.c_n_s_m * seat(vo);
+
+        // Cab mounts (4.1–4.3).
+        for i in 0..4 {
+            let (d, dd) = self.mount_deflection(x, i);
+            let m = &self.mounts[i];
+            f.cab_mount_n[i] = match self.mount {
+                MountKind::Rubber => m.k_r_n_m * d + m.c_r_n_s_m * dd,
+                MountKind::Hydraulic => m.k_r_n_m * d + m.c_r_n_s_m * dd + m.c_f_n_s2_m2 * dd.abs() * dd,
+                MountKind::Pneumatic => {
+                    let (w, wd) = (x[slot::W + i], x[slot::WD + i]);
+                    dx[slot::W + i] = wd;
+                    // β = 2: c_β·|ẇ|²·sign(ẇ) = c_β·|ẇ|·ẇ.
+                    dx[slot::WD + i] = (m.k_v_n_m * (d - w) - m.c_beta_n_s2_m2 * wd.abs() * wd) / m.air_mass_kg;
+                    m.k_e_n_m * d + m.k_v_n_m * (d - w)
+                }
+            };
+        }
+
+        // Articulation (4.4): vertical spring-damper, pitch-rigid, roll-free.
+        let art = |o: usize| x[o + Z_RF] + g.articulation_x_m * x[o + PHI_RF] - x[o + Z_FF];
+        f.articulation_n = p.articulation.k_n_m * art(qo) + p.articulation.c_n_s_m * art(vo);
+
+        // Drum mounts (4.5).
+        for j in 0..2 {
+            let dm = |o: usize| x[o + Z_FF] - x[o + Z_D] + g.drum_mount_y_m[j] * (x[o + THETA_FF] - x[o + THETA_D]);
+            f.drum_mount_n[j] = p.drum_mount.k_n_m * dm(qo) + p.drum_mount.c_n_s_m * dm(vo);
+        }
+
+        // Rear tyres through massless contact nodes on Bekker soil (4.6).
+        for j in 0..2 {
+            let (zh, zhd) = self.hub(x, j);
+            let zg = x[slot::ZG + j];
+            let delta = zh - zg;
+            let fg = self.tyre_soil_force(t_s, j, zg, delta);
+            f.tyre_n[j] = fg;
+            dx[slot::ZG + j] = zhd - (fg - p.tyre_spring.k_n_m * delta) / p.tyre_spring.c_n_s_m;
+        }
+
+        // Drum halves (4.7 / 4.8).
+        for j in 0..2 {
+            match &self.ground {
+                Ground::Bekker(soil) => {
+                    let depth = x[qo + Z_D] + g.drum_half_y_m[j] * x[qo + THETA_D];
+                    f.drum_soil_n[j] = self.drum_bekker_force(soil, t_s, j, depth);
+                }
+                Ground::AdamKopf(k) => {
+                    let hs = self.drum_half_state(t_s, x, j);
+                    let r = adam_kopf::rates(k, phase[j], &hs);
+                    f.drum_soil_n[j] = r.force_n;
+                    f.drum_pen_m[j] = hs.pen_m;
+                    f.drum_pen_rate_m_s[j] = hs.v_m_s;
+                    dx[slot::ZSE + j] = r.z_se_rate;
+                    dx[slot::U + j] = r.u_rate;
+                }
+            }
+        }
+
+        // Exciter (4.9).
+        if let Some(e) = &self.exciter {
+            f.exciter_n = f.ramp * e.amplitude_n * libm::sin(2.0 * PI * e.frequency_hz * t_s);
+        }
+
+        // Generalised forces (§5).
+        let fc = &f.cab_mount_n;
+        let sum_fc: f64 = fc.iter().sum();
+        let sum_ft = f.tyre_n[0] + f.tyre_n[1];
+        let mut q = [0.0; NQ];
+        q[Z_S] = -f.seat_n;
+        q[Z_C] = f.seat_n - sum_fc;
+        q[PHI_C] = g.seat_xy_m[0] * f.seat_n - (0..4).map(|i| g.mount_x_cab_m[i] * fc[i]).sum::<f64>();
+        q[THETA_C] = g.seat_xy_m[1] * f.seat_n - (0..4).map(|i| g.mount_y_m[i] * fc[i]).sum::<f64>();
+        q[Z_RF] = sum_fc - f.articulation_n - sum_ft;
+        q[PHI_RF] = (0..4).map(|i| g.mount_x_frame_m[i] * fc[i]).sum::<f64>()
+            - g.articulation_x_m * f.articulation_n
+            - g.tyre_x_m * sum_ft;
+        q[THETA_RF] = (0..4).map(|i| g.mount_y_m[i] * fc[i]).sum::<f64>()
+            - (g.tyre_y_m[0] * f.tyre_n[0] + g.tyre_y_m[1] * f.tyre_n[1]);
+        q[Z_FF] = f.articulation_n - (f.drum_mount_n[0] + f.drum_mount_n[1]);
+        q[THETA_FF] = -(g.drum_mount_y_m[0] * f.drum_mount_n[0] + g.drum_mount_y_m[1] * f.drum_mount_n[1]);
+        q[Z_D] = f.drum_mount_n[0] + f.drum_mount_n[1] - (f.drum_soil_n[0] + f.drum_soil_n[1]) + f.exciter_n;
+        q[THETA_D] = g.drum_mount_y_m[0] * f.drum_mount_n[0] + g.drum_mount_y_m[1] * f.drum_mount_n[1]
+            - (g.drum_half_y_m[0] * f.drum_soil_n[0] + g.drum_half_y_m[1] * f.drum_soil_n[1]);
+
+        for k in 0..NQ {
+            let grav = if IS_HEAVE[k] { self.mass[k] * p.g_m_s2 } else { 0.0 };
+            dx[slot::Q + k] = x[slot::QD + k];
+            dx[slot::QD + k] = (q[k] + grav) / self.mass[k];
+        }
+        f
+    }
+}

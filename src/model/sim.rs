@@ -1,0 +1,262 @@
+//! The stepper: one control tick = an integer number of classical RK4
+//! substeps (MODEL.md §7), soil phase switches after each substep, outputs
+//! of §8, and health supervision.
+//!
+//! [`Simulator::step_tick`] is the single API used by offline batch runs and
+//! by the real-time loop. It allocates nothing and reads no clock: time is
+//! `tick_index × dt_tick`, so a run is reproducible bit for bit.
+
+use super::adam_kopf::{self, Phase};
+use super::dof::*;
+use super::dynamics::{Forces, Ground, Model};
+use super::equilibrium::{self, Equilibrium, EquilibriumError};
+
+/// Bounds beyond which the state is called exploded. They are far outside
+/// anything a roller can do (1 m of travel, 0.5 rad of tilt, 50 m/s), so
+/// crossing one means the integration has gone unstable.
+const MAX_DISPLACEMENT_M: f64 = 1.0;
+const MAX_ANGLE_RAD: f64 = 0.5;
+const MAX_RATE: f64 = 50.0;
+
+/// What went wrong when the model stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultKind {
+    /// A state slot became NaN or infinite.
+    NonFinite { slot: usize },
+    /// A state slot left its physical bound.
+    Exploded { slot: usize, value: f64 },
+}
+
+/// A latched model fault: the state is quarantined at the last good tick.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("model fault at t = {t_s:.4} s: {}", describe(self.kind))]
+pub struct Fault {
+    pub t_s: f64,
+    pub kind: FaultKind,
+}
+
+fn describe(k: FaultKind) -> String {
+    match k {
+        FaultKind::NonFinite { slot } => format!("{} is not finite", slot_name(slot)),
+        FaultKind::Exploded { slot, value } => format!("{} = {value:.4e} is out of bounds", slot_name(slot)),
+    }
+}
+
+/// Health of the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Health {
+    Ok,
+    Faulted(Fault),
+}
+
+/// The outputs of one tick (MODEL.md §8), all at the start of the tick.
+/// Accelerations are RK4's `k1` of the tick's first substep.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickOutputs {
+    pub tick: u64,
+    pub t_s: f64,
+    /// Seat vertical acceleration `z̈_s`, m/s² (positive down).
+    pub seat_accel_m_s2: f64,
+    /// Cab pitch angular acceleration `φ̈_c`, rad/s².
+    pub cab_pitch_accel_rad_s2: f64,
+    /// Cab roll angular acceleration `θ̈_c`, rad/s².
+    pub cab_roll_accel_rad_s2: f64,
+    /// Cab-floor vertical accelerations at the four mounts, m/s².
+    pub floor_accel_m_s2: [f64; 4],
+    /// Rear-frame displacement under each cab mount, relative to static
+    /// equilibrium, m (the shaker-rig setpoint).
+    pub rf_mount_disp_m: [f64; 4],
+    /// Rear-frame velocity under each cab mount, m/s.
+    pub rf_mount_vel_m_s: [f64; 4],
+    /// Rear-frame acceleration under each cab mount, m/s².
+    pub rf_mount_accel_m_s2: [f64; 4],
+    /// Element forces at the tick start.
+    pub forces: Forces,
+    /// Drum-half soil phase (Bekker: `Load` while in contact, `Hop` when not).
+    pub drum_phase: [Phase; 2],
+    /// Rear-tyre contact lost (zero soil force).
+    pub tyre_hop: [bool; 2],
+}
+
+/// The model, its state, and the preallocated RK4 scratch.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    model: Model,
+    eq: Equilibrium,
+    x: State,
+    phase: [Phase; 2],
+    tick: u64,
+    dt_tick_s: f64,
+    substeps: u32,
+    health: Health,
+    k: [State; 4],
+    tmp: State,
+}
+
+impl Simulator {
+    /// Starts `model` at its static equilibrium (MODEL.md §7).
+    pub fn new(model: Model, dt_tick_s: f64, substeps: u32) -> Result<Self, EquilibriumError> {
+        let eq = equilibrium::solve(&model)?;
+        let x = eq.state;
+        Ok(Self {
+            model,
+            eq,
+            x,
+            phase: [Phase::Load; 2],
+            tick: 0,
+            dt_tick_s,
+            substeps: substeps.max(1),
+            health: Health::Ok,
+            k: [[0.0; slot::N]; 4],
+            tmp: [0.0; slot::N],
+        })
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+    pub fn equilibrium(&self) -> &Equilibrium {
+        &self.eq
+    }
+    pub fn state(&self) -> &State {
+        &self.x
+    }
+    pub fn phase(&self) -> [Phase; 2] {
+        self.phase
+    }
+    pub fn health(&self) -> Health {
+        self.health
+    }
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+    pub fn dt_tick_s(&self) -> f64 {
+        self.dt_tick_s
+    }
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+    /// Time of the next tick's start, s.
+    pub fn t_s(&self) -> f64 {
+        self.tick as f64 * self.dt_tick_s
+    }
+
+    /// Advances one control tick; returns the outputs at its start.
+    /// Real-time safe. After a fault the state stays at the last good tick
+    /// and every later call returns the same fault.
+    pub fn step_tick(&mut self) -> Result<TickOutputs, Fault> {
+        if let Health::Faulted(f) = self.health {
+            return Err(f);
+        }
+        let t0 = self.t_s();
+        let saved = (self.x, self.phase);
+        let h = self.dt_tick_s / self.substeps as f64;
+        let mut out = TickOutputs::default();
+        for sub in 0..self.substeps {
+            let t = (self.tick as f64 + sub as f64 / self.substeps as f64) * self.dt_tick_s;
+            let forces = self.rk4(t, h);
+            if sub == 0 {
+                out = self.outputs(t0, forces);
+            }
+            self.switch_phases(t + h);
+            if let Some(kind) = check(&self.x) {
+                let fault = Fault { t_s: t + h, kind };
+                (self.x, self.phase) = saved;
+                self.health = Health::Faulted(fault);
+                return Err(fault);
+            }
+        }
+        self.tick += 1;
+        Ok(out)
+    }
+
+    /// One classical RK4 step of length `h` from `t`; returns the forces of `k1`.
+    fn rk4(&mut self, t: f64, h: f64) -> Forces {
+        let n = slot::N;
+        let ph = self.phase;
+        let forces = self.model.eval(t, &self.x, &ph, &mut self.k[0]);
+        for i in 0..n {
+            self.tmp[i] = self.x[i] + 0.5 * h * self.k[0][i];
+        }
+        self.model.eval(t + 0.5 * h, &self.tmp, &ph, &mut self.k[1]);
+        for i in 0..n {
+            self.tmp[i] = self.x[i] + 0.5 * h * self.k[1][i];
+        }
+        self.model.eval(t + 0.5 * h, &self.tmp, &ph, &mut self.k[2]);
+        for i in 0..n {
+            self.tmp[i] = self.x[i] + h * self.k[2][i];
+        }
+        self.model.eval(t + h, &self.tmp, &ph, &mut self.k[3]);
+        for i in 0..n {
+            self.x[i] += h / 6.0 * (self.k[0][i] + 2.0 * self.k[1][i] + 2.0 * self.k[2][i] + self.k[3][i]);
+        }
+        forces
+    }
+
+    fn switch_phases(&mut self, t: f64) {
+        match self.model.ground {
+            Ground::AdamKopf(k) => {
+                for j in 0..2 {
+                    let s = self.model.drum_half_state(t, &self.x, j);
+                    let mut u = self.x[slot::U + j];
+                    self.phase[j] = adam_kopf::transition(&k, self.phase[j], &s, &mut u);
+                    self.x[slot::U + j] = u;
+                }
+            }
+            Ground::Bekker(_) => {}
+        }
+    }
+
+    fn outputs(&self, t_s: f64, forces: Forces) -> TickOutputs {
+        let k1 = &self.k[0];
+        let acc = |k: usize| k1[slot::QD + k];
+        let g = &self.model.geometry;
+        let mut o = TickOutputs {
+            tick: self.tick,
+            t_s,
+            seat_accel_m_s2: acc(Z_S),
+            cab_pitch_accel_rad_s2: acc(PHI_C),
+            cab_roll_accel_rad_s2: acc(THETA_C),
+            forces,
+            ..TickOutputs::default()
+        };
+        let at = |x: &[f64], i: usize| x[Z_RF] + g.mount_x_frame_m[i] * x[PHI_RF] + g.mount_y_m[i] * x[THETA_RF];
+        for i in 0..4 {
+            o.floor_accel_m_s2[i] = acc(Z_C) + g.mount_x_cab_m[i] * acc(PHI_C) + g.mount_y_m[i] * acc(THETA_C);
+            o.rf_mount_disp_m[i] = at(&self.x[slot::Q..], i) - at(&self.eq.state[slot::Q..], i);
+            o.rf_mount_vel_m_s[i] = at(&self.x[slot::QD..], i);
+            o.rf_mount_accel_m_s2[i] = at(&k1[slot::QD..], i);
+        }
+        for j in 0..2 {
+            o.drum_phase[j] = match self.model.ground {
+                Ground::AdamKopf(_) => self.phase[j],
+                Ground::Bekker(_) if forces.drum_soil_n[j] > 0.0 => Phase::Load,
+                Ground::Bekker(_) => Phase::Hop,
+            };
+            o.tyre_hop[j] = forces.tyre_n[j] <= 0.0;
+        }
+        o
+    }
+}
+
+/// The first non-finite or out-of-bounds state slot.
+fn check(x: &State) -> Option<FaultKind> {
+    for (i, &v) in x.iter().enumerate() {
+        if !v.is_finite() {
+            return Some(FaultKind::NonFinite { slot: i });
+        }
+        let bound = if i >= slot::QD && i < slot::W {
+            MAX_RATE
+        } else if i < slot::QD && !IS_HEAVE[i] {
+            MAX_ANGLE_RAD
+        } else if i >= slot::WD && i < slot::ZG {
+            MAX_RATE
+        } else {
+            MAX_DISPLACEMENT_M
+        };
+        if v.abs() > bound {
+            return Some(FaultKind::Exploded { slot: i, value: v });
+        }
+    }
+    None
+}

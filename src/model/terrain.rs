@@ -1,0 +1,384 @@
+//! Two-track terrain: the seeded synthetic generator of MODEL.md §6 and
+//! measured `s_m,left_m,right_m` profiles, both tabulated on a uniform grid.
+//!
+//! Pure: profiles arrive as text and leave as text; no file access here.
+//! Track 1 is side 1 (`y = −b6`, the right side, CSV `right_m`); track 2 is
+//! side 2 (`y = +b7`, the left side, CSV `left_m`). Elevation is positive up.
+
+use std::f64::consts::PI;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha20Rng;
+use realfft::RealFftPlanner;
+use realfft::num_complex::Complex;
+
+use super::params::TerrainSpec;
+
+/// Why a terrain could not be built.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TerrainError {
+    #[error("{file}:{line}: {message}")]
+    Csv { file: String, line: usize, message: String },
+    #[error("{file}:{line}: grid is not uniform: step {step_m} m, expected {expected_m} m (from the first two rows)")]
+    NotUniform { file: String, line: usize, step_m: f64, expected_m: f64 },
+    #[error("{file}: too short: {rows} data rows, need at least {min}")]
+    TooShort { file: String, rows: usize, min: usize },
+    #[error(
+        "{file}: covers s = {have_from_m} .. {have_to_m} m, but this run needs s = {need_from_m:.3} .. {need_to_m:.3} m ({need_len_m:.3} m); pass --terrain-wrap to treat the profile as periodic"
+    )]
+    Coverage { file: String, have_from_m: f64, have_to_m: f64, need_from_m: f64, need_to_m: f64, need_len_m: f64 },
+    #[error("terrain synthesis: {0}")]
+    Synthesis(String),
+}
+
+/// One tabulated point: elevations and slopes of both tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Point {
+    q_m: [f64; 2],
+    dq_ds: [f64; 2],
+}
+
+/// Elevation and slope of both tracks at one distance.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TerrainSample {
+    /// Elevation of tracks 1 and 2, m (positive up).
+    pub q_m: [f64; 2],
+    /// Slopes `dq/ds` of tracks 1 and 2, m/m.
+    pub dq_ds: [f64; 2],
+}
+
+/// A two-track profile on a uniform grid, interpolated linearly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Terrain {
+    s0_m: f64,
+    ds_m: f64,
+    periodic: bool,
+    points: Vec<Point>,
+    /// Where the profile came from, for messages.
+    pub origin: String,
+}
+
+impl Terrain {
+    /// Grid spacing, m.
+    pub fn grid_m(&self) -> f64 {
+        self.ds_m
+    }
+
+    /// First and last tabulated distance, m.
+    pub fn range_m(&self) -> (f64, f64) {
+        (self.s0_m, self.s0_m + (self.points.len() - 1) as f64 * self.ds_m)
+    }
+
+    /// Whether lookups wrap with period `len·ds`.
+    pub fn is_periodic(&self) -> bool {
+        self.periodic
+    }
+
+    /// Makes lookups wrap (period = number of rows × grid).
+    pub fn into_periodic(mut self) -> Self {
+        self.periodic = true;
+        self
+    }
+
+    /// A flat terrain (every elevation zero), for tests and rig calibration.
+    pub fn flat() -> Self {
+        Self { s0_m: 0.0, ds_m: 1.0, periodic: true, points: vec![Point::default(); 2], origin: "flat".into() }
+    }
+
+    /// Refuses a non-periodic profile that does not cover `[from, to]`.
+    pub fn check_covers(&self, from_m: f64, to_m: f64) -> Result<(), TerrainError> {
+        if self.periodic {
+            return Ok(());
+        }
+        let (a, b) = self.range_m();
+        if from_m < a - 1e-9 || to_m > b + 1e-9 {
+            return Err(TerrainError::Coverage {
+                file: self.origin.clone(),
+                have_from_m: a,
+                have_to_m: b,
+                need_from_m: from_m,
+                need_to_m: to_m,
+                need_len_m: to_m - from_m,
+            });
+        }
+        Ok(())
+    }
+
+    /// Linear interpolation at distance `s_m`. Real-time safe.
+    #[inline]
+    pub fn sample(&self, s_m: f64) -> TerrainSample {
+        let n = self.points.len();
+        let u = (s_m - self.s0_m) / self.ds_m;
+        let fl = u.floor();
+        let mut frac = u - fl;
+        let (i0, i1) = if self.periodic {
+            let i = (fl as i64).rem_euclid(n as i64) as usize;
+            (i, if i + 1 == n { 0 } else { i + 1 })
+        } else if fl < 0.0 {
+            frac = 0.0;
+            (0, 1)
+        } else if fl as usize >= n - 1 {
+            frac = 1.0;
+            (n - 2, n - 1)
+        } else {
+            (fl as usize, fl as usize + 1)
+        };
+        let (a, b) = (&self.points[i0], &self.points[i1]);
+        let lerp = |x: f64, y: f64| x + (y - x) * frac;
+        TerrainSample {
+            q_m: [lerp(a.q_m[0], b.q_m[0]), lerp(a.q_m[1], b.q_m[1])],
+            dq_ds: [lerp(a.dq_ds[0], b.dq_ds[0]), lerp(a.dq_ds[1], b.dq_ds[1])],
+        }
+    }
+
+    /// The profile in the CSV format [`Terrain::from_csv`] reads, from
+    /// `from_m` to at least `to_m` on this terrain's grid.
+    pub fn to_csv(&self, from_m: f64, to_m: f64) -> String {
+        let k0 = ((from_m - self.s0_m) / self.ds_m).floor() as i64;
+        let k1 = ((to_m - self.s0_m) / self.ds_m).ceil() as i64;
+        let mut out = String::with_capacity(((k1 - k0).max(0) as usize + 1) * 48);
+        out.push_str("s_m,left_m,right_m\n");
+        for k in k0..=k1 {
+            let s = self.s0_m + k as f64 * self.ds_m;
+            let p = self.sample(s);
+            out.push_str(&format!("{s:.6},{:e},{:e}\n", p.q_m[1], p.q_m[0]));
+        }
+        out
+    }
+
+    /// Parses a measured profile: header `s_m,left_m,right_m`, then rows on a
+    /// uniform grid. Slopes come from central differences (one-sided at the
+    /// ends, wrapped when the profile is later made periodic).
+    pub fn from_csv(file: &str, text: &str) -> Result<Self, TerrainError> {
+        let err = |line: usize, message: String| TerrainError::Csv { file: file.into(), line, message };
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+        let (hl, header) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        if cols != ["s_m", "left_m", "right_m"] {
+            return Err(err(hl + 1, format!("header must be `s_m,left_m,right_m`, found `{}`", header.trim())));
+        }
+        let mut s = Vec::new();
+        let mut pts = Vec::new();
+        for (ln, line) in lines {
+            let mut vals = [0.0; 3];
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() != 3 {
+                return Err(err(ln + 1, format!("expected 3 fields, found {}", fields.len())));
+            }
+            for (k, f) in fields.iter().enumerate() {
+                let v: f64 = f.parse().map_err(|_| err(ln + 1, format!("column `{}`: `{f}` is not a number", cols[k])))?;
+                if !v.is_finite() {
+                    return Err(err(ln + 1, format!("column `{}`: value `{f}` is not finite", cols[k])));
+                }
+                vals[k] = v;
+            }
+            s.push((ln + 1, vals[0]));
+            pts.push(Point { q_m: [vals[2], vals[1]], dq_ds: [0.0; 2] });
+        }
+        if pts.len() < 3 {
+            return Err(TerrainError::TooShort { file: file.into(), rows: pts.len(), min: 3 });
+        }
+        let ds = s[1].1 - s[0].1;
+        if !(ds > 0.0) {
+            return Err(TerrainError::NotUniform { file: file.into(), line: s[1].0, step_m: ds, expected_m: ds.abs() });
+        }
+        for w in s.windows(2) {
+            let step = w[1].1 - w[0].1;
+            // Grids written with 6 decimals round to 1e-6 m; allow that.
+            if (step - ds).abs() > 1e-6 * ds.max(1e-3) + 2e-6 {
+                return Err(TerrainError::NotUniform { file: file.into(), line: w[1].0, step_m: step, expected_m: ds });
+            }
+        }
+        // The grid spacing is re-derived from the whole span so rounding in
+        // the s column does not accumulate.
+        let ds = (s[s.len() - 1].1 - s[0].1) / (s.len() - 1) as f64;
+        let mut t = Terrain { s0_m: s[0].1, ds_m: ds, periodic: false, points: pts, origin: file.to_string() };
+        t.finite_difference_slopes(false);
+        Ok(t)
+    }
+
+    fn finite_difference_slopes(&mut self, wrap: bool) {
+        let n = self.points.len();
+        let q: Vec<[f64; 2]> = self.points.iter().map(|p| p.q_m).collect();
+        for i in 0..n {
+            let (a, b, span) = match (i, wrap) {
+                (0, false) => (0, 1, 1.0),
+                (i, false) if i == n - 1 => (n - 2, n - 1, 1.0),
+                (i, _) => ((i + n - 1) % n, (i + 1) % n, 2.0),
+            };
+            for k in 0..2 {
+                self.points[i].dq_ds[k] = (q[b][k] - q[a][k]) / (span * self.ds_m);
+            }
+        }
+    }
+
+    /// Makes a measured profile periodic, recomputing the end slopes across the seam.
+    pub fn wrap_measured(mut self) -> Self {
+        self.periodic = true;
+        self.finite_difference_slopes(true);
+        self
+    }
+
+    /// The synthetic two-track profile of MODEL.md §6, seeded.
+    ///
+    /// Harmonic `i` has amplitude `A_i = √(2·S(iΔn)·Δn)`. Phases: for each
+    /// `i` in turn the RNG (ChaCha20, stable across platforms) draws the
+    /// track-1 phase uniform on [0, 2π), then a sign; track 2 uses
+    /// `φ_i ± arccos(ρ_i)`, `ρ_i = exp(−a·Ω_i/π)`. One period is tabulated
+    /// exactly by inverse real FFT (scalar rustfft, so every CPU gives the
+    /// same bits), elevation and the analytic slope series alike.
+    pub fn synthetic(spec: &TerrainSpec, seed: u64) -> Result<Self, TerrainError> {
+        let m_f = spec.length_m / spec.grid_m;
+        let m = m_f.round() as usize;
+        if (m_f - m as f64).abs() > 1e-6 || m % 2 != 0 {
+            return Err(TerrainError::Synthesis(format!(
+                "length {} m is not an even number of {} m grid steps",
+                spec.length_m, spec.grid_m
+            )));
+        }
+        if spec.harmonics >= m / 2 {
+            return Err(TerrainError::Synthesis(format!(
+                "{} harmonics need a grid finer than {} m",
+                spec.harmonics, spec.grid_m
+            )));
+        }
+        let dn = 2.0 * PI / spec.length_m;
+        let mut rng = ChaCha20Rng::seed_from_u64(seed);
+        let mut planner = RealFftPlanner::<f64>::new();
+        let c2r = planner.plan_fft_inverse(m);
+        let mut spectra = [c2r.make_input_vec(), c2r.make_input_vec(), c2r.make_input_vec(), c2r.make_input_vec()];
+        for i in 1..=spec.harmonics {
+            let omega = i as f64 * dn;
+            let s = spec.s0_m3 * libm::pow(omega / spec.omega0_rad_m, -spec.w0);
+            let amp = libm::sqrt(2.0 * s * dn);
+            let phi1 = rng.random::<f64>() * 2.0 * PI;
+            let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let rho = libm::exp(-spec.coherence_a * omega / PI);
+            let phi2 = phi1 + sign * libm::acos(rho);
+            for (track, phi) in [phi1, phi2].into_iter().enumerate() {
+                // Σ A sin(θ+φ) = Re Σ A e^{i(φ−π/2)} e^{iθ}; the inverse FFT
+                // sums both Hermitian halves, hence A/2.
+                let (sn, cs) = (libm::sin(phi), libm::cos(phi));
+                spectra[track][i] = Complex::new(0.5 * amp * sn, -0.5 * amp * cs);
+                spectra[2 + track][i] = Complex::new(0.5 * amp * omega * cs, 0.5 * amp * omega * sn);
+            }
+        }
+        let mut cols = Vec::with_capacity(4);
+        for spec_k in spectra.iter_mut() {
+            let mut out = c2r.make_output_vec();
+            c2r.process(spec_k, &mut out).map_err(|e| TerrainError::Synthesis(e.to_string()))?;
+            cols.push(out);
+        }
+        let points = (0..m)
+            .map(|k| Point { q_m: [cols[0][k], cols[1][k]], dq_ds: [cols[2][k], cols[3][k]] })
+            .collect();
+        Ok(Terrain { s0_m: 0.0, ds_m: spec.grid_m, periodic: true, points, origin: format!("synthetic (seed {seed})") })
+    }
+}
+
+/// The MODEL.md §6 target spectrum `S(Ω)`, m³.
+pub fn target_psd_m3(spec: &TerrainSpec, omega_rad_m: f64) -> f64 {
+    spec.s0_m3 * libm::pow(omega_rad_m / spec.omega0_rad_m, -spec.w0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn poor() -> TerrainSpec {
+        TerrainSpec {
+            w0: 2.14,
+            s0_m3: 3782.5e-6,
+            omega0_rad_m: 1.0 / (2.0 * PI),
+            length_m: 84.0,
+            harmonics: 1000,
+            grid_m: 0.002,
+            coherence_a: 1.89,
+        }
+    }
+
+    /// Direct evaluation of the series, the definition the FFT must reproduce.
+    fn direct(spec: &TerrainSpec, seed: u64, s: f64) -> [f64; 4] {
+        let dn = 2.0 * PI / spec.length_m;
+        let mut rng = ChaCha20Rng::seed_from_u64(seed);
+        let mut acc = [0.0; 4];
+        for i in 1..=spec.harmonics {
+            let omega = i as f64 * dn;
+            let amp = (2.0 * target_psd_m3(spec, omega) * dn).sqrt();
+            let phi1 = rng.random::<f64>() * 2.0 * PI;
+            let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let phi2 = phi1 + sign * (-spec.coherence_a * omega / PI).exp().acos();
+            acc[0] += amp * (omega * s + phi1).sin();
+            acc[1] += amp * (omega * s + phi2).sin();
+            acc[2] += amp * omega * (omega * s + phi1).cos();
+            acc[3] += amp * omega * (omega * s + phi2).cos();
+        }
+        acc
+    }
+
+    #[test]
+    fn fft_tabulation_equals_the_series() {
+        let spec = poor();
+        let t = Terrain::synthetic(&spec, 42).unwrap();
+        for k in [0usize, 1, 777, 20_000, 41_999] {
+            let s = k as f64 * spec.grid_m;
+            let d = direct(&spec, 42, s);
+            let p = t.sample(s);
+            for tr in 0..2 {
+                assert!((p.q_m[tr] - d[tr]).abs() < 1e-12, "q{tr} at {s}: {} vs {}", p.q_m[tr], d[tr]);
+                assert!((p.dq_ds[tr] - d[2 + tr]).abs() < 1e-10, "dq{tr} at {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_same_bits_other_seed_differs() {
+        let spec = poor();
+        let a = Terrain::synthetic(&spec, 1).unwrap();
+        let b = Terrain::synthetic(&spec, 1).unwrap();
+        let c = Terrain::synthetic(&spec, 2).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a.points, c.points);
+    }
+
+    #[test]
+    fn periodic_lookup_wraps() {
+        let t = Terrain::synthetic(&poor(), 3).unwrap();
+        let (x, y) = (t.sample(1.2345), t.sample(1.2345 + 84.0));
+        assert!((x.q_m[0] - y.q_m[0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn csv_round_trip_and_errors() {
+        let t = Terrain::synthetic(&poor(), 5).unwrap();
+        let csv = t.to_csv(0.0, 3.0);
+        let back = Terrain::from_csv("x.csv", &csv).unwrap();
+        assert_eq!(back.range_m(), (0.0, 3.0));
+        let (a, b) = (t.sample(1.001), back.sample(1.001));
+        assert!((a.q_m[0] - b.q_m[0]).abs() < 1e-12 && (a.q_m[1] - b.q_m[1]).abs() < 1e-12);
+
+        let bad = "s_m,left_m,right_m\n0,0,0\n0.1,0,0\n0.25,0,0\n";
+        let e = Terrain::from_csv("g.csv", bad).unwrap_err().to_string();
+        assert!(e.starts_with("g.csv:4: grid is not uniform"), "{e}");
+        let e = Terrain::from_csv("n.csv", "s_m,left_m,right_m\n0,0,0\n0.1,abc,0\n0.2,0,0\n").unwrap_err().to_string();
+        assert!(e.starts_with("n.csv:3: column `left_m`"), "{e}");
+        let e = Terrain::from_csv("n.csv", "s_m,left_m,right_m\n0,0,0\n0.1,NaN,0\n0.2,0,0\n").unwrap_err().to_string();
+        assert!(e.contains("not finite"), "{e}");
+        let e = Terrain::from_csv("s.csv", "s_m,left_m,right_m\n0,0,0\n").unwrap_err().to_string();
+        assert!(e.contains("too short"), "{e}");
+        let e = Terrain::from_csv("h.csv", "s,l,r\n0,0,0\n").unwrap_err().to_string();
+        assert!(e.starts_with("h.csv:1: header"), "{e}");
+        let e = back.check_covers(0.0, 5.0).unwrap_err().to_string();
+        assert!(e.contains("5.000 m") && e.contains("--terrain-wrap"), "{e}");
+        assert!(back.clone().wrap_measured().check_covers(0.0, 500.0).is_ok());
+    }
+
+    #[test]
+    fn measured_slope_is_finite_difference() {
+        let csv = "s_m,left_m,right_m\n0,0,0\n1,1,2\n2,4,4\n3,9,6\n";
+        let t = Terrain::from_csv("p.csv", csv).unwrap();
+        let p = t.sample(1.0);
+        assert_eq!(p.q_m, [2.0, 1.0]);
+        assert_eq!(p.dq_ds, [2.0, 2.0]); // central: (4-0)/2 left, (4-0)/2 right
+    }
+}
