@@ -67,6 +67,6 @@ mod tests {
         assert_eq!(row.trim_end().split(',').count(), h.split(',').count());
         assert!(row.starts_with("1.234,"));
         assert_eq!(time_decimals(1e-3), 3);
-        assert_eq!(time_decimals(2.5e-4), 4);
+        assert_eq!(time_decimals(2.5e-4), 5);
     }
 }

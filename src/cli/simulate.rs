@@ -72,11 +72,12 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
     }
 
     if let Some(path) = &a.export_terrain {
-        let (from, to) = sim.model().terrain_span_m(duration_s);
-        let (lo, hi) = sim.model().terrain.range_m();
-        let (from, to) = if sim.model().terrain.is_periodic() { (from.min(lo), to.max(hi)) } else { (lo, hi) };
-        std::fs::write(path, sim.model().terrain.to_csv(from.max(0.0).min(lo.max(0.0)), to))
-            .with_context(|| format!("writing {}", path.display()))?;
+        // The whole profile, and for a periodic one at least the span this
+        // run reads, so that the export replays the run without --terrain-wrap.
+        let t = &sim.model().terrain;
+        let (lo, hi) = t.range_m();
+        let end = if t.is_periodic() { sim.model().terrain_span_m(duration_s).1.max(hi) } else { hi };
+        std::fs::write(path, t.to_csv(lo, end)).with_context(|| format!("writing {}", path.display()))?;
     }
 
     let sink: Box<dyn Write> = if a.out.as_os_str() == "-" {

@@ -311,12 +311,12 @@ mod tests {
         let doc = TomlDoc::parse("t.toml", SRC).unwrap();
         let m = doc.root().table("masses").unwrap();
         let e = m.quantity("m_c", "kg", Check::Positive).unwrap_err().to_string();
-        assert!(e.starts_with("t.toml:3: masses.m_c"), "{e}");
+        assert!(e.starts_with("t.toml:3: `masses.m_c`"), "{e}");
         assert!(e.contains("must be positive"), "{e}");
         let e = m.quantity("m_g", "kg", Check::Positive).unwrap_err().to_string();
-        assert!(e.starts_with("t.toml:4: masses.m_g") && e.contains("\"g\""), "{e}");
+        assert!(e.starts_with("t.toml:4: `masses.m_g`") && e.contains("\"g\""), "{e}");
         let e = m.quantity("m_t", "kg", Check::Positive).unwrap_err().to_string();
-        assert!(e.starts_with("t.toml:5: masses.m_t") && e.contains("a string"), "{e}");
+        assert!(e.starts_with("t.toml:5: `masses.m_t`") && e.contains("a string"), "{e}");
         let e = m.quantity("m_x", "kg", Check::Positive).unwrap_err().to_string();
         assert!(e.contains("missing key `masses.m_x`"), "{e}");
     }

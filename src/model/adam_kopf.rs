@@ -8,7 +8,7 @@
 use super::params::ElastoplasticSoil;
 
 /// Contact phase of one drum half.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
 pub enum Phase {
     /// Loading: plastic and elastic deformation, drum moving down.
     #[default]
@@ -171,7 +171,8 @@ mod tests {
         assert!(rates(&k, Phase::Hop, &off).z_se_rate < 0.0, "surface recovers elastically");
         let back = HalfState { pen_m: 0.0011, v_m_s: 0.1, z_se_m: 0.001, u_m: 0.0 };
         assert_eq!(transition(&k, Phase::Hop, &back, &mut u), Phase::Load);
-        assert!(rates(&k, Phase::Load, &back).force_n < 0.01 * k.k_sp_n_m * 0.001);
+        let f = rates(&k, Phase::Load, &back).force_n;
+        assert!((f - k.k_sp_n_m * 0.0001).abs() < 1e-6 * f, "contact restarts from the compression only: {f}");
         // Unloading fast enough that the Kelvin–Voigt force would pull: hop.
         let pull = HalfState { pen_m: 0.002, v_m_s: -2.0, z_se_m: 0.001, u_m: 0.001 };
         assert_eq!(transition(&k, Phase::Unload, &pull, &mut u), Phase::Hop);

@@ -260,3 +260,71 @@ fn check(x: &State) -> Option<FaultKind> {
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::rig;
+    use crate::model::{MountKind, Terrain};
+
+    /// Steps a compaction run substep by substep and evaluates the soil
+    /// force of each half just before and just after every phase switch, at
+    /// the same state and time.
+    #[test]
+    fn adam_kopf_switches_keep_the_soil_force_continuous() {
+        let (p, _, sc) = rig::embedded("compact-28").unwrap();
+        let terrain = Terrain::synthetic(&sc.terrain, 1).unwrap();
+        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
+        let mut sim = Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap();
+        let h = sim.dt_tick_s / sim.substeps as f64;
+        let mut dx = [0.0; slot::N];
+        let Ground::AdamKopf(k) = sim.model.ground else { panic!("compaction uses Adam–Kopf") };
+        let mut seen = std::collections::BTreeMap::<(Phase, Phase), (usize, f64)>::new();
+        let mut peak = 0.0f64;
+        for n in 0..(4.0 / h) as usize {
+            let t = n as f64 * h;
+            sim.rk4(t, h);
+            let before = sim.model.eval(t + h, &sim.x, &sim.phase, &mut dx).drum_soil_n;
+            let old = sim.phase;
+            sim.switch_phases(t + h);
+            let after = sim.model.eval(t + h, &sim.x, &sim.phase, &mut dx).drum_soil_n;
+            for j in 0..2 {
+                peak = peak.max(before[j]);
+                if old[j] != sim.phase[j] {
+                    let mut jump = (after[j] - before[j]).abs();
+                    if old[j] == Phase::Hop {
+                        // Switches are checked after a step (MODEL.md §7), so
+                        // contact is found up to one step late: the drum has
+                        // closed by at most (|v| + |ż_se| + |u̇|)·h (20 % margin
+                        // for the rates changing within the step), and the force
+                        // starts at k_sp times that. Only the excess is a
+                        // discontinuity.
+                        let s = sim.model.drum_half_state(t + h, &sim.x, j);
+                        let rate = s.v_m_s.abs() + (k.k_se_n_m * s.z_se_m / k.c_se_n_s_m).abs() + (s.u_m / k.tau_p_s).abs();
+                        jump = (jump - 1.2 * k.k_sp_n_m * rate * h).max(0.0);
+                    }
+                    let e = seen.entry((old[j], sim.phase[j])).or_insert((0, 0.0));
+                    e.0 += 1;
+                    e.1 = e.1.max(jump);
+                }
+            }
+        }
+        eprintln!("switch counts and largest force steps: {seen:?} (peak {peak:.0} N)");
+        for (&(from, to), &(count, jump)) in &seen {
+            let limit = match (from, to) {
+                // MODEL.md makes UNLOAD→LOAD continuous by resetting u; the
+                // switches into and out of HOP happen at zero force.
+                (Phase::Unload, Phase::Load) | (_, Phase::Hop) | (Phase::Hop, _) => 1e-6 * peak,
+                // LOAD→UNLOAD turns the compression into set; the force steps
+                // from k_sp·comp to the Kelvin–Voigt force (MODEL.md does not
+                // claim continuity here). It must still be small.
+                _ => 0.002 * peak,
+            };
+            assert!(jump <= limit, "{from:?}→{to:?}: {count} switches, max jump {jump:.3} N (peak {peak:.0} N)");
+        }
+        for pair in [(Phase::Load, Phase::Unload), (Phase::Unload, Phase::Load), (Phase::Hop, Phase::Load)] {
+            assert!(seen.get(&pair).is_some_and(|e| e.0 > 50), "{pair:?} occurs: {seen:?}");
+        }
+        assert!(seen.keys().any(|(_, to)| *to == Phase::Hop), "hop is entered: {seen:?}");
+    }
+}
