@@ -1,1 +1,120 @@
-fn main() {}
+//! Tick-cost benchmark: median / p99 / max of one 1 ms control tick for each
+//! scenario × mount, and the real-time factor of a full 55 s offline run.
+//!
+//! Run with `cargo bench --bench tick`; results go to `bench/results/tick.json`.
+//! Timing is per tick with a monotonic clock after a warm-up past the
+//! start-up ramp. Travel/rubber is measured first and again last so the
+//! machine's drift during the run is visible in the same file.
+
+use std::time::Instant;
+
+use roller_hil::config::rig;
+use roller_hil::csvout;
+use roller_hil::model::{MountKind, Simulator};
+use roller_hil::session::{self, TerrainSource};
+
+const WARMUP_TICKS: u64 = 2_500;
+const MEASURED_TICKS: usize = 20_000;
+
+fn build(scenario: &str, mount: MountKind, duration_s: f64) -> Simulator {
+    let (p, _, s) = rig::embedded(scenario).expect("embedded presets");
+    session::build(&p, &s, mount, TerrainSource::Synthetic { seed: 1 }, duration_s).expect("session")
+}
+
+struct TickStats {
+    median_us: f64,
+    p99_us: f64,
+    max_us: f64,
+    mean_us: f64,
+}
+
+fn tick_stats(scenario: &str, mount: MountKind) -> TickStats {
+    let mut sim = build(scenario, mount, 30.0);
+    for _ in 0..WARMUP_TICKS {
+        sim.step_tick().expect("no fault");
+    }
+    let mut ns = Vec::with_capacity(MEASURED_TICKS);
+    for _ in 0..MEASURED_TICKS {
+        let t0 = Instant::now();
+        let o = sim.step_tick().expect("no fault");
+        ns.push(t0.elapsed().as_nanos() as f64);
+        std::hint::black_box(o);
+    }
+    let mean = ns.iter().sum::<f64>() / ns.len() as f64;
+    ns.sort_by(f64::total_cmp);
+    let q = |p: f64| ns[((ns.len() - 1) as f64 * p).round() as usize] / 1e3;
+    TickStats { median_us: q(0.5), p99_us: q(0.99), max_us: q(1.0), mean_us: mean / 1e3 }
+}
+
+/// Wall time of a whole offline run including CSV formatting (no disk).
+fn offline_rtf(scenario: &str, mount: MountKind, duration_s: f64) -> f64 {
+    let t0 = Instant::now();
+    let mut sim = build(scenario, mount, duration_s);
+    let mut buf = String::with_capacity(1 << 10);
+    let mut bytes = 0usize;
+    for _ in 0..session::ticks_for(duration_s, sim.dt_tick_s()) {
+        let o = sim.step_tick().expect("no fault");
+        buf.clear();
+        csvout::push_row(&mut buf, &o, 3);
+        bytes += buf.len();
+    }
+    std::hint::black_box(bytes);
+    duration_s / t0.elapsed().as_secs_f64()
+}
+
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a filter argument is not supported.
+    let scenarios = ["travel", "compact-28", "compact-35"];
+    let first = tick_stats("travel", MountKind::Rubber);
+    let mut rows = Vec::new();
+    for sc in scenarios {
+        for m in MountKind::ALL {
+            let s = tick_stats(sc, m);
+            println!(
+                "{sc:>10} {:>9}: tick median {:6.2} µs  p99 {:6.2} µs  max {:7.1} µs",
+                m.name(),
+                s.median_us,
+                s.p99_us,
+                s.max_us
+            );
+            rows.push(serde_json::json!({
+                "scenario": sc, "mount": m.name(), "median_us": s.median_us, "p99_us": s.p99_us,
+                "max_us": s.max_us, "mean_us": s.mean_us,
+            }));
+        }
+    }
+    let mut rtf = Vec::new();
+    for sc in scenarios {
+        let f = offline_rtf(sc, MountKind::Rubber, 55.0);
+        println!("{sc:>10} rubber: 55 s offline run at {f:.1}x real time");
+        rtf.push(serde_json::json!({"scenario": sc, "mount": "rubber", "duration_s": 55.0, "real_time_factor": f}));
+    }
+    let last = tick_stats("travel", MountKind::Rubber);
+    let drift = last.median_us / first.median_us - 1.0;
+    println!("noise: travel/rubber median {:.2} µs at start, {:.2} µs at end ({:+.1} %)", first.median_us, last.median_us, drift * 100.0);
+    let out = serde_json::json!({
+        "bench": "tick",
+        "cpu": cpu_model(),
+        "threads_available": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
+        "warmup_ticks": WARMUP_TICKS,
+        "measured_ticks": MEASURED_TICKS,
+        "ticks": rows,
+        "offline": rtf,
+        "noise": {"travel_rubber_median_start_us": first.median_us, "travel_rubber_median_end_us": last.median_us, "relative_drift": drift},
+        "targets": {"travel_p99_us": 50.0, "compaction_p99_us": 100.0, "offline_real_time_factor": 50.0},
+    });
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let path = dir.join("tick.json");
+    if let Err(e) = std::fs::create_dir_all(&dir).and_then(|_| std::fs::write(&path, format!("{out:#}\n"))) {
+        eprintln!("could not write {}: {e}", path.display());
+        std::process::exit(1);
+    }
+    println!("wrote {}", path.display());
+}

@@ -13,9 +13,14 @@ pub type Gl12 = GaussLegendre<12>;
 /// finite as a contact patch closes.
 const MIN_LENGTH_M: f64 = 1e-9;
 
+/// Bekker pressure `kk·z^n` for `z > 0`, else 0.
+///
+/// `z^n` as `exp(n·ln z)`: libm's `pow` took two thirds of a travel tick,
+/// and for sinkages of millimetres to decimetres and n ≈ 1 the relative
+/// error of the identity is a few ulp (|n·ln z|·ε ≈ 5e-16).
 #[inline]
 fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
-    if z > 0.0 { kk * libm::pow(z, soil.n) } else { 0.0 }
+    if z > 0.0 { kk * libm::exp(soil.n * libm::log(z)) } else { 0.0 }
 }
 
 /// Shear stress `τ = (c + p·tanφ)(1 − e^(−j/K))`.
@@ -128,6 +133,18 @@ mod tests {
     }
     fn drum() -> Roll {
         Roll { radius_m: 0.76, width_m: 2.13, slip: 0.1 }
+    }
+
+    #[test]
+    fn pressure_matches_pow() {
+        let s = loam();
+        for k in 1..2000 {
+            let z = k as f64 * 1e-4;
+            let want = 7e6 * z.powf(s.n);
+            assert!((pressure(&s, 7e6, z) - want).abs() <= 16.0 * f64::EPSILON * want, "z = {z}");
+        }
+        assert_eq!(pressure(&s, 7e6, 0.0), 0.0);
+        assert_eq!(pressure(&s, 7e6, -1e-3), 0.0);
     }
 
     #[test]
