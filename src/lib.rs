@@ -12,4 +12,6 @@ pub mod analysis;
 pub mod config;
 pub mod csvout;
 pub mod model;
+pub mod report;
+pub mod record;
 pub mod session;

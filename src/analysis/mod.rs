@@ -2,5 +2,10 @@
 //!
 //! Plain slices in, numbers out. No I/O, no clock, no global state.
 
+pub mod compare;
 pub mod kinematics;
+pub mod metrics;
+pub mod peaks;
+pub mod weighting;
 pub mod psd;
+pub mod record;

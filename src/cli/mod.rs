@@ -1,7 +1,9 @@
 //! clap subcommands. Errors are reported once, here, with `anyhow` context.
 
+mod analyze;
 mod modes;
 mod simulate;
+mod study;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,6 +27,12 @@ enum Cmd {
     Simulate(simulate::SimulateArgs),
     /// Undamped natural frequencies and dominant DOFs about static equilibrium.
     Modes(modes::ModesArgs),
+    /// ISO 2631-1 analysis of a record: weighted RMS, VDV, MTVV, PSD, peaks.
+    Analyze(analyze::AnalyzeArgs),
+    /// Measured against simulated: a validation report with pass/fail (exit 0/1).
+    Compare(analyze::CompareArgs),
+    /// The paper's three-mount comparison for one scenario, with figures.
+    Study(study::StudyArgs),
 }
 
 /// Cab mount type.
@@ -104,6 +112,9 @@ pub fn run() -> ExitCode {
     let result = match cli.cmd {
         Cmd::Simulate(a) => simulate::run(a),
         Cmd::Modes(a) => modes::run(a),
+        Cmd::Analyze(a) => analyze::run_analyze(a),
+        Cmd::Compare(a) => analyze::run_compare(a),
+        Cmd::Study(a) => study::run(a),
     };
     match result {
         Ok(code) => code,

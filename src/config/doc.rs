@@ -252,6 +252,37 @@ impl<'d, 'a> Section<'d, 'a> {
         })
     }
 
+    /// An array of numbers (`nan` marks a value that is not given).
+    pub fn numbers(&self, key: &str) -> Result<Vec<f64>, ConfigError> {
+        let v = self.lookup(key).ok_or_else(|| self.missing(key))?;
+        let DeValue::Array(items) = v.get_ref() else {
+            return Err(self.wrong_type(key, &v.span(), "an array of numbers", v.get_ref()));
+        };
+        items
+            .iter()
+            .map(|item| match item.get_ref() {
+                DeValue::Float(f) => f
+                    .as_str()
+                    .replace('_', "")
+                    .parse::<f64>()
+                    .map_err(|_| self.non_physical(key, &item.span(), f.as_str(), "", "not a number")),
+                DeValue::Integer(i) => i64::from_str_radix(&i.as_str().replace('_', ""), i.radix())
+                    .map(|n| n as f64)
+                    .map_err(|_| self.non_physical(key, &item.span(), i.as_str(), "", "not a number")),
+                other => Err(self.wrong_type(key, &item.span(), "a number", other)),
+            })
+            .collect()
+    }
+
+    /// A boolean.
+    pub fn boolean(&self, key: &str) -> Result<bool, ConfigError> {
+        let v = self.lookup(key).ok_or_else(|| self.missing(key))?;
+        match v.get_ref() {
+            DeValue::Boolean(b) => Ok(*b),
+            other => Err(self.wrong_type(key, &v.span(), "true or false", other)),
+        }
+    }
+
     /// A bare number (integer or float).
     pub fn number(&self, key: &str) -> Result<f64, ConfigError> {
         let v = self.lookup(key).ok_or_else(|| self.missing(key))?;

@@ -5,6 +5,8 @@
 
 pub mod doc;
 pub mod error;
+pub mod paper;
 pub mod rig;
+pub mod tolerances;
 
 pub use error::ConfigError;

@@ -1,0 +1,216 @@
+//! `roller-hil analyze` and `roller-hil compare`: ISO 2631-1 analysis of
+//! recorded or simulated CSV, and the measured-vs-simulated validation report.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+
+use roller_hil::analysis::compare::{self, Tolerances};
+use roller_hil::analysis::kinematics::SensorXY;
+use roller_hil::analysis::peaks::PeakOptions;
+use roller_hil::analysis::record::{self as rec_analysis, AnalyzeOptions, Kinematics, RecordAnalysis};
+use roller_hil::analysis::weighting::Weighting;
+use roller_hil::config::rig;
+use roller_hil::config::tolerances::parse_tolerances;
+use roller_hil::model::Params;
+use roller_hil::model::dynamics::Geometry;
+use roller_hil::record::Record;
+use roller_hil::report;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum KinematicsArg {
+    /// Exact pair formulas (corrected eq. 37).
+    Pairs,
+    /// Least-squares rigid-plane fit through all four sensors.
+    Lsq,
+}
+
+/// Window, PSD and weighting options shared by analyze, compare and study.
+#[derive(Args, Clone, Debug)]
+pub struct AnalysisArgs {
+    /// Start of the analysed window, s after the first sample.
+    #[arg(long, default_value_t = 5.0)]
+    pub skip: f64,
+    /// Length of the analysed window, s (default: to the end).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Welch segment length, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub segment_s: f64,
+    /// Weighting override, COLUMN=Wk|Wd|We|Wc (repeatable).
+    #[arg(long = "weighting", value_name = "COL=W")]
+    pub weighting: Vec<String>,
+    /// How pitch and roll are derived from the floor sensors when absent.
+    #[arg(long, value_enum, default_value = "pairs")]
+    pub kinematics: KinematicsArg,
+    /// Rig file giving the floor sensor positions (default: embedded rig/xs120.toml).
+    #[arg(long = "sensor-rig")]
+    pub sensor_rig: Option<PathBuf>,
+}
+
+/// Floor sensor positions: the cab mount points of the rig (MODEL.md §2, §9).
+pub fn sensors_of(params: &Params) -> [SensorXY; 4] {
+    let g = Geometry::new(params);
+    std::array::from_fn(|i| SensorXY { x_m: g.mount_x_cab_m[i], y_m: g.mount_y_m[i] })
+}
+
+impl AnalysisArgs {
+    pub fn options(&self) -> Result<AnalyzeOptions> {
+        let params = match &self.sensor_rig {
+            Some(p) => rig::parse_rig(&p.display().to_string(), &rig::read_file(p)?)?,
+            None => rig::parse_rig("rig/xs120.toml (embedded)", rig::EMBEDDED_RIG)?,
+        };
+        let mut overrides = Vec::new();
+        for w in &self.weighting {
+            let (col, name) = w.split_once('=').with_context(|| format!("--weighting `{w}`: expected COLUMN=W"))?;
+            let wt = Weighting::parse(name.trim())
+                .with_context(|| format!("--weighting `{w}`: `{name}` is not one of Wk, Wd, We, Wc"))?;
+            overrides.push((col.trim().to_string(), wt));
+        }
+        anyhow::ensure!(self.skip >= 0.0 && self.skip.is_finite(), "--skip must be a non-negative number of seconds");
+        anyhow::ensure!(self.segment_s > 0.0 && self.segment_s.is_finite(), "--segment-s must be positive");
+        if let Some(d) = self.duration {
+            anyhow::ensure!(d > 0.0 && d.is_finite(), "--duration must be positive");
+        }
+        Ok(AnalyzeOptions {
+            skip_s: self.skip,
+            duration_s: self.duration,
+            segment_s: self.segment_s,
+            weighting_overrides: overrides,
+            kinematics: match self.kinematics {
+                KinematicsArg::Pairs => Kinematics::Pairs,
+                KinematicsArg::Lsq => Kinematics::LeastSquares,
+            },
+            sensors: sensors_of(&params),
+            peaks: PeakOptions::default(),
+            mtvv_tau_s: 1.0,
+        })
+    }
+}
+
+pub fn load_record(path: &Path) -> Result<Record> {
+    let name = path.display().to_string();
+    Ok(Record::from_csv(&name, &rig::read_file(path)?)?)
+}
+
+#[derive(Args, Debug)]
+pub struct AnalyzeArgs {
+    /// CSV with a `t_s` column and named acceleration columns (as `simulate` writes).
+    pub file: PathBuf,
+    /// Print the full analysis as JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub analysis: AnalysisArgs,
+}
+
+pub fn run_analyze(a: AnalyzeArgs) -> Result<ExitCode> {
+    let opt = a.analysis.options()?;
+    let rec = load_record(&a.file)?;
+    let an = rec_analysis::analyze(&rec, &opt)?;
+    if a.json {
+        println!("{}", report::json::analysis_json(&an));
+    } else {
+        print_table(&a.file.display().to_string(), &an);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_table(name: &str, an: &RecordAnalysis) {
+    println!("{name}: fs {:.1} Hz, window {:.3}–{:.3} s", an.fs_hz, an.window_s.0, an.window_s.1);
+    println!(
+        "{:<26} {:>3} {:>13} {:>10} {:>10} {:>10} {:>6} {:>10}  {:<22} peaks [Hz]",
+        "signal", "W", "source", "a_w", "VDV", "MTVV", "CF", "rms", "band max (0.79–2.6 Hz)"
+    );
+    for s in &an.signals {
+        let band = s.band_max.map(|b| format!("{:.3e} @ {:.2} Hz", b.psd, b.f_hz)).unwrap_or_default();
+        let peaks: Vec<String> = s.peaks.iter().map(|p| format!("{:.2}", p.at.f_hz)).collect();
+        println!(
+            "{:<26} {:>3} {:>13} {:>10.4} {:>10.4} {:>10.4} {:>6.2} {:>10.4}  {:<22} {}",
+            s.name,
+            s.weighting.name(),
+            s.source.name(),
+            s.weighted_rms,
+            s.vdv,
+            s.mtvv,
+            s.crest_factor,
+            s.rms,
+            band,
+            peaks.join(" ")
+        );
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// The measured record (CSV).
+    pub measured: PathBuf,
+    /// The simulated record (CSV).
+    pub simulated: PathBuf,
+    /// Directory to write the report into (created if missing).
+    #[arg(long)]
+    pub report: PathBuf,
+    /// Tolerances TOML (default: weighted RMS 15 %, peak frequency 0.2 Hz).
+    #[arg(long)]
+    pub tolerances: Option<PathBuf>,
+    /// Compare only these signals (comma-separated; default: all both records have).
+    #[arg(long, value_delimiter = ',')]
+    pub signals: Vec<String>,
+    #[command(flatten)]
+    pub analysis: AnalysisArgs,
+}
+
+pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
+    let mut opt = a.analysis.options()?;
+    let tol = match &a.tolerances {
+        Some(p) => {
+            let (t, peaks) = parse_tolerances(&p.display().to_string(), &rig::read_file(p)?)?;
+            opt.peaks = peaks;
+            t
+        }
+        None => Tolerances::default(),
+    };
+    let measured = rec_analysis::analyze(&load_record(&a.measured)?, &opt)?;
+    let simulated = rec_analysis::analyze(&load_record(&a.simulated)?, &opt)?;
+    let only = (!a.signals.is_empty()).then_some(a.signals.as_slice());
+    let cmp = compare::compare(&measured, &simulated, &tol, only);
+    anyhow::ensure!(!cmp.signals.is_empty(), "the two records share no acceleration signal to compare");
+    std::fs::create_dir_all(&a.report).with_context(|| format!("creating {}", a.report.display()))?;
+    let (mname, sname) = (a.measured.display().to_string(), a.simulated.display().to_string());
+    report::compare::write_report(
+        &a.report,
+        &report::compare::CompareInputs {
+            measured_name: &mname,
+            simulated_name: &sname,
+            measured: &measured,
+            simulated: &simulated,
+            comparison: &cmp,
+            tolerances: &tol,
+        },
+    )?;
+    println!("{:<26} {:>10} {:>10} {:>9}  peaks (measured→simulated Hz)", "signal", "meas a_w", "sim a_w", "dev");
+    for s in &cmp.signals {
+        let peaks: Vec<String> = s
+            .peaks
+            .iter()
+            .map(|p| match p.other {
+                Some(o) => format!("{:.2}→{:.2}", p.reference.at.f_hz, o.at.f_hz),
+                None => format!("{:.2}→–", p.reference.at.f_hz),
+            })
+            .collect();
+        println!(
+            "{:<26} {:>10.4} {:>10.4} {:>+8.2}%  {} {}",
+            s.name,
+            s.measured_weighted_rms,
+            s.simulated_weighted_rms,
+            s.deviation_pct,
+            peaks.join(" "),
+            if s.pass() { "" } else { "FAIL" }
+        );
+    }
+    let verdict = if cmp.pass() { "PASS" } else { "FAIL" };
+    println!("{verdict}: report in {}", a.report.join("index.html").display());
+    Ok(if cmp.pass() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
