@@ -192,3 +192,28 @@ fn exploding_state_is_reported_and_quarantined() {
     assert_eq!(sim.step_tick(), Err(f), "the fault is latched");
     assert!(matches!(sim.health(), roller_hil::model::Health::Faulted(_)));
 }
+
+#[test]
+fn rigid_plane_fit_flags_a_biased_or_noisy_floor_sensor() {
+    let mut s = sim("travel", MountKind::Rubber, 6, 8.0);
+    let g = s.model().geometry;
+    let kin = FloorKinematics::new(std::array::from_fn(|i| SensorXY { x_m: g.mount_x_cab_m[i], y_m: g.mount_y_m[i] })).unwrap();
+    let out = run(&mut s, 8000);
+    let floor_rms = (out.iter().map(|o| o.floor_accel_m_s2[0].powi(2)).sum::<f64>() / out.len() as f64).sqrt();
+    let residual = |corrupt: &dyn Fn(usize, &mut [f64; 4])| {
+        let mut acc = 0.0;
+        for (k, o) in out.iter().enumerate() {
+            let mut a = o.floor_accel_m_s2;
+            corrupt(k, &mut a);
+            acc += kin.fit(&a).residual_rms_m_s2.powi(2);
+        }
+        (acc / out.len() as f64).sqrt()
+    };
+    let clean = residual(&|_, _| {});
+    let biased = residual(&|_, a| a[2] += 0.05 * floor_rms);
+    // Deterministic pseudo-noise on sensor 4, 5 % of the floor RMS.
+    let noisy = residual(&|k, a| a[3] += 0.05 * floor_rms * ((k as f64 * 12.9898).sin() * 43758.5453).fract());
+    assert!(clean < 1e-9 * floor_rms, "a rigid cab fits exactly: {clean}");
+    let flag = 0.005 * floor_rms;
+    assert!(biased > flag && noisy > flag, "bias {biased}, noise {noisy}, flag level {flag}");
+}

@@ -18,7 +18,7 @@ pub struct PeakOptions {
 
 impl Default for PeakOptions {
     fn default() -> Self {
-        Self { min_prominence_db: 6.0, f_min_hz: 0.5, f_max_hz: 80.0, max_peaks: 8 }
+        Self { min_prominence_db: 6.0, f_min_hz: 0.5, f_max_hz: 40.0, max_peaks: 6 }
     }
 }
 

@@ -9,8 +9,8 @@
 //! [peaks]                        # optional: peak picking
 //! min_prominence_db = 6.0
 //! f_min_hz = 0.5
-//! f_max_hz = 80.0
-//! max_peaks = 8
+//! f_max_hz = 40.0
+//! max_peaks = 6
 //! ```
 
 use super::doc::TomlDoc;
