@@ -9,6 +9,7 @@
 //! - [`csvout`]: the 1 kHz CSV record format of `simulate`.
 
 pub mod analysis;
+pub mod can;
 pub mod config;
 pub mod csvout;
 pub mod model;

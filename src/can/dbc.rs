@@ -1,0 +1,434 @@
+//! The CAN database: `dbc/roller_hil.dbc` parsed with `can-dbc`, validated,
+//! and turned into a table-driven codec for any message: Intel and Motorola
+//! byte order, signed and unsigned, factor and offset, any bit position.
+//! Out-of-range values are clamped, counted and flagged, never wrapped.
+//!
+//! Pure: text in, bytes and numbers out; encoding and decoding allocate
+//! nothing.
+
+use can_dbc::{ByteOrder, Dbc, MessageId, NumericValue, ValueType};
+
+use super::e2e;
+use super::frame::{FD_LENGTHS, Frame};
+
+/// Why a database was refused.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DbcError {
+    #[error("{file}: DBC syntax: {message}")]
+    Syntax { file: String, message: String },
+    #[error("{file}: message {message} (0x{id:X}): signals {a} and {b} overlap at bit {bit}")]
+    Overlap { file: String, message: String, id: u32, a: String, b: String, bit: u32 },
+    #[error("{file}: message {message} (0x{id:X}): signal {signal} reaches bit {bit}, beyond the DLC of {dlc} bytes")]
+    BeyondDlc { file: String, message: String, id: u32, signal: String, bit: u32, dlc: u64 },
+    #[error("{file}: messages {a} and {b} share ID 0x{id:X}")]
+    DuplicateId { file: String, a: String, b: String, id: u32 },
+    #[error("{file}: message {message}: {why}")]
+    BadMessage { file: String, message: String, why: String },
+    #[error("{file}: message {message}, signal {signal}: {why}")]
+    BadSignal { file: String, message: String, signal: String, why: String },
+}
+
+/// One signal, with its bit layout resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalDef {
+    pub name: String,
+    pub unit: String,
+    pub size: u32,
+    pub signed: bool,
+    pub big_endian: bool,
+    pub start_bit: u32,
+    pub factor: f64,
+    pub offset: f64,
+    /// Physical range from the DBC.
+    pub min: f64,
+    pub max: f64,
+    /// Frame bit index (byte·8 + bit) of each value bit, LSB first.
+    bits: Vec<u16>,
+}
+
+impl SignalDef {
+    fn raw_range(&self) -> (i64, i64) {
+        if self.signed {
+            (-(1i64 << (self.size - 1)), (1i64 << (self.size - 1)) - 1)
+        } else if self.size == 64 {
+            (0, i64::MAX)
+        } else {
+            (0, (1i64 << self.size) - 1)
+        }
+    }
+
+    /// Physical value to raw, clamped to the DBC range and the raw range.
+    /// Returns the raw value and whether it had to be clamped.
+    pub fn to_raw(&self, physical: f64) -> (i64, bool) {
+        let mut clamped = false;
+        let mut v = physical;
+        if !v.is_finite() {
+            v = 0.0_f64.clamp(self.min, self.max);
+            clamped = true;
+        }
+        if self.min < self.max && (v < self.min || v > self.max) {
+            v = v.clamp(self.min, self.max);
+            clamped = true;
+        }
+        let raw = ((v - self.offset) / self.factor).round();
+        let (lo, hi) = self.raw_range();
+        if raw < lo as f64 || raw > hi as f64 {
+            return (raw.clamp(lo as f64, hi as f64) as i64, true);
+        }
+        (raw as i64, clamped)
+    }
+
+    pub fn to_physical(&self, raw: i64) -> f64 {
+        raw as f64 * self.factor + self.offset
+    }
+
+    /// One least significant bit in physical units.
+    pub fn lsb(&self) -> f64 {
+        self.factor.abs()
+    }
+
+    #[inline]
+    fn put(&self, data: &mut [u8], raw: i64) {
+        let u = raw as u64;
+        for (i, &b) in self.bits.iter().enumerate() {
+            let (byte, bit) = ((b / 8) as usize, b % 8);
+            if (u >> i) & 1 == 1 {
+                data[byte] |= 1 << bit;
+            } else {
+                data[byte] &= !(1 << bit);
+            }
+        }
+    }
+
+    #[inline]
+    fn get(&self, data: &[u8]) -> i64 {
+        let mut u = 0u64;
+        for (i, &b) in self.bits.iter().enumerate() {
+            let (byte, bit) = ((b / 8) as usize, b % 8);
+            u |= u64::from((data[byte] >> bit) & 1) << i;
+        }
+        if self.signed && self.size < 64 && (u >> (self.size - 1)) & 1 == 1 {
+            (u | (!0u64 << self.size)) as i64
+        } else {
+            u as i64
+        }
+    }
+}
+
+/// One message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MessageDef {
+    pub name: String,
+    pub id: u32,
+    pub extended: bool,
+    pub fd: bool,
+    pub dlc: usize,
+    pub transmitter: String,
+    pub cycle_ms: Option<u32>,
+    pub signals: Vec<SignalDef>,
+    /// Index of the CRC and counter signals, when the message is E2E-protected.
+    pub e2e: Option<(usize, usize)>,
+}
+
+impl MessageDef {
+    pub fn signal_index(&self, name: &str) -> Option<usize> {
+        self.signals.iter().position(|s| s.name == name)
+    }
+
+    /// Encodes `values` (one per signal, DBC order; the CRC and counter
+    /// slots are ignored) into a frame, protecting it when E2E applies.
+    /// Returns the frame and a bit mask of the signals that were clamped.
+    /// Real-time safe.
+    pub fn encode(&self, values: &[f64], counter: u8) -> (Frame, u64) {
+        let mut f = Frame::new(self.id, self.extended, self.fd, &[]);
+        f.len = self.dlc as u8;
+        let mut clamped = 0u64;
+        for (k, s) in self.signals.iter().enumerate() {
+            if self.e2e.is_some_and(|(c, n)| k == c || k == n) {
+                continue;
+            }
+            let (raw, c) = s.to_raw(values.get(k).copied().unwrap_or(0.0));
+            if c {
+                clamped |= 1 << k.min(63);
+            }
+            s.put(&mut f.data, raw);
+        }
+        if self.e2e.is_some() {
+            e2e::protect(self.id, self.extended, counter, &mut f.data[..self.dlc]);
+        }
+        (f, clamped)
+    }
+
+    /// Decodes every signal of `payload` into `out` (physical values).
+    /// Real-time safe. The caller checks the length first.
+    pub fn decode(&self, payload: &[u8], out: &mut [f64]) {
+        for (s, o) in self.signals.iter().zip(out.iter_mut()) {
+            *o = s.to_physical(s.get(payload));
+        }
+    }
+
+    /// Raw value of one signal.
+    pub fn raw(&self, payload: &[u8], signal: usize) -> i64 {
+        self.signals[signal].get(payload)
+    }
+}
+
+/// The validated database.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Database {
+    pub origin: String,
+    pub nodes: Vec<String>,
+    pub messages: Vec<MessageDef>,
+}
+
+fn numeric(v: &NumericValue) -> f64 {
+    match *v {
+        NumericValue::Uint(u) => u as f64,
+        NumericValue::Int(i) => i as f64,
+        NumericValue::Double(d) => d,
+    }
+}
+
+/// Frame bit positions of a signal, LSB first.
+fn bit_positions(start: u32, size: u32, big_endian: bool) -> Vec<u32> {
+    if !big_endian {
+        return (start..start + size).collect();
+    }
+    // Motorola: start is the MSB in the DBC's sawtooth numbering; walk
+    // towards the LSB: down within a byte, then to bit 7 of the next byte.
+    let mut msb_first = Vec::with_capacity(size as usize);
+    let mut pos = start as i64;
+    for _ in 0..size {
+        msb_first.push(pos as u32);
+        pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+    }
+    msb_first.reverse();
+    msb_first
+}
+
+impl Database {
+    /// Parses and validates DBC text. Overlapping signals, signals beyond
+    /// the DLC, duplicate IDs and unusable signals are errors naming the
+    /// message and signal.
+    pub fn parse(file: &str, text: &str) -> Result<Self, DbcError> {
+        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Syntax { file: file.into(), message: e.to_string() })?;
+        let cycle = |id: MessageId| match dbc.message_attribute(id, "GenMsgCycleTime") {
+            Some(can_dbc::AttributeValue::Uint(v)) => Some(*v as u32),
+            Some(can_dbc::AttributeValue::Int(v)) => Some(*v as u32),
+            Some(can_dbc::AttributeValue::Double(v)) => Some(*v as u32),
+            _ => None,
+        };
+        let is_fd = |id: MessageId| {
+            matches!(dbc.message_attribute(id, "VFrameFormat"),
+                Some(can_dbc::AttributeValue::Uint(14 | 15)) | Some(can_dbc::AttributeValue::Int(14 | 15)))
+                || matches!(dbc.message_attribute(id, "VFrameFormat"), Some(can_dbc::AttributeValue::Double(v)) if *v >= 14.0)
+        };
+        let mut messages: Vec<MessageDef> = Vec::new();
+        for m in &dbc.messages {
+            let (id, extended) = match m.id {
+                MessageId::Standard(i) => (u32::from(i), false),
+                MessageId::Extended(i) => (i, true),
+            };
+            let bad = |why: String| DbcError::BadMessage { file: file.into(), message: m.name.clone(), why };
+            if !extended && id > 0x7FF {
+                return Err(bad(format!("standard ID 0x{id:X} exceeds 11 bits")));
+            }
+            if let Some(other) = messages.iter().find(|o| o.id == id && o.extended == extended) {
+                return Err(DbcError::DuplicateId { file: file.into(), a: other.name.clone(), b: m.name.clone(), id });
+            }
+            let dlc = m.size as usize;
+            let fd = is_fd(m.id) || dlc > 8;
+            if (!fd && dlc > 8) || (fd && !FD_LENGTHS.contains(&dlc)) {
+                return Err(bad(format!("length {dlc} is not a valid {} length", if fd { "CAN FD" } else { "CAN" })));
+            }
+            let mut used: Vec<Option<usize>> = vec![None; dlc * 8];
+            let mut signals = Vec::with_capacity(m.signals.len());
+            for (k, s) in m.signals.iter().enumerate() {
+                let bads = |why: String| DbcError::BadSignal { file: file.into(), message: m.name.clone(), signal: s.name.clone(), why };
+                let size = s.size as u32;
+                if size == 0 || size > 64 {
+                    return Err(bads(format!("size {size} bits is outside 1..=64")));
+                }
+                if s.factor == 0.0 || !s.factor.is_finite() || !s.offset.is_finite() {
+                    return Err(bads(format!("factor {} / offset {} cannot encode values", s.factor, s.offset)));
+                }
+                let big = s.byte_order == ByteOrder::BigEndian;
+                let pos = bit_positions(s.start_bit as u32, size, big);
+                for &b in &pos {
+                    if b as usize >= dlc * 8 {
+                        return Err(DbcError::BeyondDlc { file: file.into(), message: m.name.clone(), id, signal: s.name.clone(), bit: b, dlc: m.size });
+                    }
+                    if let Some(j) = used[b as usize] {
+                        return Err(DbcError::Overlap {
+                            file: file.into(),
+                            message: m.name.clone(),
+                            id,
+                            a: m.signals[j].name.clone(),
+                            b: s.name.clone(),
+                            bit: b,
+                        });
+                    }
+                    used[b as usize] = Some(k);
+                }
+                signals.push(SignalDef {
+                    name: s.name.clone(),
+                    unit: s.unit.clone(),
+                    size,
+                    signed: s.value_type == ValueType::Signed,
+                    big_endian: big,
+                    start_bit: s.start_bit as u32,
+                    factor: s.factor,
+                    offset: s.offset,
+                    min: numeric(&s.min),
+                    max: numeric(&s.max),
+                    bits: pos.iter().map(|&b| b as u16).collect(),
+                });
+            }
+            let crc = signals.iter().position(|s| s.name == format!("{}_CRC", m.name));
+            let ctr = signals.iter().position(|s| s.name == format!("{}_Counter", m.name));
+            let e2e = match (crc, ctr) {
+                (Some(c), Some(n)) => {
+                    let (cs, ns) = (&signals[c], &signals[n]);
+                    if cs.bits != (0..8).collect::<Vec<u16>>() || ns.bits != (8..12).collect::<Vec<u16>>() {
+                        return Err(bad("E2E signals must be the CRC in byte 0 and the counter in the low nibble of byte 1".into()));
+                    }
+                    Some((c, n))
+                }
+                (None, None) => None,
+                _ => return Err(bad("has only one of the _CRC and _Counter signals".into())),
+            };
+            messages.push(MessageDef {
+                name: m.name.clone(),
+                id,
+                extended,
+                fd,
+                dlc,
+                transmitter: m.transmitter.clone().unwrap_or_default(),
+                cycle_ms: cycle(m.id),
+                signals,
+                e2e,
+            });
+        }
+        let nodes = dbc.nodes.iter().map(|n| n.0.clone()).collect();
+        Ok(Database { origin: file.to_string(), nodes, messages })
+    }
+
+    pub fn message(&self, name: &str) -> Option<&MessageDef> {
+        self.messages.iter().find(|m| m.name == name)
+    }
+
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.messages.iter().position(|m| m.name == name)
+    }
+
+    pub fn by_id(&self, id: u32, extended: bool) -> Option<(usize, &MessageDef)> {
+        self.messages.iter().enumerate().find(|(_, m)| m.id == id && m.extended == extended)
+    }
+}
+
+/// `dbc/roller_hil.dbc`, compiled in.
+pub const EMBEDDED_DBC: &str = include_str!("../../dbc/roller_hil.dbc");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn db() -> Database {
+        Database::parse("roller_hil.dbc", EMBEDDED_DBC).unwrap()
+    }
+
+    #[test]
+    fn embedded_database_is_valid_and_complete() {
+        let d = db();
+        assert_eq!(d.nodes, ["ROLLER_HIL", "RIG", "SENSORS"]);
+        for m in [
+            "SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS", "RIG_HEARTBEAT",
+            "RIG_SETPOINT_1", "RIG_SETPOINT_4", "RIG_FEEDBACK_1", "RIG_FEEDBACK_4",
+        ] {
+            let msg = d.message(m).unwrap_or_else(|| panic!("{m}"));
+            assert!(msg.e2e.is_some(), "{m} is E2E-protected");
+        }
+        assert!(d.message("ALL_OUTPUTS_FD").unwrap().fd);
+        assert_eq!(d.message("SEAT_ACCEL").unwrap().cycle_ms, Some(1));
+        assert!(d.messages.iter().any(|m| m.signals.iter().any(|s| s.big_endian)));
+        assert!(d.messages.iter().any(|m| m.signals.iter().any(|s| s.signed)));
+    }
+
+    #[test]
+    fn intel_and_motorola_round_trip_within_one_lsb() {
+        let d = db();
+        for m in &d.messages {
+            let vals: Vec<f64> = m.signals.iter().enumerate().map(|(k, s)| s.min + (s.max - s.min) * ((k as f64 * 0.37).fract())).collect();
+            let (f, clamped) = m.encode(&vals, 5);
+            assert_eq!(clamped, 0, "{}", m.name);
+            let mut back = vec![0.0; m.signals.len()];
+            m.decode(f.payload(), &mut back);
+            for (k, s) in m.signals.iter().enumerate() {
+                if m.e2e.is_some_and(|(c, n)| k == c || k == n) {
+                    continue;
+                }
+                assert!((back[k] - vals[k]).abs() <= 0.5 * s.lsb() + 1e-9, "{}.{}: {} vs {}", m.name, s.name, back[k], vals[k]);
+            }
+            let mut rx = super::super::e2e::CounterCheck::default();
+            assert_eq!(rx.check(m.id, m.extended, f.payload()), Ok(5));
+        }
+    }
+
+    #[test]
+    fn motorola_layout_matches_the_dbc_convention() {
+        // CabPitchAccel: start bit 23 (MSB = byte 2 bit 7), 16 bits, big-endian:
+        // the raw value sits in bytes 2..4, high byte first.
+        let d = db();
+        let m = d.message("CAB_ANGULAR_ACCEL").unwrap();
+        let k = m.signal_index("CabPitchAccel").unwrap();
+        let mut vals = vec![0.0; m.signals.len()];
+        vals[k] = 0.258; // raw 258 = 0x0102
+        let (f, _) = m.encode(&vals, 0);
+        assert_eq!(&f.data[2..4], &[0x01, 0x02]);
+        let s = d.message("SEAT_ACCEL").unwrap();
+        let mut v = vec![0.0; s.signals.len()];
+        v[s.signal_index("SeatAccel").unwrap()] = -0.002; // raw -2 = 0xFFFE, little-endian
+        let (f, _) = s.encode(&v, 0);
+        assert_eq!(&f.data[2..4], &[0xFE, 0xFF]);
+    }
+
+    #[test]
+    fn out_of_range_is_clamped_and_flagged_never_wrapped() {
+        let d = db();
+        let m = d.message("SEAT_ACCEL").unwrap();
+        let k = m.signal_index("SeatAccel").unwrap();
+        let mut v = vec![0.0; m.signals.len()];
+        v[k] = 100.0;
+        let (f, clamped) = m.encode(&v, 0);
+        assert_eq!(clamped, 1 << k);
+        let mut back = vec![0.0; m.signals.len()];
+        m.decode(f.payload(), &mut back);
+        assert_eq!(back[k], 32.767);
+        v[k] = f64::NAN;
+        let (f, clamped) = m.encode(&v, 0);
+        assert_eq!(clamped, 1 << k);
+        m.decode(f.payload(), &mut back);
+        assert_eq!(back[k], 0.0);
+    }
+
+    #[test]
+    fn validation_names_message_and_signal() {
+        let base = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n";
+        let cases = [
+            ("BO_ 16 M: 8 A\n SG_ X : 0|16@1+ (1,0) [0|0] \"\" A\n SG_ Y : 8|8@1+ (1,0) [0|0] \"\" A\n", "message M (0x10): signals X and Y overlap at bit 8"),
+            ("BO_ 16 M: 2 A\n SG_ X : 8|16@1+ (1,0) [0|0] \"\" A\n", "signal X reaches bit 16, beyond the DLC of 2 bytes"),
+            ("BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\nBO_ 16 N: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n", "messages M and N share ID 0x10"),
+            ("BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (0,0) [0|0] \"\" A\n", "message M, signal X: factor 0"),
+            ("BO_ 16 M: 1 A\n SG_ X : 7|2@0+ (1,0) [0|0] \"\" A\n", ""),
+        ];
+        for (msgs, want) in cases {
+            let r = Database::parse("t.dbc", &format!("{base}\n{msgs}"));
+            if want.is_empty() {
+                assert!(r.is_ok(), "{r:?}");
+            } else {
+                let e = r.unwrap_err().to_string();
+                assert!(e.starts_with("t.dbc: ") && e.contains(want), "{e}");
+            }
+        }
+    }
+}

@@ -1,0 +1,12 @@
+//! CAN: the DBC codec and E2E protection (pure), the fixed-size frame, the
+//! candump log format (pure), and the SocketCAN transport (feature
+//! `socketcan`).
+
+pub mod candump;
+pub mod dbc;
+pub mod e2e;
+pub mod frame;
+#[cfg(feature = "socketcan")]
+pub mod socketcan_io;
+
+pub use frame::Frame;
