@@ -9,9 +9,11 @@
 //! - [`csvout`]: the 1 kHz CSV record format of `simulate`.
 
 pub mod analysis;
+pub mod rt;
 pub mod can;
 pub mod config;
 pub mod csvout;
+pub mod io;
 pub mod model;
 pub mod report;
 pub mod record;

@@ -6,6 +6,8 @@ pub mod candump;
 pub mod dbc;
 pub mod e2e;
 pub mod frame;
+pub mod inputs;
+pub mod outputs;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_io;
 

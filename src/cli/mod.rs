@@ -2,6 +2,7 @@
 
 mod analyze;
 mod modes;
+mod run;
 mod simulate;
 mod study;
 
@@ -33,6 +34,8 @@ enum Cmd {
     Compare(analyze::CompareArgs),
     /// The paper's three-mount comparison for one scenario, with figures.
     Study(study::StudyArgs),
+    /// The real-time session of a launch file: the 1 kHz loop and its bus.
+    Run(run::RunArgs),
 }
 
 /// Cab mount type.
@@ -115,6 +118,7 @@ pub fn run() -> ExitCode {
         Cmd::Analyze(a) => analyze::run_analyze(a),
         Cmd::Compare(a) => analyze::run_compare(a),
         Cmd::Study(a) => study::run(a),
+        Cmd::Run(a) => run::run(a),
     };
     match result {
         Ok(code) => code,

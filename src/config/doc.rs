@@ -274,6 +274,21 @@ impl<'d, 'a> Section<'d, 'a> {
             .collect()
     }
 
+    /// An array of strings.
+    pub fn strings(&self, key: &str) -> Result<Vec<String>, ConfigError> {
+        let v = self.lookup(key).ok_or_else(|| self.missing(key))?;
+        let DeValue::Array(items) = v.get_ref() else {
+            return Err(self.wrong_type(key, &v.span(), "an array of strings", v.get_ref()));
+        };
+        items
+            .iter()
+            .map(|item| match item.get_ref() {
+                DeValue::String(s) => Ok(s.to_string()),
+                other => Err(self.wrong_type(key, &item.span(), "a string", other)),
+            })
+            .collect()
+    }
+
     /// A boolean.
     pub fn boolean(&self, key: &str) -> Result<bool, ConfigError> {
         let v = self.lookup(key).ok_or_else(|| self.missing(key))?;

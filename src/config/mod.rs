@@ -5,6 +5,7 @@
 
 pub mod doc;
 pub mod error;
+pub mod launch;
 pub mod paper;
 pub mod rig;
 pub mod tolerances;

@@ -1,0 +1,177 @@
+//! Launch files (`launch/*.toml`): what `roller-hil run` starts.
+//!
+//! ```toml
+//! [session]
+//! scenario = "travel"            # preset name or a scenario file
+//! mount = "rubber"               # rubber | hydraulic | pneumatic
+//! seed = 1
+//! duration = 55                  # s, optional (default: the scenario's)
+//! rig = "../rig/xs120.toml"      # optional (default: embedded)
+//!
+//! [loop]
+//! rate_hz = 1000
+//! overrun_policy = "skip"        # skip | catch-up | safe-stop
+//! safe_stop_after = 10           # consecutive overruns, safe-stop only
+//! sched_fifo_priority = 80       # optional
+//! mlockall = true                # optional
+//! cpu = 1                        # optional
+//!
+//! [can]                          # optional: no section, no bus
+//! interface = "vcan0"            # or "null"
+//! dbc = "../dbc/roller_hil.dbc"  # optional (default: embedded)
+//! send = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "BRIDGE_STATUS"]
+//! candump_log = "out/run.log"    # optional
+//!
+//! [outputs]                      # optional
+//! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
+//! status = "out/status.json"     # loop and bus statistics at the end
+//! ```
+//!
+//! Relative paths are relative to the launch file's directory.
+
+use std::path::{Path, PathBuf};
+
+use super::doc::TomlDoc;
+use super::error::ConfigError;
+use crate::model::MountKind;
+use crate::rt::pacing::OverrunPolicy;
+use crate::rt::setup::RtSettings;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CanSettings {
+    pub interface: String,
+    pub dbc: Option<PathBuf>,
+    pub send: Vec<String>,
+    pub candump_log: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Launch {
+    pub file: PathBuf,
+    pub scenario: String,
+    pub mount: MountKind,
+    pub seed: u64,
+    pub duration_s: Option<f64>,
+    pub rig: Option<PathBuf>,
+    pub rate_hz: f64,
+    pub policy: OverrunPolicy,
+    pub rt: RtSettings,
+    pub can: Option<CanSettings>,
+    pub csv: Option<PathBuf>,
+    pub status: Option<PathBuf>,
+}
+
+/// Parses a launch file; `file` resolves relative paths.
+pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
+    let name = file.display().to_string();
+    let doc = TomlDoc::parse(&name, text)?;
+    let root = doc.root();
+    let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
+    let path = |p: String| -> PathBuf {
+        let p = PathBuf::from(p);
+        if p.is_absolute() { p } else { base.join(p) }
+    };
+    let scenario_path = |s: String| -> String {
+        if s.ends_with(".toml") { path(s).display().to_string() } else { s }
+    };
+
+    let s = root.table("session")?;
+    let scenario = scenario_path(s.string("scenario")?);
+    let mount = match s.choice("mount", &["rubber", "hydraulic", "pneumatic"])?.as_str() {
+        "hydraulic" => MountKind::Hydraulic,
+        "pneumatic" => MountKind::Pneumatic,
+        _ => MountKind::Rubber,
+    };
+    let seed = if s.has("seed") { s.number("seed")? as u64 } else { 1 };
+    let duration_s = if s.has("duration") { Some(s.number("duration")?).filter(|d| *d > 0.0) } else { None };
+    let rig = s.opt_string("rig")?.map(path);
+    s.finish()?;
+
+    let (mut rate_hz, mut policy, mut rt) = (1000.0, OverrunPolicy::Skip, RtSettings::default());
+    if root.has("loop") {
+        let l = root.table("loop")?;
+        if l.has("rate_hz") {
+            rate_hz = l.number("rate_hz")?;
+            if !(10.0..=20_000.0).contains(&rate_hz) {
+                return Err(ConfigError::NonPhysical {
+                    file: name.clone(),
+                    line: 0,
+                    key: "loop.rate_hz".into(),
+                    value: rate_hz.to_string(),
+                    why: "must lie in [10, 20000] Hz".into(),
+                });
+            }
+        }
+        if l.has("overrun_policy") {
+            policy = match l.choice("overrun_policy", &["skip", "catch-up", "safe-stop"])?.as_str() {
+                "catch-up" => OverrunPolicy::CatchUp,
+                "safe-stop" => OverrunPolicy::SafeStop { after: if l.has("safe_stop_after") { l.count("safe_stop_after", 1_000_000)? as u32 } else { 10 } },
+                _ => OverrunPolicy::Skip,
+            };
+        }
+        if l.has("safe_stop_after") && !matches!(policy, OverrunPolicy::SafeStop { .. }) {
+            l.count("safe_stop_after", 1_000_000)?;
+        }
+        if l.has("sched_fifo_priority") {
+            rt.fifo_priority = Some(l.count("sched_fifo_priority", 99)? as i32);
+        }
+        if l.has("mlockall") {
+            rt.mlockall = l.boolean("mlockall")?;
+        }
+        if l.has("cpu") {
+            rt.cpu = Some(l.number("cpu")? as usize);
+        }
+        l.finish()?;
+    }
+
+    let can = if root.has("can") {
+        let c = root.table("can")?;
+        let interface = c.string("interface")?;
+        let dbc = c.opt_string("dbc")?.map(path);
+        let send = c.strings("send")?;
+        let candump_log = c.opt_string("candump_log")?.map(path);
+        c.finish()?;
+        Some(CanSettings { interface, dbc, send, candump_log })
+    } else {
+        None
+    };
+
+    let (mut csv, mut status) = (None, None);
+    if root.has("outputs") {
+        let o = root.table("outputs")?;
+        csv = o.opt_string("csv")?.map(path);
+        status = o.opt_string("status")?.map(path);
+        o.finish()?;
+    }
+    root.finish()?;
+    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, csv, status })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_launch_files_parse() {
+        for f in ["launch/demo.toml", "launch/vcan-demo.toml"] {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(f);
+            let text = std::fs::read_to_string(&p).unwrap();
+            let l = parse_launch(&p, &text).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(l.rate_hz, 1000.0);
+        }
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let p = Path::new("/x/l.toml");
+        let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"steel\"\n").unwrap_err().to_string();
+        assert!(e.contains("session.mount") && e.contains("steel"), "{e}");
+        let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[loop]\noverrun_policy = \"pray\"\n").unwrap_err().to_string();
+        assert!(e.contains("loop.overrun_policy"), "{e}");
+        let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[can]\ninterface = \"vcan0\"\nsend = [\"A\"]\nbitrate = 5\n").unwrap_err().to_string();
+        assert!(e.contains("unknown key `can.bitrate`"), "{e}");
+        let l = parse_launch(p, "[session]\nscenario = \"s.toml\"\nmount = \"rubber\"\n[outputs]\ncsv = \"o/r.csv\"\n").unwrap();
+        assert_eq!(l.scenario, "/x/s.toml");
+        assert_eq!(l.csv, Some(PathBuf::from("/x/o/r.csv")));
+    }
+}

@@ -1,0 +1,257 @@
+//! A CAN bus behind a small trait, and the threads that move frames between
+//! it and the loop's lock-free queues.
+//!
+//! The loop pushes encoded frames into a bounded TX queue; the TX thread
+//! writes them, counting and surviving full buffers and a downed interface.
+//! The RX thread validates every received frame (E2E, length, ID) and hands
+//! only accepted ones to the loop. Both can log frames in `candump -L`
+//! format through a third queue.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, SystemTime};
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::can::Frame;
+use crate::can::inputs::{Decoded, InputDecoder, RejectCounts};
+
+/// A transport failure.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// Transmit buffers are full (ENOBUFS / EAGAIN); try again later.
+    #[error("transmit buffers full")]
+    NoBuffers,
+    /// The interface is down or gone.
+    #[error("interface down")]
+    Down,
+    /// The frame cannot be represented on this bus.
+    #[error("invalid frame {0:?}")]
+    Invalid(Frame),
+    #[error(transparent)]
+    Io(std::io::Error),
+}
+
+/// Something received.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RxItem {
+    Frame(Frame),
+    /// A controller error frame; `bus_off` when it reports bus-off.
+    Error { bus_off: bool },
+}
+
+/// A CAN transport. Implementations are shared by the TX and RX threads.
+pub trait Bus: Send + Sync {
+    /// Non-blocking send.
+    fn send(&self, f: &Frame) -> Result<(), BusError>;
+    /// Waits up to `timeout` for one item.
+    fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError>;
+    /// A name for messages and logs (the interface).
+    fn name(&self) -> &str;
+}
+
+/// A bus that accepts everything and delivers nothing: for hosts without
+/// CAN, and for timing the loop without a transport.
+pub struct NullBus;
+
+impl Bus for NullBus {
+    fn send(&self, _: &Frame) -> Result<(), BusError> {
+        Ok(())
+    }
+    fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError> {
+        std::thread::sleep(timeout);
+        Ok(None)
+    }
+    fn name(&self) -> &str {
+        "null"
+    }
+}
+
+/// Counters shared between the I/O threads and the loop (atomics only).
+#[derive(Debug, Default)]
+pub struct BusCounters {
+    pub tx_frames: AtomicU64,
+    /// Frames dropped after the TX retry budget (full buffers or interface down).
+    pub tx_dropped: AtomicU64,
+    pub tx_no_buffers: AtomicU64,
+    pub tx_down: AtomicU64,
+    pub tx_other_errors: AtomicU64,
+    pub rx_frames: AtomicU64,
+    pub rx_accepted: AtomicU64,
+    pub rx_rejected: AtomicU64,
+    pub rx_bad_crc: AtomicU64,
+    pub rx_stale_counter: AtomicU64,
+    pub rx_wrong_length: AtomicU64,
+    pub rx_unknown_id: AtomicU64,
+    pub rx_lost_frames: AtomicU64,
+    pub error_frames: AtomicU64,
+    pub bus_off_events: AtomicU64,
+    pub rx_errors: AtomicU64,
+    /// Loop-side drops: TX queue full.
+    pub tx_queue_full: AtomicU64,
+    pub log_dropped: AtomicU64,
+}
+
+impl BusCounters {
+    /// Errors that degrade the bridge state.
+    pub fn io_errors(&self) -> u64 {
+        self.tx_dropped.load(Ordering::Relaxed)
+            + self.tx_other_errors.load(Ordering::Relaxed)
+            + self.bus_off_events.load(Ordering::Relaxed)
+            + self.tx_queue_full.load(Ordering::Relaxed)
+    }
+
+    fn set_rejects(&self, r: &RejectCounts, lost: u64) {
+        self.rx_bad_crc.store(r.bad_crc, Ordering::Relaxed);
+        self.rx_stale_counter.store(r.stale_counter, Ordering::Relaxed);
+        self.rx_wrong_length.store(r.wrong_length, Ordering::Relaxed);
+        self.rx_unknown_id.store(r.unknown_id, Ordering::Relaxed);
+        self.rx_rejected.store(r.total(), Ordering::Relaxed);
+        self.rx_lost_frames.store(lost, Ordering::Relaxed);
+    }
+
+    /// A JSON object of every counter.
+    pub fn to_json(&self) -> serde_json::Value {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        serde_json::json!({
+            "tx_frames": l(&self.tx_frames), "tx_dropped": l(&self.tx_dropped), "tx_no_buffers": l(&self.tx_no_buffers),
+            "tx_down": l(&self.tx_down), "tx_other_errors": l(&self.tx_other_errors), "tx_queue_full": l(&self.tx_queue_full),
+            "rx_frames": l(&self.rx_frames), "rx_accepted": l(&self.rx_accepted), "rx_rejected": l(&self.rx_rejected),
+            "rx_bad_crc": l(&self.rx_bad_crc), "rx_stale_counter": l(&self.rx_stale_counter),
+            "rx_wrong_length": l(&self.rx_wrong_length), "rx_unknown_id": l(&self.rx_unknown_id),
+            "rx_lost_frames": l(&self.rx_lost_frames), "error_frames": l(&self.error_frames),
+            "bus_off_events": l(&self.bus_off_events), "rx_errors": l(&self.rx_errors), "log_dropped": l(&self.log_dropped),
+        })
+    }
+}
+
+/// A frame to log, with its wall-clock time and direction.
+#[derive(Debug, Clone, Copy)]
+pub struct LogItem {
+    pub at: SystemTime,
+    pub frame: Frame,
+}
+
+/// How long a frame may wait for transmit buffers before it is dropped.
+/// Beyond a couple of periods the value is stale anyway.
+const TX_RETRY_BUDGET: Duration = Duration::from_millis(5);
+
+/// TX thread body: drains `queue` onto `bus` until `stop` and the queue is empty.
+pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
+    let mut down_since: Option<std::time::Instant> = None;
+    loop {
+        let Some(f) = queue.pop() else {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            // Poll at a fifth of the tick: adds at most 0.2 ms of latency.
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        };
+        let started = std::time::Instant::now();
+        loop {
+            match bus.send(&f) {
+                Ok(()) => {
+                    c.tx_frames.fetch_add(1, Ordering::Relaxed);
+                    down_since = None;
+                    if let Some(l) = &log
+                        && l.push(LogItem { at: SystemTime::now(), frame: f }).is_err()
+                    {
+                        c.log_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    break;
+                }
+                Err(BusError::NoBuffers) => {
+                    c.tx_no_buffers.fetch_add(1, Ordering::Relaxed);
+                    if started.elapsed() > TX_RETRY_BUDGET {
+                        c.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_micros(100));
+                }
+                Err(BusError::Down) => {
+                    // Count once per outage burst per frame; keep draining so
+                    // the loop's queue never fills while the link is down.
+                    c.tx_down.fetch_add(1, Ordering::Relaxed);
+                    c.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                    if down_since.is_none() {
+                        down_since = Some(std::time::Instant::now());
+                    }
+                    break;
+                }
+                Err(_) => {
+                    c.tx_other_errors.fetch_add(1, Ordering::Relaxed);
+                    c.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// RX thread body: validates frames and pushes accepted ones to `accepted`.
+pub fn rx_thread(
+    bus: Arc<dyn Bus>,
+    mut decoder: InputDecoder,
+    accepted: Arc<ArrayQueue<Decoded>>,
+    log: Option<Arc<ArrayQueue<LogItem>>>,
+    c: Arc<BusCounters>,
+    stop: Arc<AtomicBool>,
+) -> InputDecoder {
+    while !stop.load(Ordering::Relaxed) {
+        match bus.recv(Duration::from_millis(50)) {
+            Ok(None) => {}
+            Ok(Some(RxItem::Frame(f))) => {
+                c.rx_frames.fetch_add(1, Ordering::Relaxed);
+                if let Some(l) = &log
+                    && l.push(LogItem { at: SystemTime::now(), frame: f }).is_err()
+                {
+                    c.log_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                if let Ok(d) = decoder.accept(&f) {
+                    c.rx_accepted.fetch_add(1, Ordering::Relaxed);
+                    // The loop keeps only the newest per message; a full
+                    // queue means it is not draining, and old inputs are worthless.
+                    let _ = accepted.force_push(d);
+                }
+                c.set_rejects(&decoder.rejected, decoder.lost_frames());
+            }
+            Ok(Some(RxItem::Error { bus_off })) => {
+                c.error_frames.fetch_add(1, Ordering::Relaxed);
+                if bus_off {
+                    c.bus_off_events.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(_) => {
+                c.rx_errors.fetch_add(1, Ordering::Relaxed);
+                // Interface down: do not spin.
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+    decoder
+}
+
+/// Log writer: formats queued frames as `candump -L` lines into `out`.
+pub fn log_thread(iface: String, queue: Arc<ArrayQueue<LogItem>>, mut out: impl std::io::Write, stop: Arc<AtomicBool>) -> std::io::Result<u64> {
+    let mut line = String::with_capacity(200);
+    let mut n = 0u64;
+    loop {
+        let mut any = false;
+        while let Some(item) = queue.pop() {
+            any = true;
+            let d = item.at.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
+            line.clear();
+            crate::can::candump::format_line(&mut line, d.as_secs(), d.subsec_micros(), &iface, &item.frame, u8::from(item.frame.fd));
+            out.write_all(line.as_bytes())?;
+            n += 1;
+        }
+        if !any {
+            if stop.load(Ordering::Relaxed) && queue.is_empty() {
+                out.flush()?;
+                return Ok(n);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}

@@ -1,0 +1,6 @@
+//! Adapters and I/O threads: the bus transport trait with its threads (TX,
+//! RX, candump logging) and the record writers. Nothing here runs on the
+//! real-time thread; the loop reaches it only through lock-free queues.
+
+pub mod bridge;
+pub mod bus;

@@ -1,0 +1,26 @@
+//! The monotonic clock and absolute sleeps (`clock_nanosleep` with
+//! `TIMER_ABSTIME` on `CLOCK_MONOTONIC`: never a relative sleep, so wake-ups
+//! do not accumulate drift).
+
+/// Nanoseconds on `CLOCK_MONOTONIC`.
+#[inline]
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute monotonic time `deadline_ns` (returns at once
+/// if it has passed). Retries on signal interruption.
+#[inline]
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };
+    loop {
+        // SAFETY: `ts` is a valid timespec and the remaining-time pointer may be null with TIMER_ABSTIME.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            break;
+        }
+    }
+}

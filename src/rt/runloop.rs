@@ -1,0 +1,199 @@
+//! The fixed-rate loop: each tick reads inputs, steps the model, writes
+//! outputs and pushes one fixed-size record, on absolute deadlines.
+//!
+//! The loop sees only a [`TickIo`] and bounded lock-free queues. After
+//! start-up it allocates nothing, takes no lock and never blocks except in
+//! its own `clock_nanosleep` until the next deadline; a full queue is
+//! counted as a drop.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam::queue::ArrayQueue;
+
+use super::clock;
+use super::pacing::{OverrunPolicy, Pace, Pacer};
+use super::stats::Histogram;
+use crate::can::outputs::{BridgeState, LoopStatus};
+use crate::model::{Fault, Simulator, TickOutputs};
+
+/// The loop's view of its inputs and outputs. Every method must be
+/// real-time safe: no allocation, no lock, no blocking call.
+pub trait TickIo {
+    /// Takes the inputs that arrived since the last tick.
+    fn read(&mut self, tick: u64);
+    /// Emits this tick's outputs.
+    fn write(&mut self, out: &TickOutputs, status: &LoopStatus);
+    /// Emits only the status (on the way out, or on a state change).
+    fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus);
+    /// Input frames rejected so far.
+    fn rx_rejected(&self) -> u64 {
+        0
+    }
+    /// I/O errors seen so far (bus errors, full queues); they degrade the state.
+    fn io_errors(&self) -> u64 {
+        0
+    }
+}
+
+/// A `TickIo` that does nothing (offline pacing tests, benchmarks).
+pub struct NoIo;
+
+impl TickIo for NoIo {
+    fn read(&mut self, _: u64) {}
+    fn write(&mut self, _: &TickOutputs, _: &LoopStatus) {}
+    fn write_status(&mut self, _: &TickOutputs, _: &LoopStatus) {}
+}
+
+/// One tick, as recorders see it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub outputs: TickOutputs,
+    /// Wake-up time after the deadline, ns.
+    pub lateness_ns: u64,
+    /// From wake-up to the end of the tick's work, ns.
+    pub compute_ns: u64,
+    pub state: BridgeState,
+}
+
+/// Published once per status period (1 s by default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StatusRecord {
+    pub t_s: f64,
+    pub ticks: u64,
+    pub state: BridgeState,
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub lateness_p50_us: f64,
+    pub lateness_p99_us: f64,
+    pub lateness_max_us: f64,
+    pub compute_p99_us: f64,
+    pub rx_rejected: u64,
+    pub io_errors: u64,
+    pub dropped_records: u64,
+}
+
+/// Loop settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopConfig {
+    pub period_ns: u64,
+    pub policy: OverrunPolicy,
+    /// Stop after this many ticks.
+    pub max_ticks: Option<u64>,
+    /// Ticks between status records (and BRIDGE_STATUS p99 refreshes).
+    pub status_every_ticks: u64,
+    /// Delay before the first deadline, so start-up work does not count as lateness.
+    pub start_delay_ns: u64,
+}
+
+/// What the loop did.
+#[derive(Debug, Clone)]
+pub struct LoopReport {
+    pub ticks: u64,
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub lateness: Histogram,
+    pub compute: Histogram,
+    pub state: BridgeState,
+    pub fault: Option<Fault>,
+    pub dropped_records: u64,
+    pub wall_s: f64,
+}
+
+/// Runs the loop until `max_ticks`, `stop`, a model fault or the overrun
+/// policy ends it.
+pub fn run(
+    sim: &mut Simulator,
+    cfg: &LoopConfig,
+    io: &mut dyn TickIo,
+    records: Option<&ArrayQueue<TickRecord>>,
+    statuses: Option<&ArrayQueue<StatusRecord>>,
+    stop: &AtomicBool,
+) -> LoopReport {
+    let mut lateness = Histogram::new(5_000);
+    let mut compute = Histogram::new(5_000);
+    let start_ns = clock::now_ns() + cfg.start_delay_ns;
+    let mut pacer = Pacer::new(start_ns, cfg.period_ns, cfg.policy);
+    let mut status = LoopStatus { state: BridgeState::Running, ..LoopStatus::default() };
+    let mut last = TickOutputs::default();
+    let (mut ticks, mut dropped, mut fault) = (0u64, 0u64, None);
+    let every = cfg.status_every_ticks.max(1);
+    let p99_every = (every / 10).max(1);
+    loop {
+        if stop.load(Ordering::Relaxed) || cfg.max_ticks.is_some_and(|m| ticks >= m) {
+            status.state = BridgeState::Finished;
+            break;
+        }
+        let deadline = pacer.deadline_ns();
+        clock::sleep_until(deadline);
+        let wake = clock::now_ns();
+        let late = wake.saturating_sub(deadline);
+        lateness.record(late);
+
+        io.read(ticks);
+        match sim.step_tick() {
+            Ok(o) => last = o,
+            Err(f) => {
+                fault = Some(f);
+                status.model_faulted = true;
+                status.state = BridgeState::SafeStop;
+                break;
+            }
+        }
+        status.overruns = pacer.overruns;
+        status.rx_rejected = io.rx_rejected();
+        if ticks % p99_every == 0 {
+            status.lateness_p99_us = lateness.quantile_us(0.99);
+        }
+        if status.state == BridgeState::Running && (pacer.overruns > 0 || io.io_errors() > 0) {
+            status.state = BridgeState::Degraded;
+        }
+        io.write(&last, &status);
+        let end = clock::now_ns();
+        let c = end.saturating_sub(wake);
+        compute.record(c);
+        if let Some(q) = records
+            && q.push(TickRecord { outputs: last, lateness_ns: late, compute_ns: c, state: status.state }).is_err()
+        {
+            dropped += 1;
+        }
+        ticks += 1;
+        if ticks % every == 0
+            && let Some(q) = statuses
+            && q
+                .push(StatusRecord {
+                    t_s: (end - start_ns) as f64 * 1e-9,
+                    ticks,
+                    state: status.state,
+                    overruns: pacer.overruns,
+                    skipped_ticks: pacer.skipped_ticks,
+                    lateness_p50_us: lateness.quantile_us(0.5),
+                    lateness_p99_us: lateness.quantile_us(0.99),
+                    lateness_max_us: lateness.max_us(),
+                    compute_p99_us: compute.quantile_us(0.99),
+                    rx_rejected: status.rx_rejected,
+                    io_errors: io.io_errors(),
+                    dropped_records: dropped,
+                })
+                .is_err()
+        {
+            dropped += 1;
+        }
+        if pacer.after_tick(end) == Pace::Stop {
+            status.state = BridgeState::SafeStop;
+            break;
+        }
+    }
+    status.overruns = pacer.overruns;
+    io.write_status(&last, &status);
+    LoopReport {
+        ticks,
+        overruns: pacer.overruns,
+        skipped_ticks: pacer.skipped_ticks,
+        lateness,
+        compute,
+        state: status.state,
+        fault,
+        dropped_records: dropped,
+        wall_s: (clock::now_ns().saturating_sub(start_ns)) as f64 * 1e-9,
+    }
+}
