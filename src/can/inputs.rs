@@ -46,6 +46,8 @@ impl RejectCounts {
 pub struct InputDecoder {
     db: Database,
     checks: Vec<CounterCheck>,
+    /// Newest accepted frame of each message (what the bridge has applied).
+    pub last: Vec<Option<Decoded>>,
     pub accepted: u64,
     pub rejected: RejectCounts,
 }
@@ -53,7 +55,8 @@ pub struct InputDecoder {
 impl InputDecoder {
     pub fn new(db: Database) -> Self {
         let checks = vec![CounterCheck::default(); db.messages.len()];
-        Self { db, checks, accepted: 0, rejected: RejectCounts::default() }
+        let last = vec![None; db.messages.len()];
+        Self { db, checks, last, accepted: 0, rejected: RejectCounts::default() }
     }
 
     pub fn database(&self) -> &Database {
@@ -70,7 +73,10 @@ impl InputDecoder {
     pub fn accept(&mut self, f: &Frame) -> Result<Decoded, Reject> {
         let r = self.check(f);
         match &r {
-            Ok(_) => self.accepted += 1,
+            Ok(d) => {
+                self.accepted += 1;
+                self.last[d.message] = Some(*d);
+            }
             Err(e) => self.rejected.add(*e),
         }
         r

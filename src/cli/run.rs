@@ -256,6 +256,19 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             "compute_us": {"p50": comp.quantile_us(0.5), "p99": comp.quantile_us(0.99), "max": comp.max_us(), "mean": comp.mean_us()},
             "bus": bus_json,
             "rx_lost_frames": decoder.as_ref().map(|d| d.lost_frames()),
+            "inputs": decoder.as_ref().map(|d| {
+                let db = d.database();
+                let mut m = serde_json::Map::new();
+                for (k, last) in d.last.iter().enumerate() {
+                    if let Some(dec) = last {
+                        let msg = &db.messages[k];
+                        let vals: serde_json::Map<String, serde_json::Value> =
+                            msg.signals.iter().zip(dec.values.iter()).map(|(s, v)| (s.name.clone(), json!(v))).collect();
+                        m.insert(msg.name.clone(), json!({"counter": dec.counter, "values": vals}));
+                    }
+                }
+                m
+            }),
             "candump_lines": logged,
             "rt_setup": notes.iter().map(|(ok, n)| json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
             "status_history": history.iter().map(|s| json!({"t_s": s.t_s, "state": s.state.name(), "ticks": s.ticks, "overruns": s.overruns,
