@@ -44,6 +44,31 @@ pub struct SignalDef {
     pub max: f64,
     /// Frame bit index (byte·8 + bit) of each value bit, LSB first.
     bits: Vec<u16>,
+    /// The same layout as runs of value bits inside one byte, so packing
+    /// works a byte at a time rather than a bit at a time.
+    segments: Vec<Segment>,
+}
+
+/// `nbits` value bits starting at value bit `value_shift`, stored in `byte`
+/// from bit `bit_lo` upward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    byte: u8,
+    bit_lo: u8,
+    nbits: u8,
+    value_shift: u8,
+}
+
+fn segments_of(bits: &[u16]) -> Vec<Segment> {
+    let mut out: Vec<Segment> = Vec::new();
+    for (i, &b) in bits.iter().enumerate() {
+        let (byte, bit) = ((b / 8) as u8, (b % 8) as u8);
+        match out.last_mut() {
+            Some(s) if s.byte == byte && s.bit_lo + s.nbits == bit && s.value_shift as usize + s.nbits as usize == i => s.nbits += 1,
+            _ => out.push(Segment { byte, bit_lo: bit, nbits: 1, value_shift: i as u8 }),
+        }
+    }
+    out
 }
 
 impl SignalDef {
@@ -90,22 +115,20 @@ impl SignalDef {
     #[inline]
     fn put(&self, data: &mut [u8], raw: i64) {
         let u = raw as u64;
-        for (i, &b) in self.bits.iter().enumerate() {
-            let (byte, bit) = ((b / 8) as usize, b % 8);
-            if (u >> i) & 1 == 1 {
-                data[byte] |= 1 << bit;
-            } else {
-                data[byte] &= !(1 << bit);
-            }
+        for s in &self.segments {
+            let mask = ((1u16 << s.nbits) - 1) as u8;
+            let v = ((u >> s.value_shift) as u8) & mask;
+            let d = &mut data[s.byte as usize];
+            *d = (*d & !(mask << s.bit_lo)) | (v << s.bit_lo);
         }
     }
 
     #[inline]
     fn get(&self, data: &[u8]) -> i64 {
         let mut u = 0u64;
-        for (i, &b) in self.bits.iter().enumerate() {
-            let (byte, bit) = ((b / 8) as usize, b % 8);
-            u |= u64::from((data[byte] >> bit) & 1) << i;
+        for s in &self.segments {
+            let mask = ((1u16 << s.nbits) - 1) as u8;
+            u |= u64::from((data[s.byte as usize] >> s.bit_lo) & mask) << s.value_shift;
         }
         if self.signed && self.size < 64 && (u >> (self.size - 1)) & 1 == 1 {
             (u | (!0u64 << self.size)) as i64
@@ -281,6 +304,7 @@ impl Database {
                     offset: s.offset,
                     min: numeric(&s.min),
                     max: numeric(&s.max),
+                    segments: segments_of(&pos.iter().map(|&b| b as u16).collect::<Vec<_>>()),
                     bits: pos.iter().map(|&b| b as u16).collect(),
                 });
             }
@@ -371,6 +395,34 @@ mod tests {
             }
             let mut rx = super::super::e2e::CounterCheck::default();
             assert_eq!(rx.check(m.id, m.extended, f.payload()), Ok(5));
+        }
+    }
+
+    #[test]
+    fn byte_segments_pack_exactly_like_single_bits() {
+        // Every size and start, both byte orders: segment packing equals the
+        // bit-by-bit definition.
+        for big in [false, true] {
+            for size in 1..=32u32 {
+                for start in 0..64u32 {
+                    let pos = bit_positions(start, size, big);
+                    if pos.iter().any(|&b| b >= 64) {
+                        continue;
+                    }
+                    let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
+                    let s = SignalDef { name: "s".into(), unit: String::new(), size, signed: false, big_endian: big, start_bit: start, factor: 1.0, offset: 0.0, min: 0.0, max: 0.0, segments: segments_of(&bits), bits: bits.clone() };
+                    let raw = 0x5A5A_5A5Au64 as i64 & ((1i64 << size) - 1);
+                    let mut a = [0xC3u8; 8];
+                    s.put(&mut a, raw);
+                    let mut b = [0xC3u8; 8];
+                    for (i, &p) in bits.iter().enumerate() {
+                        let (byte, bit) = ((p / 8) as usize, p % 8);
+                        if (raw >> i) & 1 == 1 { b[byte] |= 1 << bit } else { b[byte] &= !(1 << bit) }
+                    }
+                    assert_eq!(a, b, "start {start} size {size} big {big}");
+                    assert_eq!(s.get(&a), raw);
+                }
+            }
         }
     }
 

@@ -1,0 +1,181 @@
+//! Loop benchmark: wake-up lateness of the 1 kHz loop (p50, p99, max) over
+//! 60 s on the host, next to cyclictest run in the same session with the same
+//! priority; tick compute time including the codec and queue pushes; and the
+//! codec's cost per frame. Writes `bench/results/loop.json`.
+//!
+//! `cargo bench --bench loop` (root, or CAP_SYS_NICE, for SCHED_FIFO).
+//! `ROLLER_BENCH_SECONDS` shortens the runs.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use crossbeam::queue::ArrayQueue;
+use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
+use roller_hil::can::inputs::InputDecoder;
+use roller_hil::can::outputs::{LoopStatus, OutputEncoder};
+use roller_hil::config::rig;
+use roller_hil::io::bridge::QueueIo;
+use roller_hil::io::bus::{self, BusCounters, NullBus};
+use roller_hil::model::{MountKind, TickOutputs};
+use roller_hil::rt::pacing::OverrunPolicy;
+use roller_hil::rt::runloop::{self, LoopConfig};
+use roller_hil::rt::setup::{self, RtSettings};
+use roller_hil::session::{self, TerrainSource};
+
+const PRIORITY: i32 = 80;
+
+fn loop_run(seconds: u64) -> serde_json::Value {
+    let (p, _, s) = rig::embedded("travel").unwrap();
+    let mut sim = session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
+    let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+    let names: Vec<String> = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
+    let counters = Arc::new(BusCounters::default());
+    let tx = Arc::new(ArrayQueue::new(8192));
+    let rx = Arc::new(ArrayQueue::new(64));
+    let stop_io = Arc::new(AtomicBool::new(false));
+    let bus: Arc<dyn bus::Bus> = Arc::new(NullBus);
+    let txt = {
+        let (b, q, c, s) = (Arc::clone(&bus), Arc::clone(&tx), Arc::clone(&counters), Arc::clone(&stop_io));
+        std::thread::spawn(move || bus::tx_thread(b, q, None, c, s))
+    };
+    let mut io = QueueIo::new(enc, db.messages.len(), tx, rx, Arc::clone(&counters));
+    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(seconds * 1000), status_every_ticks: 1000, start_delay_ns: 50_000_000 };
+    let (report, notes) = std::thread::spawn(move || {
+        let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
+        let stop = AtomicBool::new(false);
+        (runloop::run(&mut sim, &cfg, &mut io, None, None, &stop), notes)
+    })
+    .join()
+    .unwrap();
+    stop_io.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = txt.join();
+    let (l, c) = (&report.lateness, &report.compute);
+    serde_json::json!({
+        "seconds": seconds, "ticks": report.ticks, "overruns": report.overruns, "skipped_ticks": report.skipped_ticks,
+        "lateness_us": {"p50": l.quantile_us(0.5), "p99": l.quantile_us(0.99), "max": l.max_us(), "mean": l.mean_us()},
+        "compute_us": {"p50": c.quantile_us(0.5), "p99": c.quantile_us(0.99), "max": c.max_us()},
+        "tx_frames": counters.tx_frames.load(std::sync::atomic::Ordering::Relaxed),
+        "rt_setup": notes.iter().map(|(ok, n)| serde_json::json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
+    })
+}
+
+/// cyclictest with the same period and priority; p50/p99 from its histogram.
+fn cyclictest(seconds: u64) -> serde_json::Value {
+    let out = std::process::Command::new("cyclictest")
+        .args(["-p", &PRIORITY.to_string(), "-m", "-i", "1000", "-l", &(seconds * 1000).to_string(), "-q", "-h", "5000"])
+        .output();
+    let Ok(out) = out else {
+        return serde_json::json!({"error": "cyclictest not found (apt-get install rt-tests)"});
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut hist = Vec::new();
+    let mut max = None;
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
+            max = rest.split_whitespace().next().and_then(|v| v.parse::<f64>().ok());
+        }
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() == 2 && !line.starts_with('#')
+            && let (Ok(us), Ok(n)) = (f[0].parse::<u64>(), f[1].parse::<u64>())
+        {
+            hist.push((us, n));
+        }
+    }
+    let total: u64 = hist.iter().map(|h| h.1).sum();
+    let q = |p: f64| {
+        let target = (total as f64 * p).ceil() as u64;
+        let mut acc = 0;
+        for (us, n) in &hist {
+            acc += n;
+            if acc >= target {
+                // Bin `us` holds latencies in [us, us+1): report the upper edge, as the loop does.
+                return (*us + 1) as f64;
+            }
+        }
+        f64::NAN
+    };
+    serde_json::json!({"samples": total, "p50_us": q(0.5), "p99_us": q(0.99), "max_us": max})
+}
+
+fn codec_ns_per_frame() -> serde_json::Value {
+    let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+    let mut rows = Vec::new();
+    for name in ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "ALL_OUTPUTS_FD", "RIG_FEEDBACK_1"] {
+        let m = db.message(name).unwrap();
+        let vals: Vec<f64> = m.signals.iter().map(|s| 0.3 * s.max + 0.7 * s.min).collect();
+        let n = 1_000_000u32;
+        let t0 = Instant::now();
+        let mut acc = 0u64;
+        for k in 0..n {
+            let (f, _) = m.encode(std::hint::black_box(&vals), (k & 15) as u8);
+            acc += u64::from(f.data[0]);
+        }
+        let enc_ns = t0.elapsed().as_nanos() as f64 / f64::from(n);
+        let (f, _) = m.encode(&vals, 1);
+        let mut out = vec![0.0; m.signals.len()];
+        let t0 = Instant::now();
+        for _ in 0..n {
+            m.decode(std::hint::black_box(f.payload()), &mut out);
+            acc += out[0] as u64;
+        }
+        let dec_ns = t0.elapsed().as_nanos() as f64 / f64::from(n);
+        // Full receive path (length, E2E check, decode) for messages the bridge receives.
+        let rx_ns = if m.transmitter != "ROLLER_HIL" {
+            let frames: Vec<_> = (0..16u8).map(|c| m.encode(&vals, c).0).collect();
+            let mut dec = InputDecoder::new(db.clone());
+            let t0 = Instant::now();
+            for k in 0..n as usize {
+                let _ = std::hint::black_box(dec.accept(&frames[k % 16]));
+            }
+            t0.elapsed().as_nanos() as f64 / f64::from(n)
+        } else {
+            f64::NAN
+        };
+        std::hint::black_box(acc);
+        println!("codec {name:>18}: encode {enc_ns:6.1} ns, decode {dec_ns:6.1} ns, validate+decode {rx_ns:6.1} ns per frame");
+        rows.push(serde_json::json!({"message": name, "signals": m.signals.len(), "encode_ns": enc_ns, "decode_ns": dec_ns, "validate_decode_ns": rx_ns}));
+    }
+    // A whole 1 kHz tick's encoding.
+    let names: Vec<String> = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
+    let mut enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
+    let st = LoopStatus::default();
+    let t0 = Instant::now();
+    let n = 200_000u64;
+    let mut bytes = 0u64;
+    for tick in 0..n {
+        enc.encode_tick(tick, &TickOutputs { tick, seat_accel_m_s2: 1.0, ..Default::default() }, &st, |f| bytes += u64::from(f.len));
+    }
+    let tick_ns = t0.elapsed().as_nanos() as f64 / n as f64;
+    std::hint::black_box(bytes);
+    println!("codec: one tick's frames (5 x 1 kHz + status) encoded in {tick_ns:.0} ns");
+    serde_json::json!({"per_message": rows, "tick_encode_ns": tick_ns})
+}
+
+fn main() {
+    let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let codec = codec_ns_per_frame();
+    println!("loop: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
+    let ours = loop_run(seconds);
+    println!("loop: {ours}");
+    println!("cyclictest: {seconds} s at 1 kHz, priority {PRIORITY} ...");
+    let ct = cyclictest(seconds);
+    println!("cyclictest: {ct}");
+    let ratio = ours["lateness_us"]["p99"].as_f64().unwrap_or(f64::NAN) / ct["p99_us"].as_f64().unwrap_or(f64::NAN);
+    println!("lateness p99 ratio loop / cyclictest: {ratio:.2} (target <= 1.5)");
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()));
+    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
+        "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let _ = std::fs::create_dir_all(&dir);
+    if let Err(e) = std::fs::write(dir.join("loop.json"), format!("{doc:#}\n")) {
+        eprintln!("writing loop.json: {e}");
+        std::process::exit(1);
+    }
+}
