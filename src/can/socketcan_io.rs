@@ -3,6 +3,7 @@
 //! receive its own frames. Non-blocking sends; error frames are received.
 
 use std::io::ErrorKind;
+use std::os::fd::AsRawFd;
 use std::time::Duration;
 
 use socketcan::{CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket, SocketOptions, StandardId};
@@ -51,6 +52,39 @@ impl Bus for SocketCanBus {
             self.sock.write_frame(&fr)
         };
         r.map_err(map_err)
+    }
+
+    /// One `sendmmsg` for the whole batch: a system call per tick instead
+    /// of one per frame (it matters most where syscalls are expensive).
+    fn send_batch(&self, frames: &[Frame]) -> (usize, Result<(), BusError>) {
+        const MAX: usize = 32;
+        let frames = &frames[..frames.len().min(MAX)];
+        // SAFETY: canfd_frame, iovec and mmsghdr are plain C data; zeroed is a valid value.
+        let mut raw: [libc::canfd_frame; MAX] = unsafe { std::mem::zeroed() };
+        let mut iov: [libc::iovec; MAX] = unsafe { std::mem::zeroed() };
+        let mut msgs: [libc::mmsghdr; MAX] = unsafe { std::mem::zeroed() };
+        for (k, f) in frames.iter().enumerate() {
+            let r = &mut raw[k];
+            r.can_id = if f.extended { (f.id & libc::CAN_EFF_MASK) | libc::CAN_EFF_FLAG } else { f.id & libc::CAN_SFF_MASK };
+            r.len = f.len;
+            r.data[..f.len as usize].copy_from_slice(f.payload());
+            // A classic frame is the first CAN_MTU bytes of the FD layout.
+            iov[k].iov_base = (r as *mut libc::canfd_frame).cast();
+            iov[k].iov_len = if f.fd { libc::CANFD_MTU } else { libc::CAN_MTU };
+            msgs[k].msg_hdr.msg_iov = &mut iov[k];
+            msgs[k].msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: msgs[..n] point at live iovecs and frames on this stack frame.
+        let n = unsafe { libc::sendmmsg(self.sock.as_raw_fd(), msgs.as_mut_ptr(), frames.len() as libc::c_uint, libc::MSG_DONTWAIT) };
+        if n < 0 {
+            return (0, Err(map_err(std::io::Error::last_os_error())));
+        }
+        let n = n as usize;
+        if n < frames.len() {
+            // The kernel stopped early; the next send reports why.
+            return (n, Err(BusError::NoBuffers));
+        }
+        (n, Ok(()))
     }
 
     fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError> {

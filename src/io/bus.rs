@@ -44,6 +44,16 @@ pub enum RxItem {
 pub trait Bus: Send + Sync {
     /// Non-blocking send.
     fn send(&self, f: &Frame) -> Result<(), BusError>;
+    /// Sends frames in order; returns how many went out before an error
+    /// (`Ok` if all did). Transports override it to use one system call.
+    fn send_batch(&self, frames: &[Frame]) -> (usize, Result<(), BusError>) {
+        for (k, f) in frames.iter().enumerate() {
+            if let Err(e) = self.send(f) {
+                return (k, Err(e));
+            }
+        }
+        (frames.len(), Ok(()))
+    }
     /// Waits up to `timeout` for one item.
     fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError>;
     /// A name for messages and logs (the interface).
@@ -136,54 +146,75 @@ pub struct LogItem {
 /// Beyond a couple of periods the value is stale anyway.
 const TX_RETRY_BUDGET: Duration = Duration::from_millis(5);
 
+/// Frames sent per system call at most.
+const TX_BATCH: usize = 32;
+
 /// TX thread body: drains `queue` onto `bus` until `stop` and the queue is empty.
 pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
-    let mut down_since: Option<std::time::Instant> = None;
+    let mut batch = [Frame::new(0, false, false, &[]); TX_BATCH];
+    let mut n = 0;
+    let mut started = std::time::Instant::now();
     loop {
-        let Some(f) = queue.pop() else {
+        while n < TX_BATCH {
+            match queue.pop() {
+                Some(f) => {
+                    if n == 0 {
+                        started = std::time::Instant::now();
+                    }
+                    batch[n] = f;
+                    n += 1;
+                }
+                None => break,
+            }
+        }
+        if n == 0 {
             if stop.load(Ordering::Relaxed) {
                 return;
             }
             // Poll at a fifth of the tick: adds at most 0.2 ms of latency.
             std::thread::sleep(Duration::from_micros(200));
             continue;
-        };
-        let started = std::time::Instant::now();
-        loop {
-            match bus.send(&f) {
-                Ok(()) => {
-                    c.tx_frames.fetch_add(1, Ordering::Relaxed);
-                    down_since = None;
-                    if let Some(l) = &log
-                        && l.push(LogItem { at: SystemTime::now(), frame: f }).is_err()
-                    {
-                        c.log_dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    break;
+        }
+        let (sent, result) = bus.send_batch(&batch[..n]);
+        c.tx_frames.fetch_add(sent as u64, Ordering::Relaxed);
+        if let Some(l) = &log {
+            let at = SystemTime::now();
+            for f in &batch[..sent] {
+                if l.push(LogItem { at, frame: *f }).is_err() {
+                    c.log_dropped.fetch_add(1, Ordering::Relaxed);
                 }
-                Err(BusError::NoBuffers) => {
-                    c.tx_no_buffers.fetch_add(1, Ordering::Relaxed);
-                    if started.elapsed() > TX_RETRY_BUDGET {
-                        c.tx_dropped.fetch_add(1, Ordering::Relaxed);
-                        break;
-                    }
+            }
+        }
+        // Keep the unsent tail in order.
+        batch.copy_within(sent..n, 0);
+        n -= sent;
+        match result {
+            Ok(()) => {}
+            Err(BusError::NoBuffers) => {
+                c.tx_no_buffers.fetch_add(1, Ordering::Relaxed);
+                if started.elapsed() > TX_RETRY_BUDGET {
+                    // Stale by now: drop the oldest and carry on.
+                    c.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                    batch.copy_within(1..n, 0);
+                    n -= 1;
+                    started = std::time::Instant::now();
+                } else {
                     std::thread::sleep(Duration::from_micros(100));
                 }
-                Err(BusError::Down) => {
-                    // Count once per outage burst per frame; keep draining so
-                    // the loop's queue never fills while the link is down.
-                    c.tx_down.fetch_add(1, Ordering::Relaxed);
-                    c.tx_dropped.fetch_add(1, Ordering::Relaxed);
-                    if down_since.is_none() {
-                        down_since = Some(std::time::Instant::now());
-                    }
-                    break;
-                }
-                Err(_) => {
-                    c.tx_other_errors.fetch_add(1, Ordering::Relaxed);
-                    c.tx_dropped.fetch_add(1, Ordering::Relaxed);
-                    break;
-                }
+            }
+            Err(BusError::Down) => {
+                // Drop what is pending so the loop's queue never fills while
+                // the link is down; the next frames retry the link.
+                c.tx_down.fetch_add(1, Ordering::Relaxed);
+                c.tx_dropped.fetch_add(n as u64, Ordering::Relaxed);
+                n = 0;
+                std::thread::sleep(Duration::from_micros(500));
+            }
+            Err(_) => {
+                c.tx_other_errors.fetch_add(1, Ordering::Relaxed);
+                c.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                batch.copy_within(1..n, 0);
+                n -= 1;
             }
         }
     }
