@@ -141,6 +141,9 @@ fn print_table(name: &str, an: &RecordAnalysis) {
             peaks.join(" ")
         );
     }
+    if let Some(r) = an.signals.iter().find_map(|s| s.fit_residual_rms) {
+        println!("pitch and roll derived from the floor sensors; rigid-plane fit residual RMS {r:.4} m/s² (a large value flags a faulty sensor or a flexing floor)");
+    }
 }
 
 #[derive(Args, Debug)]

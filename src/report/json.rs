@@ -4,9 +4,11 @@ use serde_json::{Value, json};
 
 use crate::analysis::record::{RecordAnalysis, SignalAnalysis};
 
-/// One signal object: weighting, source, metrics, band maximum, peaks, PSD.
+/// One signal object: weighting, source, metrics, band maximum, peaks, PSD
+/// (exactly the documented keys; the plane-fit residual of derived signals
+/// is in the text output).
 pub fn signal_json(s: &SignalAnalysis) -> Value {
-    let mut v = json!({
+    json!({
         "weighting": s.weighting.name(),
         "source": s.source.name(),
         "weighted_rms": s.weighted_rms,
@@ -17,11 +19,7 @@ pub fn signal_json(s: &SignalAnalysis) -> Value {
         "band_max": s.band_max.map(|b| json!({"f_hz": b.f_hz, "psd": b.psd})),
         "peaks": s.peaks.iter().map(|p| json!({"f_hz": p.at.f_hz, "psd": p.at.psd})).collect::<Vec<_>>(),
         "psd": {"f_hz": s.psd.f, "value": s.psd.value},
-    });
-    if let (Some(r), Some(o)) = (s.fit_residual_rms, v.as_object_mut()) {
-        o.insert("fit_residual_rms".into(), json!(r));
-    }
-    v
+    })
 }
 
 /// `{"fs_hz":…,"window_s":[t0,t1],"signals":{name: {...}, …}}`.
