@@ -48,7 +48,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
         let stop = AtomicBool::new(false);
-        (runloop::run(&mut sim, &cfg, &mut io, None, None, &stop), notes)
+        (runloop::run(&mut sim, &cfg, &mut io, &[], None, &stop), notes)
     })
     .join()
     .unwrap();

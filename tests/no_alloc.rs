@@ -85,7 +85,7 @@ mod loop_thread {
         std::thread::spawn(move || {
             let before = ON_THIS_THREAD.with(Cell::get);
             // Queues fill up and overflow: the drop path must not allocate either.
-            let r = runloop::run(&mut sim, &cfg, &mut io, Some(&records), Some(&statuses), &stop);
+            let r = runloop::run(&mut sim, &cfg, &mut io, &[&records], Some(&statuses), &stop);
             let after = ON_THIS_THREAD.with(Cell::get);
             assert_eq!(r.ticks, ticks);
             after - before

@@ -80,6 +80,18 @@ impl FloorKinematics {
         ((a_m_s2[3] - a_m_s2[1]) / l_c, (a_m_s2[1] - a_m_s2[0]) / b_c)
     }
 
+    /// The other two pairs, for when a sensor of the main pairs is stale:
+    /// pitch from sensors 1 and 3, roll from 3 and 4. Exact for a rigid cab
+    /// when those pairs are aligned; `None` for a layout where they are not.
+    #[inline]
+    pub fn fallback_pairs(&self, a_m_s2: &[f64; 4]) -> (Option<f64>, Option<f64>) {
+        let p = &self.pos;
+        let tol = 1e-9;
+        let pitch = ((p[0].y_m - p[2].y_m).abs() < tol && (p[2].x_m - p[0].x_m).abs() > tol).then(|| (a_m_s2[2] - a_m_s2[0]) / (p[2].x_m - p[0].x_m));
+        let roll = ((p[2].x_m - p[3].x_m).abs() < tol && (p[3].y_m - p[2].y_m).abs() > tol).then(|| (a_m_s2[3] - a_m_s2[2]) / (p[3].y_m - p[2].y_m));
+        (pitch, roll)
+    }
+
     /// Least-squares rigid-plane fit through all four sensors.
     #[inline]
     pub fn fit(&self, a_m_s2: &[f64; 4]) -> PlaneFit {
@@ -125,6 +137,8 @@ mod tests {
         assert!((p + 1.7).abs() < 1e-12 && (r - 0.45).abs() < 1e-12);
         let f = k.fit(&a);
         assert!((f.pitch_rad_s2 + 1.7).abs() < 1e-12 && (f.roll_rad_s2 - 0.45).abs() < 1e-12);
+        let (p13, r34) = k.fallback_pairs(&a);
+        assert!((p13.unwrap() + 1.7).abs() < 1e-12 && (r34.unwrap() - 0.45).abs() < 1e-12);
         assert!(f.residual_rms_m_s2 < 1e-12);
     }
 

@@ -36,6 +36,8 @@ enum Cmd {
     Study(study::StudyArgs),
     /// The real-time session of a launch file: the 1 kHz loop and its bus.
     Run(run::RunArgs),
+    /// Salvage every complete message of a truncated or damaged MCAP into a new file.
+    Recover(RecoverArgs),
 }
 
 /// Cab mount type.
@@ -110,6 +112,23 @@ impl ModelArgs {
     }
 }
 
+#[derive(Args, Debug)]
+pub struct RecoverArgs {
+    /// The damaged recording.
+    pub input: PathBuf,
+    /// Where to write the recovered, finished recording.
+    pub output: PathBuf,
+}
+
+fn recover(a: RecoverArgs) -> Result<ExitCode> {
+    let r = roller_hil::io::mcap_rec::recover(&a.input, &a.output)?;
+    eprintln!("recovered {} messages and {} attachments into {}", r.messages, r.attachments, a.output.display());
+    if let Some(why) = r.stopped_by {
+        eprintln!("reading stopped at: {why}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.cmd {
@@ -119,6 +138,7 @@ pub fn run() -> ExitCode {
         Cmd::Compare(a) => analyze::run_compare(a),
         Cmd::Study(a) => study::run(a),
         Cmd::Run(a) => run::run(a),
+        Cmd::Recover(a) => recover(a),
     };
     match result {
         Ok(code) => code,

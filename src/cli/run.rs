@@ -18,11 +18,14 @@ use roller_hil::can::Frame;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::{Decoded, InputDecoder};
 use roller_hil::can::outputs::{BridgeState, OutputEncoder};
-use roller_hil::config::launch::parse_launch;
+use roller_hil::analysis::kinematics::FloorKinematics;
+use roller_hil::config::launch::{ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::csvout;
 use roller_hil::io::bridge::QueueIo;
 use roller_hil::io::bus::{self, Bus, BusCounters, LogItem, NullBus};
+use roller_hil::io::mcap_rec::Recorder;
+use roller_hil::io::zenoh_io::{self, MeasuredSample, ZenohCounters};
 use roller_hil::model::MountKind;
 use roller_hil::rt::runloop::{self, LoopConfig, NoIo, StatusRecord, TickIo, TickRecord};
 use roller_hil::rt::setup;
@@ -40,6 +43,18 @@ pub struct RunArgs {
     /// No per-second status lines.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Record everything to this MCAP file (overrides `[outputs] mcap`).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// CAN interface (overrides `[can] interface`).
+    #[arg(long)]
+    pub can_interface: Option<String>,
+    /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; overrides `[zenoh] listen`).
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable; overrides `[zenoh] connect`).
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
 }
 
 fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
@@ -64,7 +79,33 @@ fn create(path: &PathBuf) -> Result<BufWriter<File>> {
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
-    let launch = parse_launch(&a.launch, &read_file(&a.launch)?)?;
+    let launch_text = read_file(&a.launch)?;
+    let mut launch = parse_launch(&a.launch, &launch_text)?;
+    if let Some(p) = &a.record {
+        launch.mcap = Some(p.clone());
+    }
+    if let Some(i) = &a.can_interface {
+        match launch.can.as_mut() {
+            Some(c) => c.interface = i.clone(),
+            None => anyhow::bail!("--can-interface {i}: the launch file has no [can] section saying what to send"),
+        }
+    }
+    if !a.zenoh_listen.is_empty() || !a.zenoh_connect.is_empty() {
+        let z = launch.zenoh.get_or_insert_with(|| ZenohSettings {
+            mode: "peer".into(),
+            listen: Vec::new(),
+            connect: Vec::new(),
+            rig_id: "rig1".into(),
+            binary: false,
+            tls_root_ca: None,
+        });
+        if !a.zenoh_listen.is_empty() {
+            z.listen = a.zenoh_listen.clone();
+        }
+        if !a.zenoh_connect.is_empty() {
+            z.connect = a.zenoh_connect.clone();
+        }
+    }
     let margs = ModelArgs {
         scenario: launch.scenario.clone(),
         mount: match launch.mount {
@@ -96,38 +137,45 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     // Transport and codec.
     let mut threads = Vec::new();
     let mut rx_handle = None;
-    let mut log_handle = None;
-    let mut io: Box<dyn TickIo + Send> = Box::new(NoIo);
     let mut bus_name = String::from("none");
+    let log: Arc<ArrayQueue<LogItem>> = Arc::new(ArrayQueue::new(1 << 16));
+    let want_log = launch.mcap.is_some() || launch.can.as_ref().is_some_and(|c| c.candump_log.is_some());
+    let db = match launch.can.as_ref().and_then(|c| c.dbc.as_ref()) {
+        Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
+        None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
+    };
+    let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
+    let encoder = OutputEncoder::new(&db, &send, 1000.0 / launch.rate_hz)?;
+    let tx: Arc<ArrayQueue<Frame>> = Arc::new(ArrayQueue::new(8_192));
+    let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
+    let kin = FloorKinematics::new(super::analyze::sensors_of(&params)).context("floor sensor layout of the rig")?;
+    let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), Arc::clone(&rxq), Arc::clone(&counters), kin, 50);
     if let Some(can) = &launch.can {
-        let db = match &can.dbc {
-            Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
-            None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
-        };
-        let encoder = OutputEncoder::new(&db, &can.send, 1000.0 / launch.rate_hz)?;
         let bus = open_bus(&can.interface)?;
         bus_name = bus.name().to_string();
-        let tx: Arc<ArrayQueue<Frame>> = Arc::new(ArrayQueue::new(8_192));
-        let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
-        let log = match &can.candump_log {
-            Some(p) => {
-                let q = Arc::new(ArrayQueue::<LogItem>::new(1 << 16));
-                let out = create(p)?;
-                let (iface, qc, stop) = (can.interface.clone(), Arc::clone(&q), Arc::clone(&stop_io));
-                log_handle = Some(std::thread::Builder::new().name("candump".into()).spawn(move || bus::log_thread(iface, qc, out, stop))?);
-                Some(q)
-            }
-            None => None,
-        };
-        io = Box::new(QueueIo::new(encoder, db.messages.len(), Arc::clone(&tx), Arc::clone(&rxq), Arc::clone(&counters)));
-        let (b, q, l, c, s) = (Arc::clone(&bus), Arc::clone(&tx), log.clone(), Arc::clone(&counters), Arc::clone(&stop_io));
+        let (b, q, l, c, s) = (Arc::clone(&bus), Arc::clone(&tx), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         threads.push(std::thread::Builder::new().name("can-tx".into()).spawn(move || bus::tx_thread(b, q, l, c, s))?);
-        let (b, l, c, s) = (Arc::clone(&bus), log, Arc::clone(&counters), Arc::clone(&stop_io));
-        let decoder = InputDecoder::new(db);
-        rx_handle = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || bus::rx_thread(b, decoder, rxq, l, c, s))?);
+        let (b, l, c, s) = (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
+        let decoder = InputDecoder::new(db.clone());
+        let rq = Arc::clone(&rxq);
+        rx_handle = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || bus::rx_thread(b, decoder, rq, l, c, s))?);
     }
 
-    // Recorder: CSV rows and per-second status lines.
+    // Zenoh, on its own thread, fed by its own queues.
+    let zticks: Arc<ArrayQueue<TickRecord>> = Arc::new(ArrayQueue::new(16_384));
+    let zstatus: Arc<ArrayQueue<StatusRecord>> = Arc::new(ArrayQueue::new(256));
+    let zcounters = Arc::new(ZenohCounters::default());
+    let mut zenoh_handle = None;
+    if let Some(z) = &launch.zenoh {
+        let session = zenoh_io::open(z)?;
+        let ingest: Arc<ArrayQueue<MeasuredSample>> = Arc::new(ArrayQueue::new(1_024));
+        qio = qio.with_zenoh_ingest(Arc::clone(&ingest));
+        let (z, t, st, c, s) = (z.clone(), Arc::clone(&zticks), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
+        zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s))?);
+    }
+    let mut io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() { Box::new(qio) } else { Box::new(NoIo) };
+
+    // Recorder: CSV rows, MCAP, candump lines and per-second status lines.
     let mut csv = match &launch.csv {
         Some(p) => {
             let mut w = create(p)?;
@@ -136,11 +184,33 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         }
         None => None,
     };
+    let mut candump_out = match launch.can.as_ref().and_then(|c| c.candump_log.as_ref()) {
+        Some(p) => Some(create(p)?),
+        None => None,
+    };
+    let rig_text = match &launch.rig {
+        Some(p) => read_file(p)?,
+        None => roller_hil::config::rig::EMBEDDED_RIG.to_string(),
+    };
+    let mut mcap = match &launch.mcap {
+        Some(p) => Some(Recorder::create(
+            p,
+            &[
+                ("launch.toml", launch_text.as_bytes(), "application/toml"),
+                ("rig.toml", rig_text.as_bytes(), "application/toml"),
+                ("roller_hil.dbc", EMBEDDED_DBC.as_bytes(), "text/plain"),
+            ],
+        )?),
+        None => None,
+    };
     let decimals = csvout::time_decimals(scenario.dt_tick_s);
-    let (rq, sq, stop, quiet) = (Arc::clone(&records), Arc::clone(&statuses), Arc::clone(&stop_io), a.quiet);
-    let recorder = std::thread::Builder::new().name("recorder".into()).spawn(move || -> std::io::Result<Vec<StatusRecord>> {
+    let iface = bus_name.clone();
+    let forward_status = launch.zenoh.is_some().then(|| Arc::clone(&zstatus));
+    let (rq, sq, lq, stop, quiet) = (Arc::clone(&records), Arc::clone(&statuses), Arc::clone(&log), Arc::clone(&stop_io), a.quiet);
+    let recorder = std::thread::Builder::new().name("recorder".into()).spawn(move || -> Result<(Vec<StatusRecord>, u64, Option<u64>)> {
         let mut buf = String::with_capacity(512);
         let mut history = Vec::new();
+        let mut lines = 0u64;
         loop {
             let mut any = false;
             while let Some(r) = rq.pop() {
@@ -149,6 +219,21 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     buf.clear();
                     csvout::push_row(&mut buf, &r.outputs, decimals);
                     w.write_all(buf.as_bytes())?;
+                }
+                if let Some(m) = mcap.as_mut() {
+                    m.tick(&r)?;
+                }
+            }
+            while let Some(item) = lq.pop() {
+                any = true;
+                if let Some(w) = candump_out.as_mut() {
+                    buf.clear();
+                    bus::candump_line(&mut buf, &iface, &item);
+                    w.write_all(buf.as_bytes())?;
+                    lines += 1;
+                }
+                if let Some(m) = mcap.as_mut() {
+                    m.can(&item)?;
                 }
             }
             while let Some(s) = sq.pop() {
@@ -159,16 +244,29 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                         s.t_s, s.state.name(), s.ticks, s.lateness_p50_us, s.lateness_p99_us, s.lateness_max_us, s.compute_p99_us, s.overruns, s.rx_rejected, s.io_errors
                     );
                 }
+                if let Some(m) = mcap.as_mut() {
+                    m.stats(&s)?;
+                }
+                if let Some(z) = &forward_status {
+                    let _ = z.force_push(s);
+                }
                 history.push(s);
             }
             if !any {
-                if stop.load(std::sync::atomic::Ordering::Relaxed) && rq.is_empty() && sq.is_empty() {
+                if stop.load(std::sync::atomic::Ordering::Relaxed) && rq.is_empty() && sq.is_empty() && lq.is_empty() {
                     if let Some(w) = csv.as_mut() {
                         w.flush()?;
                     }
-                    return Ok(history);
+                    if let Some(w) = candump_out.as_mut() {
+                        w.flush()?;
+                    }
+                    let recorded = match mcap.take() {
+                        Some(m) => Some(m.finish()?),
+                        None => None,
+                    };
+                    return Ok((history, lines, recorded));
                 }
-                std::thread::sleep(std::time::Duration::from_millis(5));
+                std::thread::sleep(std::time::Duration::from_millis(2));
             }
         }
     })?;
@@ -182,7 +280,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         start_delay_ns: 20_000_000,
     };
     let rt = launch.rt;
-    let (rq, sq, st) = (Arc::clone(&records), Arc::clone(&statuses), Arc::clone(&stop_loop));
+    let (rq, zq, sq, st) = (Arc::clone(&records), Arc::clone(&zticks), Arc::clone(&statuses), Arc::clone(&stop_loop));
+    let with_zenoh = launch.zenoh.is_some();
     eprintln!(
         "run {}: {} / {} at {} Hz ({} substeps), {duration_s} s, bus {bus_name}, overrun policy {:?}",
         launch.file.display(),
@@ -194,7 +293,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     );
     let looper = std::thread::Builder::new().name("rt-loop".into()).spawn(move || {
         let notes = setup::apply(&rt);
-        let report = runloop::run(&mut sim, &cfg, io.as_mut(), Some(&rq), Some(&sq), &st);
+        let queues: Vec<&ArrayQueue<TickRecord>> = if with_zenoh { vec![&*rq, &*zq] } else { vec![&*rq] };
+        let report = runloop::run(&mut sim, &cfg, io.as_mut(), &queues, Some(&sq), &st);
         (report, notes)
     })?;
     let (report, notes) = looper.join().map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
@@ -205,15 +305,19 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let _ = t.join();
     }
     let decoder = rx_handle.and_then(|h| h.join().ok());
-    let logged = match log_handle.map(|h| h.join()) {
-        Some(Ok(Ok(n))) => Some(n),
-        Some(Ok(Err(e))) => {
-            eprintln!("roller-hil: candump log: {e}");
-            None
+    if let Some(h) = zenoh_handle {
+        match h.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => eprintln!("roller-hil: {e}"),
+            Err(_) => eprintln!("roller-hil: the zenoh thread panicked"),
         }
-        _ => None,
-    };
-    let history = recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("writing the CSV record")?;
+    }
+    let (history, lines, recorded) = recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("recording")?;
+    let logged = launch.can.as_ref().and_then(|c| c.candump_log.as_ref()).map(|_| lines);
+    if let (Some(p), Some(n)) = (&launch.mcap, recorded) {
+        let drops = report.dropped_records + counters.log_dropped.load(std::sync::atomic::Ordering::Relaxed);
+        eprintln!("recorded {n} messages to {} ({} dropped)", p.display(), drops);
+    }
 
     for (ok, n) in &notes {
         eprintln!("rt setup: {}{n}", if *ok { "" } else { "warning: " });
@@ -255,6 +359,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                             "histogram": lat.bins().map(|(edge, n)| json!([edge, n])).collect::<Vec<_>>()},
             "compute_us": {"p50": comp.quantile_us(0.5), "p99": comp.quantile_us(0.99), "max": comp.max_us(), "mean": comp.mean_us()},
             "bus": bus_json,
+            "zenoh": launch.zenoh.as_ref().map(|_| zcounters.to_json()),
+            "mcap_messages": recorded,
             "rx_lost_frames": decoder.as_ref().map(|d| d.lost_frames()),
             "inputs": decoder.as_ref().map(|d| {
                 let db = d.database();

@@ -22,9 +22,18 @@
 //! send = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "BRIDGE_STATUS"]
 //! candump_log = "out/run.log"    # optional
 //!
+//! [zenoh]                        # optional: no section, no zenoh
+//! mode = "peer"                  # peer | client | router
+//! listen = ["tcp/127.0.0.1:7447"]
+//! connect = []
+//! rig_id = "rig1"                # keys are roller/<rig_id>/...
+//! encoding = "json"              # json | binary
+//! tls_root_ca = "ca.pem"         # optional, with tls/ endpoints
+//!
 //! [outputs]                      # optional
 //! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
 //! status = "out/status.json"     # loop and bus statistics at the end
+//! mcap = "out/run.mcap"          # everything, for Foxglove and friends
 //! ```
 //!
 //! Relative paths are relative to the launch file's directory.
@@ -46,6 +55,17 @@ pub struct CanSettings {
 }
 
 #[derive(Debug, Clone, PartialEq)]
+pub struct ZenohSettings {
+    pub mode: String,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub rig_id: String,
+    /// `true` for the compact binary encoding, else JSON.
+    pub binary: bool,
+    pub tls_root_ca: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
 pub struct Launch {
     pub file: PathBuf,
     pub scenario: String,
@@ -57,8 +77,10 @@ pub struct Launch {
     pub policy: OverrunPolicy,
     pub rt: RtSettings,
     pub can: Option<CanSettings>,
+    pub zenoh: Option<ZenohSettings>,
     pub csv: Option<PathBuf>,
     pub status: Option<PathBuf>,
+    pub mcap: Option<PathBuf>,
 }
 
 /// Parses a launch file; `file` resolves relative paths.
@@ -136,15 +158,30 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         None
     };
 
-    let (mut csv, mut status) = (None, None);
+    let zenoh = if root.has("zenoh") {
+        let z = root.table("zenoh")?;
+        let mode = if z.has("mode") { z.choice("mode", &["peer", "client", "router"])? } else { "peer".into() };
+        let listen = if z.has("listen") { z.strings("listen")? } else { Vec::new() };
+        let connect = if z.has("connect") { z.strings("connect")? } else { Vec::new() };
+        let rig_id = if z.has("rig_id") { z.string("rig_id")? } else { "rig1".into() };
+        let binary = if z.has("encoding") { z.choice("encoding", &["json", "binary"])? == "binary" } else { false };
+        let tls_root_ca = z.opt_string("tls_root_ca")?.map(path);
+        z.finish()?;
+        Some(ZenohSettings { mode, listen, connect, rig_id, binary, tls_root_ca })
+    } else {
+        None
+    };
+
+    let (mut csv, mut status, mut mcap) = (None, None, None);
     if root.has("outputs") {
         let o = root.table("outputs")?;
         csv = o.opt_string("csv")?.map(path);
         status = o.opt_string("status")?.map(path);
+        mcap = o.opt_string("mcap")?.map(path);
         o.finish()?;
     }
     root.finish()?;
-    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, csv, status })
+    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, zenoh, csv, status, mcap })
 }
 
 #[cfg(test)]

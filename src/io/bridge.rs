@@ -1,6 +1,7 @@
-//! The loop's side of the CAN bridge: a [`TickIo`] that encodes the due
-//! frames into the TX queue and takes validated inputs from the RX queue.
-//! Queue pushes and atomic loads only, so it is real-time safe.
+//! The loop's side of the I/O: a [`TickIo`] that encodes the due frames into
+//! the TX queue, takes validated CAN inputs and zenoh samples from their
+//! queues, and derives cab pitch and roll from the measured floor sensors.
+//! Queue operations and arithmetic only, so it is real-time safe.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -8,37 +9,137 @@ use std::sync::atomic::Ordering;
 use crossbeam::queue::ArrayQueue;
 
 use super::bus::BusCounters;
+use super::zenoh_io::MeasuredSample;
+use crate::analysis::kinematics::FloorKinematics;
 use crate::can::Frame;
+use crate::can::dbc::Database;
 use crate::can::inputs::Decoded;
 use crate::can::outputs::{LoopStatus, OutputEncoder};
 use crate::model::TickOutputs;
-use crate::rt::runloop::TickIo;
+use crate::rt::runloop::{Measured, TickIo};
+
+/// Where a measured floor sensor's value sits in a received CAN message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SensorSlot {
+    message: usize,
+    signal: usize,
+    sensor: usize,
+}
 
 pub struct QueueIo {
     encoder: OutputEncoder,
     tx: Arc<ArrayQueue<Frame>>,
     rx: Arc<ArrayQueue<Decoded>>,
+    zenoh_in: Option<Arc<ArrayQueue<MeasuredSample>>>,
     counters: Arc<BusCounters>,
     /// Newest accepted frame of each database message.
     pub latest: Vec<Option<Decoded>>,
+    slots: Vec<SensorSlot>,
+    kin: FloorKinematics,
+    stale_after_ticks: u64,
+    last_seen: [Option<u64>; 4],
+    value: [f64; 4],
+    tick: u64,
+    measured: Measured,
 }
 
 impl QueueIo {
-    pub fn new(encoder: OutputEncoder, messages: usize, tx: Arc<ArrayQueue<Frame>>, rx: Arc<ArrayQueue<Decoded>>, counters: Arc<BusCounters>) -> Self {
-        Self { encoder, tx, rx, counters, latest: vec![None; messages] }
+    pub fn new(
+        encoder: OutputEncoder,
+        db: &Database,
+        tx: Arc<ArrayQueue<Frame>>,
+        rx: Arc<ArrayQueue<Decoded>>,
+        counters: Arc<BusCounters>,
+        kin: FloorKinematics,
+        stale_after_ticks: u64,
+    ) -> Self {
+        // Measured floor sensors: MeasFloor<n>Accel (SENSORS) or the rig's
+        // RigFloor<n>Accel, wherever the DBC puts them.
+        let mut slots = Vec::new();
+        for (k, m) in db.messages.iter().enumerate() {
+            if m.transmitter == "ROLLER_HIL" {
+                continue;
+            }
+            for (j, s) in m.signals.iter().enumerate() {
+                for prefix in ["MeasFloor", "RigFloor"] {
+                    if let Some(n) = s.name.strip_prefix(prefix).and_then(|r| r.strip_suffix("Accel")).and_then(|d| d.parse::<usize>().ok())
+                        && (1..=4).contains(&n)
+                    {
+                        slots.push(SensorSlot { message: k, signal: j, sensor: n - 1 });
+                    }
+                }
+            }
+        }
+        Self {
+            encoder,
+            tx,
+            rx,
+            zenoh_in: None,
+            counters,
+            latest: vec![None; db.messages.len()],
+            slots,
+            kin,
+            stale_after_ticks,
+            last_seen: [None; 4],
+            value: [0.0; 4],
+            tick: 0,
+            measured: Measured::default(),
+        }
+    }
+
+    /// Also takes measured samples from zenoh.
+    pub fn with_zenoh_ingest(mut self, q: Arc<ArrayQueue<MeasuredSample>>) -> Self {
+        self.zenoh_in = Some(q);
+        self
     }
 
     pub fn encoder(&self) -> &OutputEncoder {
         &self.encoder
     }
+
+    fn derive(&mut self) {
+        let mut m = Measured { floor_m_s2: self.value, ..Measured::default() };
+        for i in 0..4 {
+            m.fresh[i] = self.last_seen[i].is_some_and(|t| self.tick.saturating_sub(t) <= self.stale_after_ticks);
+        }
+        let a = self.value;
+        let f = m.fresh;
+        let (p24, r12) = self.kin.pairs(&a);
+        let (p13, r34) = self.kin.fallback_pairs(&a);
+        m.pitch_pairs_rad_s2 = if f[1] && f[3] { Some(p24) } else if f[0] && f[2] { p13 } else { None };
+        m.roll_pairs_rad_s2 = if f[0] && f[1] { Some(r12) } else if f[2] && f[3] { r34 } else { None };
+        if f.iter().all(|x| *x) {
+            let fit = self.kin.fit(&a);
+            m.pitch_lsq_rad_s2 = Some(fit.pitch_rad_s2);
+            m.roll_lsq_rad_s2 = Some(fit.roll_rad_s2);
+            m.fit_residual_m_s2 = Some(fit.residual_rms_m_s2);
+        }
+        self.measured = m;
+    }
 }
 
 impl TickIo for QueueIo {
-    fn read(&mut self, _tick: u64) {
+    fn read(&mut self, tick: u64) {
+        self.tick = tick;
         while let Some(d) = self.rx.pop() {
+            for s in &self.slots {
+                if s.message == d.message {
+                    self.value[s.sensor] = d.values[s.signal];
+                    self.last_seen[s.sensor] = Some(tick);
+                }
+            }
             if let Some(slot) = self.latest.get_mut(d.message) {
                 *slot = Some(d);
             }
+        }
+        if let Some(q) = &self.zenoh_in {
+            while let Some(s) = q.pop() {
+                self.value[s.sensor] = s.value_m_s2;
+                self.last_seen[s.sensor] = Some(tick);
+            }
+        }
+        if self.last_seen.iter().any(Option::is_some) {
+            self.derive();
         }
     }
 
@@ -66,5 +167,61 @@ impl TickIo for QueueIo {
 
     fn io_errors(&self) -> u64 {
         self.counters.io_errors()
+    }
+
+    fn measured(&self) -> Measured {
+        self.measured
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::kinematics::SensorXY;
+    use crate::can::dbc::EMBEDDED_DBC;
+    use crate::can::inputs::InputDecoder;
+
+    fn setup() -> (QueueIo, Arc<ArrayQueue<Decoded>>, Database) {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let enc = OutputEncoder::new(&db, &[], 1.0).unwrap();
+        let rx = Arc::new(ArrayQueue::new(64));
+        let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+        let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
+        let io = QueueIo::new(enc, &db, Arc::new(ArrayQueue::new(64)), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 5);
+        (io, rx, db)
+    }
+
+    fn floors(db: &Database, dec: &mut InputDecoder, counter: u8, a: [f64; 4], rx: &ArrayQueue<Decoded>, which: &[&str]) {
+        for name in which {
+            let m = db.message(name).unwrap();
+            let vals = if *name == "MEAS_FLOOR_ACCEL_A" { [0.0, 0.0, a[0], a[1]] } else { [0.0, 0.0, a[2], a[3]] };
+            let (f, _) = m.encode(&vals, counter);
+            rx.push(dec.accept(&f).unwrap()).unwrap();
+        }
+    }
+
+    #[test]
+    fn measured_floors_from_can_give_pitch_and_roll_and_go_stale() {
+        let (mut io, rx, db) = setup();
+        let mut dec = InputDecoder::new(db.clone());
+        let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+        let a = xy.map(|(x, y)| 1.0 + x * 2.0 + y * -3.0);
+        floors(&db, &mut dec, 1, a, &rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
+        io.read(10);
+        let m = io.measured();
+        assert_eq!(m.fresh, [true; 4]);
+        // Within the 1 mm/s² LSB of the CAN signals.
+        assert!((m.pitch_pairs_rad_s2.unwrap() - 2.0).abs() < 0.01 && (m.roll_pairs_rad_s2.unwrap() + 3.0).abs() < 0.01);
+        assert!((m.pitch_lsq_rad_s2.unwrap() - 2.0).abs() < 0.01 && m.fit_residual_m_s2.unwrap() < 0.001);
+        // Only sensors 3 and 4 keep coming: 1 and 2 go stale after 5 ticks;
+        // pitch then has no aligned pair, roll falls back to (3, 4).
+        for t in 11..20 {
+            floors(&db, &mut dec, (t % 16) as u8, a, &rx, &["MEAS_FLOOR_ACCEL_B"]);
+            io.read(t);
+        }
+        let m = io.measured();
+        assert_eq!(m.fresh, [false, false, true, true]);
+        assert!(m.pitch_pairs_rad_s2.is_none() && m.pitch_lsq_rad_s2.is_none());
+        assert!((m.roll_pairs_rad_s2.unwrap() + 3.0).abs() < 0.01);
     }
 }

@@ -140,6 +140,8 @@ impl BusCounters {
 pub struct LogItem {
     pub at: SystemTime,
     pub frame: Frame,
+    /// Sent by the bridge (else received).
+    pub tx: bool,
 }
 
 /// How long a frame may wait for transmit buffers before it is dropped.
@@ -180,7 +182,7 @@ pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<A
         if let Some(l) = &log {
             let at = SystemTime::now();
             for f in &batch[..sent] {
-                if l.push(LogItem { at, frame: *f }).is_err() {
+                if l.push(LogItem { at, frame: *f, tx: true }).is_err() {
                     c.log_dropped.fetch_add(1, Ordering::Relaxed);
                 }
             }
@@ -235,7 +237,7 @@ pub fn rx_thread(
             Ok(Some(RxItem::Frame(f))) => {
                 c.rx_frames.fetch_add(1, Ordering::Relaxed);
                 if let Some(l) = &log
-                    && l.push(LogItem { at: SystemTime::now(), frame: f }).is_err()
+                    && l.push(LogItem { at: SystemTime::now(), frame: f, tx: false }).is_err()
                 {
                     c.log_dropped.fetch_add(1, Ordering::Relaxed);
                 }
@@ -263,26 +265,8 @@ pub fn rx_thread(
     decoder
 }
 
-/// Log writer: formats queued frames as `candump -L` lines into `out`.
-pub fn log_thread(iface: String, queue: Arc<ArrayQueue<LogItem>>, mut out: impl std::io::Write, stop: Arc<AtomicBool>) -> std::io::Result<u64> {
-    let mut line = String::with_capacity(200);
-    let mut n = 0u64;
-    loop {
-        let mut any = false;
-        while let Some(item) = queue.pop() {
-            any = true;
-            let d = item.at.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
-            line.clear();
-            crate::can::candump::format_line(&mut line, d.as_secs(), d.subsec_micros(), &iface, &item.frame, u8::from(item.frame.fd));
-            out.write_all(line.as_bytes())?;
-            n += 1;
-        }
-        if !any {
-            if stop.load(Ordering::Relaxed) && queue.is_empty() {
-                out.flush()?;
-                return Ok(n);
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
+/// Appends one `candump -L` line for `item` to `line`.
+pub fn candump_line(line: &mut String, iface: &str, item: &LogItem) {
+    let d = item.at.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
+    crate::can::candump::format_line(line, d.as_secs(), d.subsec_micros(), iface, &item.frame, u8::from(item.frame.fd));
 }

@@ -4,3 +4,5 @@
 
 pub mod bridge;
 pub mod bus;
+pub mod mcap_rec;
+pub mod zenoh_io;

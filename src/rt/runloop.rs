@@ -33,6 +33,27 @@ pub trait TickIo {
     fn io_errors(&self) -> u64 {
         0
     }
+    /// The measured inputs as of this tick (after `read`).
+    fn measured(&self) -> Measured {
+        Measured::default()
+    }
+}
+
+/// Measured cab-floor accelerations and the cab motion derived from them
+/// (MODEL.md §9), as of one tick. Sensors run at their own rate; each tick
+/// holds the newest sample of each (zero-order hold).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measured {
+    pub floor_m_s2: [f64; 4],
+    /// Sensor has delivered within the staleness limit.
+    pub fresh: [bool; 4],
+    /// Pair-formula pitch and roll (with a fallback pair when one sensor is stale).
+    pub pitch_pairs_rad_s2: Option<f64>,
+    pub roll_pairs_rad_s2: Option<f64>,
+    /// Rigid-plane fit through the fresh sensors (at least three).
+    pub pitch_lsq_rad_s2: Option<f64>,
+    pub roll_lsq_rad_s2: Option<f64>,
+    pub fit_residual_m_s2: Option<f64>,
 }
 
 /// A `TickIo` that does nothing (offline pacing tests, benchmarks).
@@ -48,6 +69,7 @@ impl TickIo for NoIo {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickRecord {
     pub outputs: TickOutputs,
+    pub measured: Measured,
     /// Wake-up time after the deadline, ns.
     pub lateness_ns: u64,
     /// From wake-up to the end of the tick's work, ns.
@@ -105,7 +127,7 @@ pub fn run(
     sim: &mut Simulator,
     cfg: &LoopConfig,
     io: &mut dyn TickIo,
-    records: Option<&ArrayQueue<TickRecord>>,
+    records: &[&ArrayQueue<TickRecord>],
     statuses: Option<&ArrayQueue<StatusRecord>>,
     stop: &AtomicBool,
 ) -> LoopReport {
@@ -151,10 +173,11 @@ pub fn run(
         let end = clock::now_ns();
         let c = end.saturating_sub(wake);
         compute.record(c);
-        if let Some(q) = records
-            && q.push(TickRecord { outputs: last, lateness_ns: late, compute_ns: c, state: status.state }).is_err()
-        {
-            dropped += 1;
+        let rec = TickRecord { outputs: last, measured: io.measured(), lateness_ns: late, compute_ns: c, state: status.state };
+        for q in records {
+            if q.push(rec).is_err() {
+                dropped += 1;
+            }
         }
         ticks += 1;
         if ticks % every == 0

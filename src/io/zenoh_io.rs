@@ -1,0 +1,257 @@
+//! The zenoh transport, on the I/O side only: a publisher thread fed by the
+//! loop's bounded queue, a subscriber for measured floor accelerations that
+//! feeds the ingest queue, and a queryable that answers with the status.
+//! The loop never waits for the network.
+//!
+//! Keys, under `roller/<rig-id>`: `seat/accel`, `cab/pitch_accel`,
+//! `cab/roll_accel`, `cab/floor/<1..4>/accel`, `status`; ingest on
+//! `measured/floor/<1..4>/accel`.
+//!
+//! Encodings: JSON (`application/json`, the default), `{"seq":N,"t_s":T,"value":V}`
+//! for a scalar and named fields for the status record; or binary
+//! (`application/octet-stream`), 24 bytes per scalar: `seq` u64, `t_s` f64,
+//! `value` f64, all little-endian.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use crossbeam::queue::ArrayQueue;
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::qos::{CongestionControl, Priority};
+
+use super::mcap_rec::{scalar_json, scalars};
+use crate::config::launch::ZenohSettings;
+use crate::rt::runloop::{StatusRecord, TickRecord};
+
+/// Zenoh failure.
+#[derive(Debug, thiserror::Error)]
+#[error("zenoh: {0}")]
+pub struct ZenohError(pub String);
+
+/// The key suffixes of the scalar outputs, in `scalars()` order.
+pub const SCALAR_KEYS: [&str; 7] = ["seat/accel", "cab/pitch_accel", "cab/roll_accel", "cab/floor/1/accel", "cab/floor/2/accel", "cab/floor/3/accel", "cab/floor/4/accel"];
+
+/// `roller/<rig-id>`.
+pub fn prefix(s: &ZenohSettings) -> String {
+    format!("roller/{}", s.rig_id)
+}
+
+/// Opens a session: explicit endpoints, multicast scouting off.
+pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
+    let e = |x: zenoh::Error| ZenohError(x.to_string());
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", &format!("\"{}\"", s.mode)).map_err(e)?;
+    c.insert_json5("scouting/multicast/enabled", "false").map_err(e)?;
+    c.insert_json5("listen/endpoints", &serde_json::to_string(&s.listen).unwrap_or_default()).map_err(e)?;
+    c.insert_json5("connect/endpoints", &serde_json::to_string(&s.connect).unwrap_or_default()).map_err(e)?;
+    if let Some(ca) = &s.tls_root_ca {
+        c.insert_json5("transport/link/tls/root_ca_certificate", &format!("\"{}\"", ca.display())).map_err(e)?;
+    }
+    zenoh::open(c).wait().map_err(e)
+}
+
+/// Decodes a scalar sample (JSON or binary) into `(seq, t_s, value)`.
+pub fn decode_scalar(bytes: &[u8]) -> Result<(u64, f64, f64), String> {
+    if bytes.len() == 24 && !bytes.starts_with(b"{") {
+        let u = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap_or([0; 8]));
+        return Ok((u(0), f64::from_bits(u(8)), f64::from_bits(u(16))));
+    }
+    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| format!("not JSON: {e}"))?;
+    let seq = v["seq"].as_u64().ok_or("missing integer `seq`")?;
+    let t = v["t_s"].as_f64().ok_or("missing number `t_s`")?;
+    let value = v["value"].as_f64().ok_or("missing number `value`")?;
+    if !value.is_finite() || !t.is_finite() {
+        return Err("non-finite value".into());
+    }
+    Ok((seq, t, value))
+}
+
+/// Encodes a scalar sample in binary.
+pub fn encode_scalar_binary(seq: u64, t_s: f64, v: f64) -> [u8; 24] {
+    let mut b = [0u8; 24];
+    b[..8].copy_from_slice(&seq.to_le_bytes());
+    b[8..16].copy_from_slice(&t_s.to_bits().to_le_bytes());
+    b[16..].copy_from_slice(&v.to_bits().to_le_bytes());
+    b
+}
+
+/// A measured floor acceleration that arrived over zenoh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredSample {
+    /// Sensor 0..3.
+    pub sensor: usize,
+    pub seq: u64,
+    pub t_s: f64,
+    pub value_m_s2: f64,
+}
+
+/// Counters of the zenoh side.
+#[derive(Debug, Default)]
+pub struct ZenohCounters {
+    pub published: AtomicU64,
+    pub publish_errors: AtomicU64,
+    pub ingested: AtomicU64,
+    pub bad_payloads: AtomicU64,
+    pub queries: AtomicU64,
+}
+
+impl ZenohCounters {
+    pub fn to_json(&self) -> serde_json::Value {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        serde_json::json!({"published": l(&self.published), "publish_errors": l(&self.publish_errors), "ingested": l(&self.ingested),
+            "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries)})
+    }
+}
+
+/// The JSON status document (also the queryable's reply).
+pub fn status_json(s: &StatusRecord) -> String {
+    serde_json::json!({"t_s": s.t_s, "ticks": s.ticks, "state": s.state.name(), "overruns": s.overruns, "skipped_ticks": s.skipped_ticks,
+        "lateness_p50_us": s.lateness_p50_us, "lateness_p99_us": s.lateness_p99_us, "lateness_max_us": s.lateness_max_us,
+        "compute_p99_us": s.compute_p99_us, "rx_rejected": s.rx_rejected, "io_errors": s.io_errors, "dropped_records": s.dropped_records})
+    .to_string()
+}
+
+/// The zenoh side of a run: declares everything, then publishes from the
+/// queues until `stop` and the queues are drained.
+pub fn run(
+    session: zenoh::Session,
+    s: ZenohSettings,
+    ticks: Arc<ArrayQueue<TickRecord>>,
+    statuses: Arc<ArrayQueue<StatusRecord>>,
+    ingest: Arc<ArrayQueue<MeasuredSample>>,
+    c: Arc<ZenohCounters>,
+    stop: Arc<AtomicBool>,
+) -> Result<(), ZenohError> {
+    let e = |x: zenoh::Error| ZenohError(x.to_string());
+    let p = prefix(&s);
+    let encoding = if s.binary { Encoding::APPLICATION_OCTET_STREAM } else { Encoding::APPLICATION_JSON };
+    let mut pubs = Vec::with_capacity(SCALAR_KEYS.len());
+    for k in SCALAR_KEYS {
+        pubs.push(
+            session
+                .declare_publisher(format!("{p}/{k}"))
+                .encoding(encoding.clone())
+                // Never hold the I/O thread back: drop when the network cannot keep up.
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .wait()
+                .map_err(e)?,
+        );
+    }
+    let status_pub = session.declare_publisher(format!("{p}/status")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)?;
+    let mut derived_pubs = Vec::with_capacity(2);
+    for k in ["measured/cab/pitch_accel", "measured/cab/roll_accel"] {
+        derived_pubs.push(
+            session
+                .declare_publisher(format!("{p}/{k}"))
+                .encoding(encoding.clone())
+                .congestion_control(CongestionControl::Drop)
+                .express(true)
+                .wait()
+                .map_err(e)?,
+        );
+    }
+    let latest = Arc::new(Mutex::new(String::from("{\"state\":\"INIT\"}")));
+    let (l2, c2) = (Arc::clone(&latest), Arc::clone(&c));
+    let _queryable = session
+        .declare_queryable(format!("{p}/status"))
+        .callback(move |q| {
+            c2.queries.fetch_add(1, Ordering::Relaxed);
+            let body = l2.lock().map(|g| g.clone()).unwrap_or_default();
+            let _ = q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).wait();
+        })
+        .wait()
+        .map_err(e)?;
+    let (iq, c3) = (Arc::clone(&ingest), Arc::clone(&c));
+    let _sub = session
+        .declare_subscriber(format!("{p}/measured/floor/*/accel"))
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str().to_string();
+            let sensor = key.rsplit('/').nth(1).and_then(|n| n.parse::<usize>().ok()).filter(|n| (1..=4).contains(n));
+            let bytes = sample.payload().to_bytes();
+            match (sensor, decode_scalar(&bytes)) {
+                (Some(n), Ok((seq, t_s, value_m_s2))) => {
+                    c3.ingested.fetch_add(1, Ordering::Relaxed);
+                    let _ = iq.force_push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 });
+                }
+                (_, res) => {
+                    // Counted; the first few are named so a broken sender is easy to find.
+                    let k = c3.bad_payloads.fetch_add(1, Ordering::Relaxed);
+                    if k < 5 {
+                        eprintln!("zenoh: {key}: bad payload ({}), ignored", res.err().unwrap_or_else(|| "sensor number must be 1..4".into()));
+                    }
+                }
+            }
+        })
+        .wait()
+        .map_err(e)?;
+
+    let mut buf = String::with_capacity(128);
+    loop {
+        let mut any = false;
+        while let Some(r) = ticks.pop() {
+            any = true;
+            let vals = scalars(&r.outputs);
+            for (k, v) in vals.iter().enumerate() {
+                let res = if s.binary {
+                    pubs[k].put(encode_scalar_binary(r.outputs.tick, r.outputs.t_s, *v).to_vec()).wait()
+                } else {
+                    scalar_json(&mut buf, r.outputs.tick, r.outputs.t_s, *v);
+                    pubs[k].put(buf.as_str()).wait()
+                };
+                match res {
+                    Ok(()) => c.published.fetch_add(1, Ordering::Relaxed),
+                    Err(_) => c.publish_errors.fetch_add(1, Ordering::Relaxed),
+                };
+            }
+            for (k, v) in [r.measured.pitch_pairs_rad_s2, r.measured.roll_pairs_rad_s2].into_iter().enumerate() {
+                if let Some(v) = v {
+                    let res = if s.binary {
+                        derived_pubs[k].put(encode_scalar_binary(r.outputs.tick, r.outputs.t_s, v).to_vec()).wait()
+                    } else {
+                        scalar_json(&mut buf, r.outputs.tick, r.outputs.t_s, v);
+                        derived_pubs[k].put(buf.as_str()).wait()
+                    };
+                    if res.is_err() {
+                        c.publish_errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+        while let Some(st) = statuses.pop() {
+            any = true;
+            let doc = status_json(&st);
+            if let Ok(mut g) = latest.lock() {
+                g.clone_from(&doc);
+            }
+            let _ = status_pub.put(doc).wait();
+        }
+        if !any {
+            if stop.load(Ordering::Relaxed) && ticks.is_empty() {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(300));
+        }
+    }
+    let _ = session.close().wait();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scalar_encodings_round_trip_and_bad_payloads_are_errors() {
+        let mut s = String::new();
+        scalar_json(&mut s, 42, 0.042, -1.25);
+        assert_eq!(s, r#"{"seq":42,"t_s":0.042,"value":-1.25}"#);
+        assert_eq!(decode_scalar(s.as_bytes()), Ok((42, 0.042, -1.25)));
+        assert_eq!(decode_scalar(&encode_scalar_binary(7, 1.5, 3.25)), Ok((7, 1.5, 3.25)));
+        assert!(decode_scalar(b"{\"seq\":1}").is_err());
+        assert!(decode_scalar(b"garbage").is_err());
+    }
+}

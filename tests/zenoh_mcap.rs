@@ -1,0 +1,166 @@
+//! zenoh publishing and ingest, MCAP recording, SIGTERM and recovery.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{bin, tmpdir};
+use zenoh::Wait;
+
+fn port(offset: u16) -> u16 {
+    20_000 + (std::process::id() % 20_000) as u16 + offset
+}
+
+fn launch(dir: &Path, port: u16, duration: f64) -> PathBuf {
+    let p = dir.join("launch.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 2\nduration = {duration}\n\
+             [zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nrig_id = \"t\"\n\
+             [outputs]\ncsv = \"run.csv\"\nstatus = \"status.json\"\nmcap = \"run.mcap\"\n"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn client(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+fn spawn(l: &Path) -> Child {
+    bin().args(["run", "-q", l.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn mcap_topics(path: &Path) -> (BTreeMap<String, usize>, Vec<String>) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut counts = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *counts.entry(m.unwrap().channel.topic.clone()).or_insert(0) += 1;
+    }
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a finished file has a summary");
+    let names = summary.attachment_indexes.iter().map(|a| a.name.clone()).collect();
+    (counts, names)
+}
+
+#[test]
+fn zenoh_publishes_ticks_answers_status_and_ingests_measured_floors_across_processes() {
+    let dir = tmpdir("zenoh");
+    let p = port(1);
+    let run = spawn(&launch(&dir, p, 4.0));
+    let s = client(p);
+    // Drained at the end, so the channels must hold the whole run.
+    let sub = s.declare_subscriber("roller/t/seat/accel").with(zenoh::handlers::FifoChannel::new(100_000)).wait().unwrap();
+    let derived = s.declare_subscriber("roller/t/measured/cab/pitch_accel").with(zenoh::handlers::FifoChannel::new(100_000)).wait().unwrap();
+    let pubs: Vec<_> = (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
+    // Feed a rigid cab motion at 500 Hz for 2 s: pitch 0.5 rad/s² exactly.
+    let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+    let t0 = Instant::now();
+    let mut k = 0u64;
+    let mut status_reply: Option<String> = None;
+    while t0.elapsed() < Duration::from_millis(3000) {
+        if t0.elapsed() > Duration::from_millis(800) && t0.elapsed() < Duration::from_millis(2800) {
+            for (n, (x, y)) in xy.iter().enumerate() {
+                let a = 0.2 + x * 0.5 + y * -0.25;
+                pubs[n].put(format!("{{\"seq\":{k},\"t_s\":{},\"value\":{a}}}", k as f64 * 0.002)).wait().unwrap();
+            }
+            k += 1;
+        }
+        if status_reply.is_none() && t0.elapsed() > Duration::from_millis(2000) {
+            if let Ok(replies) = s.get("roller/t/status").wait() {
+                if let Ok(Some(r)) = replies.recv_timeout(Duration::from_millis(500)) {
+                    status_reply = r.result().ok().map(|s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
+                }
+            }
+        }
+        // A malformed payload is counted and ignored.
+        if k == 10 {
+            pubs[0].put("not json").wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // Every received sample equals the simulated value of its tick, bit for bit.
+    let rec = roller_hil::record::Record::from_csv("run.csv", &std::fs::read_to_string(dir.join("run.csv")).unwrap()).unwrap();
+    let seat = rec.column("seat_accel_m_s2").unwrap();
+    let samples: Vec<_> = sub.drain().collect();
+    assert!(samples.len() > 2000, "{} samples", samples.len());
+    let mut last = None;
+    for smp in &samples {
+        let (seq, t_s, v) = roller_hil::io::zenoh_io::decode_scalar(&smp.payload().to_bytes()).unwrap();
+        assert_eq!(v.to_bits(), seat[seq as usize].to_bits(), "seq {seq}");
+        assert!((t_s - seq as f64 * 0.001).abs() < 1e-9);
+        if let Some(l) = last {
+            assert_eq!(seq, l + 1, "no gaps on loopback");
+        }
+        last = Some(seq);
+    }
+    let status: serde_json::Value = serde_json::from_str(&status_reply.expect("the status queryable answered")).unwrap();
+    // Without SCHED_FIFO on a shared machine an overrun may already have degraded it.
+    assert!(status["state"] == "RUNNING" || status["state"] == "DEGRADED", "{status}");
+    assert!(status["ticks"].as_u64().unwrap() >= 1000, "{status}");
+    // Derived pitch from the measured floors, published and recorded.
+    let pitch: Vec<f64> = derived.drain().map(|s| roller_hil::io::zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap().2).collect();
+    assert!(pitch.len() > 500, "{} derived samples", pitch.len());
+    assert!(pitch.iter().all(|p| (p - 0.5).abs() < 1e-9), "pitch derived exactly");
+    let st: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("status.json")).unwrap()).unwrap();
+    assert!(st["zenoh"]["ingested"].as_u64().unwrap() > 2000);
+    assert_eq!(st["zenoh"]["bad_payloads"], 1);
+    let (topics, attachments) = mcap_topics(&dir.join("run.mcap"));
+    assert_eq!(topics["/seat/accel"], 4000);
+    assert_eq!(topics["/outputs"], 4000);
+    assert!(topics["/measured/cab/pitch_accel"] > 500);
+    assert!(topics["/loop/stats"] >= 3);
+    assert!(attachments.contains(&"launch.toml".to_string()) && attachments.contains(&"rig.toml".to_string()));
+}
+
+#[test]
+fn sigterm_mid_run_leaves_a_valid_recording_and_truncation_is_recovered() {
+    let dir = tmpdir("mcap-term");
+    let run = spawn(&launch(&dir, port(2), 30.0));
+    std::thread::sleep(Duration::from_millis(2500));
+    assert!(std::process::Command::new("kill").args(["-TERM", &run.id().to_string()]).status().unwrap().success());
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let path = dir.join("run.mcap");
+    let (topics, _) = mcap_topics(&path);
+    let n = topics["/seat/accel"];
+    assert!(n > 1000 && n < 30_000, "{n} ticks recorded before SIGTERM");
+
+    // Cut the finished file in the middle, as a SIGKILL would, and recover it.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    assert!(mcap::Summary::read(&std::fs::read(&cut).unwrap()).is_err() || mcap::MessageStream::new(&std::fs::read(&cut).unwrap()).unwrap().any(|m| m.is_err()));
+    let fixed = dir.join("fixed.mcap");
+    let o = bin().args(["recover", cut.to_str().unwrap(), fixed.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (rt, attachments) = mcap_topics(&fixed);
+    let got = rt.get("/seat/accel").copied().unwrap_or(0);
+    assert!(got > n / 3 && got < n, "recovered {got} of {n}");
+    assert!(attachments.contains(&"launch.toml".to_string()));
+}
+
+#[test]
+fn an_independent_reader_opens_the_recording() {
+    // The PyPI `mcap` package (installed by .ci/run) reads what we write.
+    let dir = tmpdir("mcap-py");
+    let o = bin().args(["run", "-q", launch(&dir, port(3), 1.0).to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let script = "import sys, json\nfrom mcap.reader import make_reader\nr = make_reader(open(sys.argv[1], 'rb'))\nn = {}\nfor schema, channel, message in r.iter_messages():\n    json.loads(message.data)\n    n[channel.topic] = n.get(channel.topic, 0) + 1\nprint(json.dumps(n))\n";
+    let out = std::process::Command::new("python3").args(["-c", script, dir.join("run.mcap").to_str().unwrap()]).output().expect("python3 runs");
+    assert!(out.status.success(), "python mcap reader (pip install mcap): {}", String::from_utf8_lossy(&out.stderr));
+    let counts: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(counts["/seat/accel"], 1000);
+    assert_eq!(counts["/cab/floor/4/accel"], 1000);
+}
