@@ -43,7 +43,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
         let (b, q, c, s) = (Arc::clone(&bus), Arc::clone(&tx), Arc::clone(&counters), Arc::clone(&stop_io));
         std::thread::spawn(move || bus::tx_thread(b, q, None, c, s))
     };
-    let mut io = QueueIo::new(enc, db.messages.len(), tx, rx, Arc::clone(&counters));
+    let mut io = QueueIo::new(enc, &db, tx, rx, Arc::clone(&counters), kin(), 50);
     let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(seconds * 1000), status_every_ticks: 1000, start_delay_ns: 50_000_000 };
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
@@ -178,4 +178,9 @@ fn main() {
         eprintln!("writing loop.json: {e}");
         std::process::exit(1);
     }
+}
+
+fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
+    let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+    roller_hil::analysis::kinematics::FloorKinematics::new(xy.map(|(x, y)| roller_hil::analysis::kinematics::SensorXY { x_m: x, y_m: y })).unwrap()
 }

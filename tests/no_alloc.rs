@@ -76,7 +76,7 @@ mod loop_thread {
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
         let tx = Arc::new(ArrayQueue::new(64));
         let rx = Arc::new(ArrayQueue::new(8));
-        let mut io = QueueIo::new(enc, db.messages.len(), tx, rx, Arc::new(BusCounters::default()));
+        let mut io = QueueIo::new(enc, &db, tx, rx, Arc::new(BusCounters::default()), super::kin(), 50);
         let records = ArrayQueue::new(16);
         let statuses = ArrayQueue::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
@@ -99,4 +99,9 @@ mod loop_thread {
         let (short, long) = (loop_allocations(300), loop_allocations(900));
         assert_eq!(short, long, "600 more ticks made {} more allocations", long as i64 - short as i64);
     }
+}
+
+fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
+    let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+    roller_hil::analysis::kinematics::FloorKinematics::new(xy.map(|(x, y)| roller_hil::analysis::kinematics::SensorXY { x_m: x, y_m: y })).unwrap()
 }
