@@ -44,7 +44,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
         std::thread::spawn(move || bus::tx_thread(b, q, None, c, s))
     };
     let mut io = QueueIo::new(enc, &db, tx, rx, Arc::clone(&counters), kin(), 50);
-    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(seconds * 1000), status_every_ticks: 1000, start_delay_ns: 50_000_000 };
+    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(seconds * 1000), status_every_ticks: 1000, start_delay_ns: 50_000_000, fast: false };
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
         let stop = AtomicBool::new(false);

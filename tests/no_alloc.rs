@@ -80,7 +80,7 @@ mod loop_thread {
         let records = ArrayQueue::new(16);
         let statuses = ArrayQueue::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
-        let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::CatchUp, max_ticks: Some(ticks), status_every_ticks: 100, start_delay_ns: 0 };
+        let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::CatchUp, max_ticks: Some(ticks), status_every_ticks: 100, start_delay_ns: 0, fast: false };
         let stop = AtomicBool::new(false);
         std::thread::spawn(move || {
             let before = ON_THIS_THREAD.with(Cell::get);

@@ -164,3 +164,58 @@ fn an_independent_reader_opens_the_recording() {
     assert_eq!(counts["/seat/accel"], 1000);
     assert_eq!(counts["/cab/floor/4/accel"], 1000);
 }
+
+fn topic_payloads(path: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        out.entry(m.channel.topic.clone()).or_default().push(m.data.to_vec());
+    }
+    out
+}
+
+#[test]
+fn replaying_a_recorded_session_faster_than_real_time_is_bit_identical() {
+    let dir = tmpdir("replay-det");
+    let p = port(4);
+    // Session A: live, with measured floors arriving over zenoh at irregular times.
+    let run = spawn(&launch(&dir, p, 3.0));
+    let s = client(p);
+    let pubs: Vec<_> = (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
+    let t0 = Instant::now();
+    let mut k = 0u64;
+    while t0.elapsed() < Duration::from_millis(2500) {
+        // Sensor 4 stops half-way: staleness and the fallback pairs are part of the record.
+        for (n, pb) in pubs.iter().enumerate() {
+            if n == 3 && t0.elapsed() > Duration::from_millis(1500) {
+                continue;
+            }
+            pb.put(format!("{{\"seq\":{k},\"t_s\":0,\"value\":{}}}", ((k * 7 + n as u64) % 13) as f64 * 0.37 - 2.0)).wait().unwrap();
+        }
+        k += 1;
+        std::thread::sleep(Duration::from_micros(1700 + (k % 5) * 300));
+    }
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::rename(dir.join("run.mcap"), dir.join("a.mcap")).unwrap();
+
+    // Session B: the same launch without zenoh, inputs replayed by tick, no pacing.
+    let lb = dir.join("b.toml");
+    std::fs::write(&lb, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 2\nduration = 3\n").unwrap();
+    let o = bin()
+        .args(["run", "-q", lb.to_str().unwrap(), "--fast", "--inputs", dir.join("a.mcap").to_str().unwrap(), "--record", dir.join("b.mcap").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (topic_payloads(&dir.join("a.mcap")), topic_payloads(&dir.join("b.mcap")));
+    let mut compared = 0;
+    for topic in a.keys().filter(|t| t.starts_with("/seat") || t.starts_with("/cab") || t.starts_with("/measured") || t.starts_with("/ingest")) {
+        assert_eq!(a[topic].len(), b.get(topic).map_or(0, Vec::len), "{topic}: message count");
+        assert!(a[topic] == b[topic], "{topic}: payloads differ");
+        compared += a[topic].len();
+    }
+    assert!(a["/ingest/floor/1/accel"].len() > 500, "inputs were really ingested");
+    assert!(a["/measured/cab/roll_accel"].len() > a["/measured/cab/pitch_accel"].len() / 2);
+    assert!(compared > 30_000, "{compared} messages compared");
+}

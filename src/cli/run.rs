@@ -55,6 +55,12 @@ pub struct RunArgs {
     /// Zenoh endpoint to connect to (repeatable; overrides `[zenoh] connect`).
     #[arg(long)]
     pub zenoh_connect: Vec<String>,
+    /// Feed the measured inputs recorded in this MCAP at their ticks (a replay of a run).
+    #[arg(long)]
+    pub inputs: Option<PathBuf>,
+    /// Faster than real time: ticks back to back, no pacing.
+    #[arg(long)]
+    pub fast: bool,
 }
 
 fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
@@ -173,7 +179,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let (z, t, st, c, s) = (z.clone(), Arc::clone(&zticks), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
         zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s))?);
     }
-    let mut io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() { Box::new(qio) } else { Box::new(NoIo) };
+    if let Some(p) = &a.inputs {
+        let inputs = roller_hil::io::mcap_rec::read_ingest(p)?;
+        eprintln!("replaying {} recorded input samples from {}", inputs.len(), p.display());
+        qio = qio.with_scheduled_inputs(inputs);
+    }
+    let mut io: Box<dyn TickIo + Send> =
+        if launch.can.is_some() || launch.zenoh.is_some() || a.inputs.is_some() { Box::new(qio) } else { Box::new(NoIo) };
 
     // Recorder: CSV rows, MCAP, candump lines and per-second status lines.
     let mut csv = match &launch.csv {
@@ -278,6 +290,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         max_ticks: Some(ticks),
         status_every_ticks: launch.rate_hz.round() as u64,
         start_delay_ns: 20_000_000,
+        fast: a.fast,
     };
     let rt = launch.rt;
     let (rq, zq, sq, st) = (Arc::clone(&records), Arc::clone(&zticks), Arc::clone(&statuses), Arc::clone(&stop_loop));

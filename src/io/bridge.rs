@@ -41,6 +41,10 @@ pub struct QueueIo {
     value: [f64; 4],
     tick: u64,
     measured: Measured,
+    arrived: [bool; 4],
+    /// Inputs scheduled by tick `(tick, sensor, value)`, ascending (a replay).
+    scheduled: Vec<(u64, usize, f64)>,
+    next_scheduled: usize,
 }
 
 impl QueueIo {
@@ -84,7 +88,18 @@ impl QueueIo {
             value: [0.0; 4],
             tick: 0,
             measured: Measured::default(),
+            arrived: [false; 4],
+            scheduled: Vec::new(),
+            next_scheduled: 0,
         }
+    }
+
+    /// Feeds recorded measured samples at their ticks instead of (or next
+    /// to) live inputs, so a replay reproduces the recorded run exactly.
+    pub fn with_scheduled_inputs(mut self, mut inputs: Vec<(u64, usize, f64)>) -> Self {
+        inputs.sort_by_key(|e| e.0);
+        self.scheduled = inputs;
+        self
     }
 
     /// Also takes measured samples from zenoh.
@@ -98,7 +113,7 @@ impl QueueIo {
     }
 
     fn derive(&mut self) {
-        let mut m = Measured { floor_m_s2: self.value, ..Measured::default() };
+        let mut m = Measured { floor_m_s2: self.value, arrived: self.arrived, ..Measured::default() };
         for i in 0..4 {
             m.fresh[i] = self.last_seen[i].is_some_and(|t| self.tick.saturating_sub(t) <= self.stale_after_ticks);
         }
@@ -121,11 +136,22 @@ impl QueueIo {
 impl TickIo for QueueIo {
     fn read(&mut self, tick: u64) {
         self.tick = tick;
+        self.arrived = [false; 4];
+        while let Some(&(t, sensor, v)) = self.scheduled.get(self.next_scheduled) {
+            if t > tick {
+                break;
+            }
+            self.value[sensor] = v;
+            self.last_seen[sensor] = Some(tick);
+            self.arrived[sensor] = true;
+            self.next_scheduled += 1;
+        }
         while let Some(d) = self.rx.pop() {
             for s in &self.slots {
                 if s.message == d.message {
                     self.value[s.sensor] = d.values[s.signal];
                     self.last_seen[s.sensor] = Some(tick);
+                    self.arrived[s.sensor] = true;
                 }
             }
             if let Some(slot) = self.latest.get_mut(d.message) {
@@ -136,6 +162,7 @@ impl TickIo for QueueIo {
             while let Some(s) = q.pop() {
                 self.value[s.sensor] = s.value_m_s2;
                 self.last_seen[s.sensor] = Some(tick);
+                self.arrived[s.sensor] = true;
             }
         }
         if self.last_seen.iter().any(Option::is_some) {

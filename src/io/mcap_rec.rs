@@ -56,6 +56,29 @@ pub const MEASURED_TOPICS: [&str; 6] = [
     "/measured/cab/roll_accel",
 ];
 
+/// Topics of the raw ingested samples, at the tick each arrived: what a
+/// replay feeds back to reproduce a run.
+pub const INGEST_TOPICS: [&str; 4] = ["/ingest/floor/1/accel", "/ingest/floor/2/accel", "/ingest/floor/3/accel", "/ingest/floor/4/accel"];
+
+/// Recorded ingest samples `(tick, sensor, value)` of a recording.
+pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, RecordError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
+    let mut out = Vec::new();
+    for (k, m) in stream.enumerate() {
+        let m = m.map_err(|e| RecordError { path: name.clone(), message: format!("message {k}: {e}") })?;
+        if let Some(sensor) = INGEST_TOPICS.iter().position(|t| *t == m.channel.topic) {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| RecordError { path: name.clone(), message: format!("message {k} on {}: {e}", m.channel.topic) })?;
+            match (v["seq"].as_u64(), v["value"].as_f64()) {
+                (Some(seq), Some(value)) => out.push((seq, sensor, value)),
+                _ => return Err(RecordError { path: name.clone(), message: format!("message {k} on {}: needs seq and value", m.channel.topic) }),
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// The scalar outputs, in [`SCALAR_TOPICS`] order.
 pub fn scalars(o: &TickOutputs) -> [f64; 7] {
     let f = o.floor_accel_m_s2;
@@ -127,6 +150,8 @@ pub struct Recorder {
     can_rx_ch: u16,
     /// Measured floor sensors 1..4, then derived pitch and roll.
     measured_ch: [u16; 6],
+    /// Raw ingested samples, at the tick they arrived.
+    ingest_ch: [u16; 4],
     seq: u32,
     buf: String,
     /// Messages written.
@@ -167,12 +192,16 @@ impl Recorder {
         for (k, t) in MEASURED_TOPICS.iter().enumerate() {
             measured_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
         }
+        let mut ingest_ch = [0u16; 4];
+        for (k, t) in INGEST_TOPICS.iter().enumerate() {
+            ingest_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
+        }
         let t = now_ns();
         for (n, bytes, media) in attachments {
             w.attach(&Attachment { log_time: t, create_time: t, name: n.to_string(), media_type: media.to_string(), data: std::borrow::Cow::Borrowed(bytes) })
                 .map_err(|e| err(&e))?;
         }
-        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, seq: 0, buf: String::with_capacity(1024), messages: 0 })
+        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, seq: 0, buf: String::with_capacity(1024), messages: 0 })
     }
 
     fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
@@ -195,6 +224,12 @@ impl Recorder {
         self.put(self.outputs_ch, now, pt)?;
         // Measured inputs next to the simulated values, when there are any.
         let m = &r.measured;
+        for k in 0..4 {
+            if m.arrived[k] {
+                scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, m.floor_m_s2[k]);
+                self.put(self.ingest_ch[k], now, pt)?;
+            }
+        }
         for k in 0..4 {
             if m.fresh[k] {
                 scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, m.floor_m_s2[k]);

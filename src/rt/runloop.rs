@@ -45,6 +45,8 @@ pub trait TickIo {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Measured {
     pub floor_m_s2: [f64; 4],
+    /// A new sample of the sensor arrived at this tick.
+    pub arrived: [bool; 4],
     /// Sensor has delivered within the staleness limit.
     pub fresh: [bool; 4],
     /// Pair-formula pitch and roll (with a fallback pair when one sensor is stale).
@@ -105,6 +107,8 @@ pub struct LoopConfig {
     pub status_every_ticks: u64,
     /// Delay before the first deadline, so start-up work does not count as lateness.
     pub start_delay_ns: u64,
+    /// Faster than real time: no sleeping, ticks back to back (replays and batch checks).
+    pub fast: bool,
 }
 
 /// What the loop did.
@@ -146,9 +150,13 @@ pub fn run(
             break;
         }
         let deadline = pacer.deadline_ns();
-        clock::sleep_until(deadline);
-        let wake = clock::now_ns();
-        let late = wake.saturating_sub(deadline);
+        let (wake, late) = if cfg.fast {
+            (clock::now_ns(), 0)
+        } else {
+            clock::sleep_until(deadline);
+            let wake = clock::now_ns();
+            (wake, wake.saturating_sub(deadline))
+        };
         lateness.record(late);
 
         io.read(ticks);
@@ -200,6 +208,9 @@ pub fn run(
                 .is_err()
         {
             dropped += 1;
+        }
+        if cfg.fast {
+            continue;
         }
         if pacer.after_tick(end) == Pace::Stop {
             status.state = BridgeState::SafeStop;
