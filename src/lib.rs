@@ -17,4 +17,5 @@ pub mod io;
 pub mod model;
 pub mod report;
 pub mod record;
+pub mod replay;
 pub mod session;

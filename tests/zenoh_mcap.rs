@@ -219,3 +219,32 @@ fn replaying_a_recorded_session_faster_than_real_time_is_bit_identical() {
     assert!(a["/measured/cab/roll_accel"].len() > a["/measured/cab/pitch_accel"].len() / 2);
     assert!(compared > 30_000, "{compared} messages compared");
 }
+
+#[test]
+fn replay_holds_recorded_timing_over_10_s_at_1x() {
+    // A 10 s candump log at 1 kHz, replayed onto the null bus.
+    let dir = tmpdir("replay-timing");
+    let log = dir.join("ten.log");
+    let mut text = String::new();
+    for k in 0..10_000u64 {
+        text += &format!("({}.{:06}) vcan0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k);
+    }
+    std::fs::write(&log, text).unwrap();
+    let o = bin().args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (p50, err) = (s["lateness_us"]["p50"].as_f64().unwrap(), s["duration_error_s"].as_f64().unwrap());
+    eprintln!("replay 10 s at 1x: lateness p50 {p50} µs, p99 {} µs, duration error {:.3} ms", s["lateness_us"]["p99"], err * 1e3);
+    assert_eq!(s["can_sent"], 10_000);
+    assert!(p50 < 1000.0, "median lateness {p50} µs");
+    assert!(err.abs() < 0.05, "total duration error {err} s");
+    // Twice as fast takes half the time.
+    let o = bin().args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--speed", "2", "--to", "4"]).output().unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!((s["wall_s"].as_f64().unwrap() - 2.0).abs() < 0.05, "{s}");
+    // A bad line is refused with its line number.
+    std::fs::write(&log, "(1.000000) vcan0 110#00\n(1.001000) vcan0 110#0Q\n").unwrap();
+    let o = bin().args(["replay", log.to_str().unwrap(), "--can-interface", "null"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("ten.log: line 2: bad data byte"), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -2,6 +2,7 @@
 
 mod analyze;
 mod modes;
+mod replay;
 mod run;
 mod simulate;
 mod study;
@@ -38,6 +39,8 @@ enum Cmd {
     Run(run::RunArgs),
     /// Salvage every complete message of a truncated or damaged MCAP into a new file.
     Recover(RecoverArgs),
+    /// Put a recording, candump log or measured CSV back onto CAN and/or zenoh, time-accurately.
+    Replay(replay::ReplayArgs),
 }
 
 /// Cab mount type.
@@ -139,6 +142,7 @@ pub fn run() -> ExitCode {
         Cmd::Study(a) => study::run(a),
         Cmd::Run(a) => run::run(a),
         Cmd::Recover(a) => recover(a),
+        Cmd::Replay(a) => replay::run(a),
     };
     match result {
         Ok(code) => code,

@@ -29,6 +29,7 @@ use roller_hil::io::zenoh_io::{self, MeasuredSample, ZenohCounters};
 use roller_hil::model::MountKind;
 use roller_hil::rt::runloop::{self, LoopConfig, NoIo, StatusRecord, TickIo, TickRecord};
 use roller_hil::rt::setup;
+use roller_hil::record::Record;
 use roller_hil::session::{self, TerrainSource};
 
 use super::{ModelArgs, MountArg};
@@ -219,6 +220,14 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let iface = bus_name.clone();
     let forward_status = launch.zenoh.is_some().then(|| Arc::clone(&zstatus));
     let (rq, sq, lq, stop, quiet) = (Arc::clone(&records), Arc::clone(&statuses), Arc::clone(&log), Arc::clone(&stop_io), a.quiet);
+    let bar = (!a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
+        let b = indicatif::ProgressBar::new(ticks);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {percent}% {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
     let recorder = std::thread::Builder::new().name("recorder".into()).spawn(move || -> Result<(Vec<StatusRecord>, u64, Option<u64>)> {
         let mut buf = String::with_capacity(512);
         let mut history = Vec::new();
@@ -250,7 +259,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             }
             while let Some(s) = sq.pop() {
                 any = true;
-                if !quiet {
+                if let Some(b) = &bar {
+                    b.set_position(s.ticks);
+                    b.set_message(format!(
+                        "{} lateness p99 {:.0} µs, compute p99 {:.0} µs, overruns {}, rx rejected {}",
+                        s.state.name(),
+                        s.lateness_p99_us,
+                        s.compute_p99_us,
+                        s.overruns,
+                        s.rx_rejected
+                    ));
+                } else if !quiet {
                     eprintln!(
                         "[{:7.1} s] {:<9} ticks {:>7}  lateness p50 {:>5.0} p99 {:>5.0} max {:>6.0} µs  compute p99 {:>5.0} µs  overruns {}  rx rejected {}  io errors {}",
                         s.t_s, s.state.name(), s.ticks, s.lateness_p50_us, s.lateness_p99_us, s.lateness_max_us, s.compute_p99_us, s.overruns, s.rx_rejected, s.io_errors
@@ -271,6 +290,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     }
                     if let Some(w) = candump_out.as_mut() {
                         w.flush()?;
+                    }
+                    if let Some(b) = &bar {
+                        b.finish_and_clear();
                     }
                     let recorded = match mcap.take() {
                         Some(m) => Some(m.finish()?),
@@ -397,8 +419,67 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         writeln!(w, "{doc:#}")?;
         w.flush()?;
     }
+    if let Some(csv) = &launch.csv {
+        iso_summary(csv, &params, report.ticks as f64 * scenario.dt_tick_s);
+    }
+    if let Some(p) = &launch.mcap {
+        eprintln!("recording: {} (open it in Foxglove or with `mcap`; replay it with `roller-hil replay`)", p.display());
+    }
     Ok(match report.state {
         BridgeState::SafeStop => ExitCode::from(3),
         _ => ExitCode::SUCCESS,
     })
+}
+
+/// The ISO 2631-1 summary of a finished run, and PSD plots beside its CSV.
+/// Reported, not returned: the run itself has already succeeded.
+fn iso_summary(csv: &std::path::Path, params: &roller_hil::model::Params, duration_s: f64) {
+    use roller_hil::analysis::record as ra;
+    let text = match read_file(csv) {
+        Ok(t) => t,
+        Err(e) => return eprintln!("ISO summary skipped: {e}"),
+    };
+    let rec = match Record::from_csv(&csv.display().to_string(), &text) {
+        Ok(r) => r,
+        Err(e) => return eprintln!("ISO summary skipped: {e}"),
+    };
+    let skip = (duration_s / 4.0).min(5.0);
+    let opt = ra::AnalyzeOptions {
+        skip_s: skip,
+        duration_s: None,
+        segment_s: ((duration_s - skip) / 2.0).clamp(0.5, 10.0),
+        weighting_overrides: Vec::new(),
+        kinematics: ra::Kinematics::Pairs,
+        sensors: super::analyze::sensors_of(params),
+        peaks: roller_hil::analysis::peaks::PeakOptions::default(),
+        mtvv_tau_s: 1.0,
+    };
+    let an = match ra::analyze(&rec, &opt) {
+        Ok(a) => a,
+        Err(e) => return eprintln!("ISO summary skipped: {e}"),
+    };
+    eprintln!("ISO 2631-1 summary ({:.1}–{:.1} s):", an.window_s.0, an.window_s.1);
+    let stem = csv.with_extension("");
+    for name in ["seat_accel_m_s2", "cab_pitch_accel_rad_s2", "cab_roll_accel_rad_s2"] {
+        let Some(s) = an.signal(name) else { continue };
+        let band = s.band_max.map(|b| format!("{:.3e} @ {:.2} Hz", b.psd, b.f_hz)).unwrap_or_default();
+        eprintln!("  {name:<24} {} a_w {:.4}  VDV {:.4}  MTVV {:.4}  max PSD 0.79–2.6 Hz {band}", s.weighting.name(), s.weighted_rms, s.vdv, s.mtvv);
+        let plot = roller_hil::report::plot::PsdPlot {
+            title: name.to_string(),
+            y_label: roller_hil::report::compare::psd_unit(name).into(),
+            curves: vec![roller_hil::report::plot::Curve {
+                label: format!("a_w = {:.4}", s.weighted_rms),
+                f_hz: &s.psd.f,
+                value: &s.psd.value,
+                color: roller_hil::report::plot::PALETTE[0],
+            }],
+            f_range_hz: (0.5, 80.0),
+            band_hz: Some(roller_hil::analysis::metrics::PAPER_BAND_HZ),
+        };
+        let path = std::path::PathBuf::from(format!("{}-{name}.png", stem.display()));
+        match roller_hil::report::plot::png(&plot, (900, 520), &path) {
+            Ok(()) => eprintln!("  plot: {}", path.display()),
+            Err(e) => eprintln!("  plot not written: {e}"),
+        }
+    }
 }

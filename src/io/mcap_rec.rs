@@ -139,6 +139,23 @@ fn now_ns() -> u64 {
     SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
 
+/// Maps monotonic tick times onto the wall clock, fixed once per recording,
+/// so `log_time` is when the tick ran, not when the writer got to it.
+#[derive(Debug, Clone, Copy)]
+struct WallClock {
+    epoch_ns: u64,
+    mono_ns: u64,
+}
+
+impl WallClock {
+    fn now() -> Self {
+        Self { epoch_ns: now_ns(), mono_ns: crate::rt::clock::now_ns() }
+    }
+    fn at(&self, mono_ns: u64) -> u64 {
+        (self.epoch_ns as i128 + mono_ns as i128 - self.mono_ns as i128).max(0) as u64
+    }
+}
+
 /// An open recording.
 pub struct Recorder {
     path: String,
@@ -153,6 +170,7 @@ pub struct Recorder {
     /// Raw ingested samples, at the tick they arrived.
     ingest_ch: [u16; 4],
     seq: u32,
+    clock: WallClock,
     buf: String,
     /// Messages written.
     pub messages: u64,
@@ -201,7 +219,7 @@ impl Recorder {
             w.attach(&Attachment { log_time: t, create_time: t, name: n.to_string(), media_type: media.to_string(), data: std::borrow::Cow::Borrowed(bytes) })
                 .map_err(|e| err(&e))?;
         }
-        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, seq: 0, buf: String::with_capacity(1024), messages: 0 })
+        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
     }
 
     fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
@@ -214,7 +232,7 @@ impl Recorder {
 
     /// Records one tick on every output channel.
     pub fn tick(&mut self, r: &TickRecord) -> Result<(), RecordError> {
-        let (now, pt) = (now_ns(), (r.outputs.t_s * 1e9).round() as u64);
+        let (now, pt) = (self.clock.at(r.wake_ns), (r.outputs.t_s * 1e9).round() as u64);
         let vals = scalars(&r.outputs);
         for k in 0..vals.len() {
             scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, vals[k]);

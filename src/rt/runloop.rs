@@ -72,6 +72,8 @@ impl TickIo for NoIo {
 pub struct TickRecord {
     pub outputs: TickOutputs,
     pub measured: Measured,
+    /// Monotonic time of the tick's wake-up, ns.
+    pub wake_ns: u64,
     /// Wake-up time after the deadline, ns.
     pub lateness_ns: u64,
     /// From wake-up to the end of the tick's work, ns.
@@ -181,7 +183,7 @@ pub fn run(
         let end = clock::now_ns();
         let c = end.saturating_sub(wake);
         compute.record(c);
-        let rec = TickRecord { outputs: last, measured: io.measured(), lateness_ns: late, compute_ns: c, state: status.state };
+        let rec = TickRecord { outputs: last, measured: io.measured(), wake_ns: wake, lateness_ns: late, compute_ns: c, state: status.state };
         for q in records {
             if q.push(rec).is_err() {
                 dropped += 1;

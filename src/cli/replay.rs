@@ -1,0 +1,195 @@
+//! `roller-hil replay FILE`: a recording (MCAP), a candump log or a CSV of
+//! measured accelerations, put back onto CAN and/or zenoh on absolute
+//! deadlines, with a speed factor, looping and a time window.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use zenoh::Wait;
+
+use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
+use roller_hil::config::launch::ZenohSettings;
+use roller_hil::config::rig::read_file;
+use roller_hil::io::bus::{Bus, BusError, NullBus};
+use roller_hil::record::Record;
+use roller_hil::replay::{self, Event, Payload};
+use roller_hil::rt::{clock, stats::Histogram};
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// FILE.mcap (as `run` records), FILE.log (candump -L) or FILE.csv (t_s, floor1..4_accel_m_s2).
+    pub file: PathBuf,
+    /// Time factor, 0.1 to 100 (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// As fast as possible, in order, deterministic (no pacing).
+    #[arg(long)]
+    pub fast: bool,
+    /// Start over at the end until interrupted.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Start of the replayed window, s from the source's start.
+    #[arg(long, default_value_t = 0.0)]
+    pub from: f64,
+    /// End of the replayed window, s (exclusive).
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// CAN interface for CAN events (`null` discards them); without it CAN events are skipped.
+    #[arg(long)]
+    pub can_interface: Option<String>,
+    /// Zenoh endpoint to listen on (repeatable); with --zenoh-connect, enables zenoh output.
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable).
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+    /// Rig id of the zenoh keys, `roller/<rig-id>/...`.
+    #[arg(long, default_value = "rig1")]
+    pub rig_id: String,
+    /// Run the replay thread with SCHED_FIFO at this priority (and mlockall), when permitted.
+    #[arg(long)]
+    pub sched_fifo: Option<i32>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
+    if iface == "null" {
+        return Ok(Arc::new(NullBus));
+    }
+    #[cfg(feature = "socketcan")]
+    {
+        Ok(Arc::new(roller_hil::can::socketcan_io::SocketCanBus::open(iface).with_context(|| format!("opening CAN interface {iface}"))?))
+    }
+    #[cfg(not(feature = "socketcan"))]
+    anyhow::bail!("this build has no SocketCAN support")
+}
+
+fn load(a: &ReplayArgs) -> Result<Vec<Event>> {
+    let name = a.file.display().to_string();
+    let ext = a.file.extension().and_then(|e| e.to_str()).unwrap_or("");
+    Ok(match ext {
+        "mcap" => {
+            let bytes = std::fs::read(&a.file).with_context(|| format!("reading {name}"))?;
+            let (ev, damage) = replay::from_mcap(&name, &bytes)?;
+            if let Some(d) = damage {
+                eprintln!("replay: warning: {d}");
+            }
+            ev
+        }
+        "csv" => {
+            let rec = Record::from_csv(&name, &read_file(&a.file)?)?;
+            let db = Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?;
+            replay::from_measured_csv(&rec, &db)?
+        }
+        _ => replay::from_candump(&name, &read_file(&a.file)?)?,
+    })
+}
+
+pub fn run(a: ReplayArgs) -> Result<ExitCode> {
+    anyhow::ensure!(a.fast || (0.1..=100.0).contains(&a.speed), "--speed must lie in 0.1..=100");
+    let events = replay::window(load(&a)?, a.from, a.to);
+    anyhow::ensure!(!events.is_empty(), "{}: nothing to replay in the window", a.file.display());
+    let span_s = events.last().map(|e| e.t_s).unwrap_or(0.0);
+    let bus = a.can_interface.as_deref().map(open_bus).transpose()?;
+    let zenoh = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
+        None
+    } else {
+        let s = ZenohSettings { mode: "peer".into(), listen: a.zenoh_listen.clone(), connect: a.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None };
+        Some(roller_hil::io::zenoh_io::open(&s)?)
+    };
+    let prefix = format!("roller/{}", a.rig_id);
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
+
+    // Timer slack 1 ns always; SCHED_FIFO and mlockall when asked.
+    let rt = roller_hil::rt::setup::RtSettings { fifo_priority: a.sched_fifo, mlockall: a.sched_fifo.is_some(), cpu: None };
+    for (ok, note) in roller_hil::rt::setup::apply(&rt) {
+        if !ok {
+            eprintln!("replay: warning: {note}");
+        }
+    }
+    let mut lateness = Histogram::new(10_000);
+    let (mut can_sent, mut can_errors, mut zenoh_sent, mut skipped) = (0u64, 0u64, 0u64, 0u64);
+    let start_ns = clock::now_ns() + 50_000_000;
+    let period_s = span_s + 1e-3;
+    let mut lap = 0u64;
+    'outer: loop {
+        for e in &events {
+            if stop.load(Ordering::Relaxed) {
+                break 'outer;
+            }
+            if !a.fast {
+                let due = start_ns + (((lap as f64 * period_s) + e.t_s) / a.speed * 1e9).round() as u64;
+                clock::sleep_until(due);
+                lateness.record(clock::now_ns().saturating_sub(due));
+            }
+            match &e.payload {
+                Payload::Can(f) => match &bus {
+                    Some(b) => {
+                        let mut tries = 0;
+                        loop {
+                            match b.send(f) {
+                                Ok(()) => {
+                                    can_sent += 1;
+                                    break;
+                                }
+                                Err(BusError::NoBuffers) if tries < 50 => {
+                                    tries += 1;
+                                    std::thread::sleep(std::time::Duration::from_micros(100));
+                                }
+                                Err(_) => {
+                                    can_errors += 1;
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    None => skipped += 1,
+                },
+                Payload::Zenoh { key, bytes } => match &zenoh {
+                    Some(z) => {
+                        let _ = z.put(format!("{prefix}/{key}"), bytes.clone()).wait();
+                        zenoh_sent += 1;
+                    }
+                    None => skipped += 1,
+                },
+            }
+        }
+        lap += 1;
+        if !a.repeat {
+            break;
+        }
+    }
+    let wall_s = (clock::now_ns().saturating_sub(start_ns)) as f64 * 1e-9;
+    let expected_s = lap as f64 * period_s / a.speed - if lap > 0 { 1e-3 / a.speed } else { 0.0 };
+    let summary = serde_json::json!({
+        "file": a.file.display().to_string(), "events": events.len(), "laps": lap, "speed": a.speed, "fast": a.fast,
+        "span_s": span_s, "wall_s": wall_s, "duration_error_s": if a.fast { serde_json::Value::Null } else { serde_json::json!(wall_s - expected_s) },
+        "can_sent": can_sent, "can_errors": can_errors, "zenoh_sent": zenoh_sent, "skipped_no_sink": skipped,
+        "lateness_us": {"p50": lateness.quantile_us(0.5), "p99": lateness.quantile_us(0.99), "max": lateness.max_us(), "mean": lateness.mean_us()},
+    });
+    if a.json {
+        println!("{summary}");
+    } else {
+        eprintln!(
+            "replayed {} events ({} laps) in {wall_s:.3} s: CAN {can_sent} sent / {can_errors} errors, zenoh {zenoh_sent}, {skipped} without a sink; lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs; duration error {:+.3} ms",
+            events.len(),
+            lap,
+            lateness.quantile_us(0.5),
+            lateness.quantile_us(0.99),
+            lateness.max_us(),
+            (wall_s - expected_s) * 1e3
+        );
+    }
+    if let Some(z) = zenoh {
+        let _ = z.close().wait();
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,141 @@
+//! Replay sources: a recorded MCAP, a `candump -L` log or a CSV of measured
+//! accelerations, turned into a time-ordered list of events for the CAN bus
+//! and zenoh. Pure: bytes and text in, events out; pacing is the caller's.
+
+use crate::can::Frame;
+use crate::can::candump;
+use crate::can::dbc::Database;
+use crate::record::Record;
+
+/// What an event puts on the wire.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Payload {
+    Can(Frame),
+    /// A zenoh sample: the key below `roller/<rig-id>/`, and its payload.
+    Zenoh { key: String, bytes: Vec<u8> },
+}
+
+/// One replayed event at `t_s` seconds from the source's start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    pub t_s: f64,
+    pub payload: Payload,
+}
+
+/// Why a source cannot be replayed; names the file and the record.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{file}: {message}")]
+pub struct ReplayError {
+    pub file: String,
+    pub message: String,
+}
+
+fn sorted(mut ev: Vec<Event>) -> Vec<Event> {
+    ev.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    if let Some(t0) = ev.first().map(|e| e.t_s) {
+        for e in &mut ev {
+            e.t_s -= t0;
+        }
+    }
+    ev
+}
+
+/// Frames sent by the recorded run (`/can/tx`) and every scalar channel
+/// (onto zenoh, under the topic's name), at their recorded times. A damaged
+/// file replays up to the damage, which is reported.
+pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>), ReplayError> {
+    let err = |message: String| ReplayError { file: file.into(), message };
+    let stream = mcap::MessageStream::new_with_options(bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic)).map_err(|e| err(e.to_string()))?;
+    let mut ev = Vec::new();
+    let mut damage = None;
+    for (k, m) in stream.enumerate() {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                damage = Some(format!("{file}: message {k}: {e}; replaying the {k} messages before it"));
+                break;
+            }
+        };
+        let t_s = m.log_time as f64 * 1e-9;
+        let topic = m.channel.topic.as_str();
+        if topic == "/can/tx" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on /can/tx: {e}")))?;
+            let hex = v["data"].as_str().unwrap_or("");
+            let data: Option<Vec<u8>> = (0..hex.len() / 2).map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
+            let (Some(id), Some(data)) = (v["id"].as_u64(), data) else {
+                return Err(err(format!("message {k} on /can/tx: needs id and hex data")));
+            };
+            let f = Frame::new(id as u32, v["extended"].as_bool().unwrap_or(false), v["fd"].as_bool().unwrap_or(false), &data);
+            ev.push(Event { t_s, payload: Payload::Can(f) });
+        } else if (topic.starts_with("/seat/") || topic.starts_with("/cab/") || topic.starts_with("/measured/")) && m.channel.message_encoding == "json" {
+            ev.push(Event { t_s, payload: Payload::Zenoh { key: topic.trim_start_matches('/').to_string(), bytes: m.data.to_vec() } });
+        }
+    }
+    Ok((sorted(ev), damage))
+}
+
+/// Every frame of a `candump -L` log, at its logged time.
+pub fn from_candump(file: &str, text: &str) -> Result<Vec<Event>, ReplayError> {
+    let entries = candump::parse(file, text).map_err(|e| ReplayError { file: file.into(), message: format!("line {}: {}", e.line, e.message) })?;
+    Ok(sorted(entries.into_iter().map(|e| Event { t_s: e.t_s(), payload: Payload::Can(e.frame) }).collect()))
+}
+
+/// Measured floor accelerations of a CSV (`t_s`, `floor1..4_accel_m_s2`):
+/// as zenoh ingest samples and as `MEAS_FLOOR_ACCEL_A/B` frames, E2E-protected.
+pub fn from_measured_csv(rec: &Record, db: &Database) -> Result<Vec<Event>, ReplayError> {
+    let err = |message: String| ReplayError { file: rec.origin.clone(), message };
+    let cols: Vec<&[f64]> = (1..=4)
+        .map(|n| rec.column(&format!("floor{n}_accel_m_s2")).ok_or_else(|| err(format!("missing column `floor{n}_accel_m_s2`"))))
+        .collect::<Result<_, _>>()?;
+    let ma = db.message("MEAS_FLOOR_ACCEL_A").ok_or_else(|| err("the DBC has no MEAS_FLOOR_ACCEL_A".into()))?;
+    let mb = db.message("MEAS_FLOOR_ACCEL_B").ok_or_else(|| err("the DBC has no MEAS_FLOOR_ACCEL_B".into()))?;
+    let mut ev = Vec::with_capacity(rec.len() * 6);
+    for k in 0..rec.len() {
+        let t = rec.t_s[k];
+        for n in 0..4 {
+            let body = format!("{{\"seq\":{k},\"t_s\":{t:?},\"value\":{:?}}}", cols[n][k]);
+            ev.push(Event { t_s: t, payload: Payload::Zenoh { key: format!("measured/floor/{}/accel", n + 1), bytes: body.into_bytes() } });
+        }
+        let c = (k % 16) as u8;
+        ev.push(Event { t_s: t, payload: Payload::Can(ma.encode(&[0.0, 0.0, cols[0][k], cols[1][k]], c).0) });
+        ev.push(Event { t_s: t, payload: Payload::Can(mb.encode(&[0.0, 0.0, cols[2][k], cols[3][k]], c).0) });
+    }
+    Ok(sorted(ev))
+}
+
+/// Keeps the events with `from ≤ t < to`, re-based to start at zero.
+pub fn window(ev: Vec<Event>, from_s: f64, to_s: Option<f64>) -> Vec<Event> {
+    sorted(ev.into_iter().filter(|e| e.t_s >= from_s && to_s.is_none_or(|t| e.t_s < t)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::dbc::EMBEDDED_DBC;
+
+    #[test]
+    fn candump_events_are_relative_and_bad_hex_names_the_line() {
+        let ev = from_candump("l.log", "(100.500000) vcan0 110#00\n(100.000000) vcan0 111#01\n").unwrap();
+        assert_eq!(ev.len(), 2);
+        assert_eq!(ev[0].t_s, 0.0);
+        assert!((ev[1].t_s - 0.5).abs() < 1e-9);
+        let e = from_candump("l.log", "(1.000000) vcan0 110#00\n(1.001000) vcan0 110#0Z\n").unwrap_err().to_string();
+        assert!(e.starts_with("l.log:") && e.contains("2") && e.contains("bad data byte"), "{e}");
+    }
+
+    #[test]
+    fn measured_csv_becomes_zenoh_samples_and_protected_frames() {
+        let rec = Record::from_csv("m.csv", "t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n0,1,2,3,4\n0.002,1,2,3,4\n").unwrap();
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let ev = from_measured_csv(&rec, &db).unwrap();
+        assert_eq!(ev.len(), 12);
+        let frames: Vec<&Frame> = ev.iter().filter_map(|e| if let Payload::Can(f) = &e.payload { Some(f) } else { None }).collect();
+        let mut dec = crate::can::inputs::InputDecoder::new(db);
+        for f in frames {
+            assert!(dec.accept(f).is_ok());
+        }
+        let w = window(ev, 0.001, None);
+        assert_eq!(w.len(), 6);
+        assert_eq!(w[0].t_s, 0.0);
+    }
+}
