@@ -1,0 +1,121 @@
+//! Transport benchmark: zenoh publish-to-receive latency on loopback at
+//! 1 kHz (p50/p99), MCAP recorder throughput, and replay timing error over a
+//! long log. Writes `bench/results/transport.json`.
+//!
+//! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
+//! the zenoh and replay durations).
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use roller_hil::io::mcap_rec::Recorder;
+use roller_hil::rt::clock;
+use roller_hil::rt::runloop::TickRecord;
+use roller_hil::rt::stats::Histogram;
+use zenoh::Wait;
+
+fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    if let Some(p) = listen {
+        c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap();
+    }
+    if let Some(p) = connect {
+        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap();
+    }
+    zenoh::open(c).wait().unwrap()
+}
+
+fn zenoh_latency(seconds: u64) -> serde_json::Value {
+    let port = 27_447;
+    let a = session(Some(port), None);
+    let b = session(None, Some(port));
+    std::thread::sleep(Duration::from_millis(500));
+    let hist = Arc::new(Mutex::new(Histogram::new(20_000)));
+    let h2 = Arc::clone(&hist);
+    let _sub = b
+        .declare_subscriber("bench/lat")
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes();
+            if bytes.len() >= 8 {
+                let sent = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+                if let Ok(mut h) = h2.lock() {
+                    h.record(clock::now_ns().saturating_sub(sent));
+                }
+            }
+        })
+        .wait()
+        .unwrap();
+    let p = a.declare_publisher("bench/lat").express(true).priority(zenoh::qos::Priority::RealTime).wait().unwrap();
+    let start = clock::now_ns() + 10_000_000;
+    for k in 0..seconds * 1000 {
+        clock::sleep_until(start + k * 1_000_000);
+        let mut payload = clock::now_ns().to_le_bytes().to_vec();
+        payload.extend_from_slice(br#"{"seq":0,"t_s":0.0,"value":0.0}"#);
+        p.put(payload).wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let h = hist.lock().unwrap();
+    let r = serde_json::json!({"samples": h.count(), "sent": seconds * 1000, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99), "max_us": h.max_us()});
+    println!("zenoh loopback latency at 1 kHz: {r}");
+    r
+}
+
+fn recorder_throughput() -> serde_json::Value {
+    let path = std::env::temp_dir().join("roller-hil-bench.mcap");
+    let mut rec = Recorder::create(&path, &[("launch.toml", b"x", "text/plain")]).unwrap();
+    let n = 100_000u64;
+    let t0 = Instant::now();
+    for tick in 0..n {
+        let mut r = TickRecord {
+            outputs: Default::default(),
+            measured: Default::default(),
+            wake_ns: clock::now_ns(),
+            lateness_ns: 20_000,
+            compute_ns: 15_000,
+            state: Default::default(),
+        };
+        r.outputs.tick = tick;
+        r.outputs.t_s = tick as f64 * 1e-3;
+        r.outputs.seat_accel_m_s2 = (tick as f64 * 0.01).sin();
+        rec.tick(&r).unwrap();
+    }
+    let messages = rec.finish().unwrap();
+    let s = t0.elapsed().as_secs_f64();
+    let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let _ = std::fs::remove_file(&path);
+    let r = serde_json::json!({"ticks": n, "messages": messages, "seconds": s, "messages_per_s": messages as f64 / s,
+        "ticks_per_s": n as f64 / s, "headroom_vs_1khz": n as f64 / s / 1000.0, "bytes_per_tick": size as f64 / n as f64});
+    println!("MCAP recorder: {r}");
+    r
+}
+
+fn replay_timing(seconds: u64) -> serde_json::Value {
+    let bin = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/roller-hil");
+    if !bin.exists() {
+        return serde_json::json!({"error": "build the binary first: cargo build --release"});
+    }
+    let log = std::env::temp_dir().join("roller-hil-bench.log");
+    let mut text = String::new();
+    for k in 0..seconds * 1000 {
+        text += &format!("({}.{:06}) vcan0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k);
+    }
+    std::fs::write(&log, text).unwrap();
+    let o = std::process::Command::new(bin).args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--sched-fifo", "80"]).output().unwrap();
+    let _ = std::fs::remove_file(&log);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::json!({"error": String::from_utf8_lossy(&o.stderr)}));
+    println!("replay {seconds} s at 1x: {r}");
+    r
+}
+
+fn main() {
+    let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let rec = recorder_throughput();
+    let z = zenoh_latency(seconds.min(20));
+    let rp = replay_timing(seconds);
+    let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "recorder": rec, "replay": rp});
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let _ = std::fs::create_dir_all(&dir);
+    std::fs::write(dir.join("transport.json"), format!("{doc:#}\n")).unwrap();
+}
