@@ -248,3 +248,51 @@ fn replay_holds_recorded_timing_over_10_s_at_1x() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("ten.log: line 2: bad data byte"), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+#[test]
+fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
+    use crossbeam::queue::ArrayQueue;
+    use roller_hil::config::launch::ZenohSettings;
+    use roller_hil::io::zenoh_io;
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+    for (offset, binary) in [(5u16, false), (6, true)] {
+        let p = port(offset);
+        let s = ZenohSettings { mode: "peer".into(), listen: vec![format!("tcp/127.0.0.1:{p}")], connect: vec![], rig_id: "ip".into(), binary, tls_root_ca: None };
+        let session = zenoh_io::open(&s).unwrap();
+        let ticks = Arc::new(ArrayQueue::new(2048));
+        let statuses = Arc::new(ArrayQueue::new(8));
+        let ingest = Arc::new(ArrayQueue::new(8));
+        let stop = Arc::new(AtomicBool::new(false));
+        let sub_session = client(p);
+        let sub = sub_session.declare_subscriber("roller/ip/cab/floor/3/accel").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(300));
+        let (t, st, ig, c, sp) = (Arc::clone(&ticks), Arc::clone(&statuses), Arc::clone(&ingest), Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
+        let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp));
+        for tick in 0..1000u64 {
+            let mut r = roller_hil::rt::runloop::TickRecord {
+                outputs: Default::default(),
+                measured: Default::default(),
+                wake_ns: 0,
+                lateness_ns: 0,
+                compute_ns: 0,
+                state: Default::default(),
+            };
+            r.outputs.tick = tick;
+            r.outputs.t_s = tick as f64 * 1e-3;
+            r.outputs.floor_accel_m_s2[2] = tick as f64 * 0.25 - 3.0;
+            ticks.push(r).unwrap();
+            if tick % 100 == 0 {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        h.join().unwrap().unwrap();
+        let got: Vec<(u64, f64, f64)> = sub.drain().map(|s| zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap()).collect();
+        assert_eq!(got.len(), 1000, "binary {binary}");
+        for (k, (seq, t, v)) in got.iter().enumerate() {
+            assert_eq!((*seq, *t, *v), (k as u64, k as f64 * 1e-3, k as f64 * 0.25 - 3.0));
+        }
+    }
+}

@@ -54,11 +54,20 @@ pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
 
 /// Decodes a scalar sample (JSON or binary) into `(seq, t_s, value)`.
 pub fn decode_scalar(bytes: &[u8]) -> Result<(u64, f64, f64), String> {
-    if bytes.len() == 24 && !bytes.starts_with(b"{") {
-        let u = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap_or([0; 8]));
-        return Ok((u(0), f64::from_bits(u(8)), f64::from_bits(u(16))));
-    }
-    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| format!("not JSON: {e}"))?;
+    // JSON first: a 24-byte binary sample may well start with `{` (seq 123),
+    // but it never parses as a JSON document.
+    let v: serde_json::Value = match serde_json::from_slice(bytes) {
+        Ok(v) => v,
+        Err(_) if bytes.len() == 24 => {
+            let u = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap_or([0; 8]));
+            let (t, value) = (f64::from_bits(u(8)), f64::from_bits(u(16)));
+            if !t.is_finite() || !value.is_finite() {
+                return Err("non-finite value in a binary sample".into());
+            }
+            return Ok((u(0), t, value));
+        }
+        Err(e) => return Err(format!("neither JSON nor a 24-byte binary sample: {e}")),
+    };
     let seq = v["seq"].as_u64().ok_or("missing integer `seq`")?;
     let t = v["t_s"].as_f64().ok_or("missing number `t_s`")?;
     let value = v["value"].as_f64().ok_or("missing number `value`")?;
@@ -251,6 +260,8 @@ mod tests {
         assert_eq!(s, r#"{"seq":42,"t_s":0.042,"value":-1.25}"#);
         assert_eq!(decode_scalar(s.as_bytes()), Ok((42, 0.042, -1.25)));
         assert_eq!(decode_scalar(&encode_scalar_binary(7, 1.5, 3.25)), Ok((7, 1.5, 3.25)));
+        // Regression: seq 123 makes the binary sample start with `{`.
+        assert_eq!(decode_scalar(&encode_scalar_binary(123, 0.123, -1.0)), Ok((123, 0.123, -1.0)));
         assert!(decode_scalar(b"{\"seq\":1}").is_err());
         assert!(decode_scalar(b"garbage").is_err());
     }
