@@ -121,6 +121,13 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
     assert_eq!(v[bs.signal_index("BridgeState").unwrap()], 4.0);
 }
 
+/// Waits until the bridge's first BRIDGE_STATUS frame is on `iface`: the
+/// run is up and its socket is open (start-up time varies in the VM).
+fn wait_for_bridge(iface: &str) {
+    let s = Command::new("timeout").args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")]).stdout(Stdio::null()).status().unwrap();
+    assert!(s.success(), "the bridge never came up on {iface}");
+}
+
 fn cansend(iface: &str, frame: &str) {
     let s = Command::new("cansend").args([iface, frame]).status().expect("cansend runs");
     assert!(s.success(), "cansend {frame}");
@@ -136,8 +143,8 @@ fn bad_frames_are_counted_and_never_applied() {
     let launch = write_launch(&dir, "vcan1", 4.0);
     let d = db();
     let hb = d.message("RIG_HEARTBEAT").unwrap().clone();
-    let mut child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    let child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_bridge("vcan1");
     let beat = |counter: u8, state: f64| hb.encode(&[0.0, 0.0, state, 60.0], counter).0;
     let good1 = beat(1, 1.0);
     cansend("vcan1", &format!("140#{}", hex(&good1)));
@@ -172,8 +179,9 @@ fn bad_frames_are_counted_and_never_applied() {
 fn interface_down_mid_run_is_survived() {
     let dir = common::tmpdir("vcan-down");
     let launch = write_launch(&dir, "vcan2", 4.0);
-    let mut child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(1200));
+    let child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_bridge("vcan2");
+    std::thread::sleep(Duration::from_millis(300));
     assert!(Command::new("ip").args(["link", "set", "vcan2", "down"]).status().unwrap().success());
     std::thread::sleep(Duration::from_millis(500));
     assert!(Command::new("ip").args(["link", "set", "vcan2", "up"]).status().unwrap().success());
