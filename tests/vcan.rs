@@ -48,7 +48,14 @@ fn write_launch(dir: &Path, iface: &str, duration: f64) -> PathBuf {
 
 fn candump(iface: &str, out: &Path) -> Child {
     let f = std::fs::File::create(out).unwrap();
-    let c = Command::new("candump").args(["-L", "-r", "8388608", iface]).stdout(f).stderr(Stdio::null()).spawn().expect("candump (can-utils) runs");
+    // Real-time too (below the bridge's loop and TX thread), or on the VM's
+    // single CPU the capture, not the bridge, falls behind and drops frames.
+    let c = Command::new("chrt")
+        .args(["-f", "70", "candump", "-L", "-r", "8388608", iface])
+        .stdout(f)
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("candump (can-utils) runs");
     // Let it bind before the first frame.
     std::thread::sleep(Duration::from_millis(300));
     c

@@ -161,7 +161,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let bus = open_bus(&can.interface)?;
         bus_name = bus.name().to_string();
         let (b, q, l, c, s) = (Arc::clone(&bus), Arc::clone(&tx), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
-        threads.push(std::thread::Builder::new().name("can-tx".into()).spawn(move || bus::tx_thread(b, q, l, c, s))?);
+        // The wire period is only as steady as the TX thread: with a
+        // real-time loop it runs real-time too, just below the loop.
+        let tx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 5).max(1)), mlockall: false, cpu: None };
+        threads.push(std::thread::Builder::new().name("can-tx".into()).spawn(move || {
+            for (ok, note) in setup::apply(&tx_rt) {
+                if !ok {
+                    eprintln!("can-tx: {note}");
+                }
+            }
+            bus::tx_thread(b, q, l, c, s)
+        })?);
         let (b, l, c, s) = (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         let decoder = InputDecoder::new(db.clone());
         let rq = Arc::clone(&rxq);
