@@ -258,7 +258,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
     use std::sync::atomic::AtomicBool;
     for (offset, binary) in [(5u16, false), (6, true)] {
         let p = port(offset);
-        let s = ZenohSettings { mode: "peer".into(), listen: vec![format!("tcp/127.0.0.1:{p}")], connect: vec![], rig_id: "ip".into(), binary, tls_root_ca: None };
+        let s = ZenohSettings { mode: "peer".into(), listen: vec![format!("tcp/127.0.0.1:{p}")], connect: vec![], rig_id: "ip".into(), binary, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
         let session = zenoh_io::open(&s).unwrap();
         let ticks = Arc::new(ArrayQueue::new(2048));
         let statuses = Arc::new(ArrayQueue::new(8));

@@ -100,7 +100,7 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     let zenoh = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
         None
     } else {
-        let s = ZenohSettings { mode: "peer".into(), listen: a.zenoh_listen.clone(), connect: a.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None };
+        let s = ZenohSettings { mode: "peer".into(), listen: a.zenoh_listen.clone(), connect: a.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
         Some(roller_hil::io::zenoh_io::open(&s)?)
     };
     let prefix = format!("roller/{}", a.rig_id);

@@ -105,6 +105,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             rig_id: "rig1".into(),
             binary: false,
             tls_root_ca: None,
+            tls_listen_certificate: None,
+            tls_listen_private_key: None,
         });
         if !a.zenoh_listen.is_empty() {
             z.listen = a.zenoh_listen.clone();

@@ -29,6 +29,8 @@
 //! rig_id = "rig1"                # keys are roller/<rig_id>/...
 //! encoding = "json"              # json | binary
 //! tls_root_ca = "ca.pem"         # optional, with tls/ endpoints
+//! tls_listen_certificate = "server.pem"   # optional, for a tls/ listener
+//! tls_listen_private_key = "server.key"
 //!
 //! [outputs]                      # optional
 //! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
@@ -63,6 +65,9 @@ pub struct ZenohSettings {
     /// `true` for the compact binary encoding, else JSON.
     pub binary: bool,
     pub tls_root_ca: Option<PathBuf>,
+    /// Certificate and key a `tls/` listener presents.
+    pub tls_listen_certificate: Option<PathBuf>,
+    pub tls_listen_private_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -166,8 +171,10 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         let rig_id = if z.has("rig_id") { z.string("rig_id")? } else { "rig1".into() };
         let binary = if z.has("encoding") { z.choice("encoding", &["json", "binary"])? == "binary" } else { false };
         let tls_root_ca = z.opt_string("tls_root_ca")?.map(path);
+        let tls_listen_certificate = z.opt_string("tls_listen_certificate")?.map(path);
+        let tls_listen_private_key = z.opt_string("tls_listen_private_key")?.map(path);
         z.finish()?;
-        Some(ZenohSettings { mode, listen, connect, rig_id, binary, tls_root_ca })
+        Some(ZenohSettings { mode, listen, connect, rig_id, binary, tls_root_ca, tls_listen_certificate, tls_listen_private_key })
     } else {
         None
     };

@@ -46,8 +46,14 @@ pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
     c.insert_json5("scouting/multicast/enabled", "false").map_err(e)?;
     c.insert_json5("listen/endpoints", &serde_json::to_string(&s.listen).unwrap_or_default()).map_err(e)?;
     c.insert_json5("connect/endpoints", &serde_json::to_string(&s.connect).unwrap_or_default()).map_err(e)?;
-    if let Some(ca) = &s.tls_root_ca {
-        c.insert_json5("transport/link/tls/root_ca_certificate", &format!("\"{}\"", ca.display())).map_err(e)?;
+    for (key, file) in [
+        ("transport/link/tls/root_ca_certificate", &s.tls_root_ca),
+        ("transport/link/tls/listen_certificate", &s.tls_listen_certificate),
+        ("transport/link/tls/listen_private_key", &s.tls_listen_private_key),
+    ] {
+        if let Some(f) = file {
+            c.insert_json5(key, &serde_json::to_string(&f.display().to_string()).unwrap_or_default()).map_err(e)?;
+        }
     }
     zenoh::open(c).wait().map_err(e)
 }
