@@ -18,4 +18,5 @@ pub mod model;
 pub mod report;
 pub mod record;
 pub mod replay;
+pub mod rig;
 pub mod session;

@@ -1,0 +1,124 @@
+//! The rig state machine: `IDLE → ARMED → RUNNING → STOPPING → IDLE`, with
+//! `FAULT` reachable from every state and left only by `reset` once the
+//! setpoints are back at neutral. Pure: commands and events in, state out.
+
+/// Rig bridge states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RigState {
+    #[default]
+    Idle,
+    Armed,
+    Running,
+    Stopping,
+    Fault,
+}
+
+/// Operator commands (from CAN or zenoh).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RigCommand {
+    Arm,
+    Start,
+    Stop,
+    Reset,
+}
+
+/// Why the rig went to FAULT.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultCause {
+    HeartbeatLost,
+    RigFrameErrors,
+    StaleFeedback,
+    ModelFault,
+    Overruns,
+    InterfaceDown,
+}
+
+/// The answer to a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ack {
+    Accepted(RigState),
+    /// Not valid in this state; nothing changed.
+    Refused(RigState),
+}
+
+/// The machine.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Machine {
+    pub state: RigState,
+    pub cause: Option<FaultCause>,
+}
+
+impl Machine {
+    /// Applies a command; invalid commands change nothing.
+    pub fn command(&mut self, c: RigCommand, at_neutral: bool) -> Ack {
+        use RigCommand::*;
+        use RigState::*;
+        let next = match (self.state, c) {
+            (Idle, Arm) => Some(Armed),
+            (Armed, Start) => Some(Running),
+            (Armed, Stop) => Some(Idle),
+            (Running, Stop) => Some(Stopping),
+            (Fault, Reset) if at_neutral => Some(Idle),
+            _ => None,
+        };
+        match next {
+            Some(s) => {
+                self.state = s;
+                if s == Idle {
+                    self.cause = None;
+                }
+                Ack::Accepted(s)
+            }
+            None => Ack::Refused(self.state),
+        }
+    }
+
+    /// The fade-out has reached neutral.
+    pub fn stopped(&mut self) {
+        if self.state == RigState::Stopping {
+            self.state = RigState::Idle;
+        }
+    }
+
+    /// Any fault, from any state; the first cause is kept.
+    pub fn fault(&mut self, cause: FaultCause) {
+        if self.state != RigState::Fault {
+            self.cause = Some(cause);
+        }
+        self.state = RigState::Fault;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use RigCommand::*;
+    use RigState::*;
+
+    #[test]
+    fn the_normal_cycle_and_refusals() {
+        let mut m = Machine::default();
+        assert_eq!(m.command(Start, true), Ack::Refused(Idle), "no start before arm");
+        assert_eq!(m.command(Arm, true), Ack::Accepted(Armed));
+        assert_eq!(m.command(Arm, true), Ack::Refused(Armed));
+        assert_eq!(m.command(Start, true), Ack::Accepted(Running));
+        assert_eq!(m.command(Reset, true), Ack::Refused(Running));
+        assert_eq!(m.command(Stop, true), Ack::Accepted(Stopping));
+        m.stopped();
+        assert_eq!(m.state, Idle);
+    }
+
+    #[test]
+    fn fault_from_anywhere_and_reset_only_at_neutral() {
+        for start in [Idle, Armed, Running, Stopping] {
+            let mut m = Machine { state: start, cause: None };
+            m.fault(FaultCause::HeartbeatLost);
+            m.fault(FaultCause::Overruns);
+            assert_eq!((m.state, m.cause), (Fault, Some(FaultCause::HeartbeatLost)), "first cause kept");
+            assert_eq!(m.command(Start, true), Ack::Refused(Fault));
+            assert_eq!(m.command(Reset, false), Ack::Refused(Fault), "not before neutral");
+            assert_eq!(m.command(Reset, true), Ack::Accepted(Idle));
+            assert_eq!(m.cause, None);
+        }
+    }
+}
