@@ -51,7 +51,7 @@ fn candump(iface: &str, out: &Path) -> Child {
     // Real-time too (below the bridge's loop and TX thread), or on the VM's
     // single CPU the capture, not the bridge, falls behind and drops frames.
     let c = Command::new("chrt")
-        .args(["-f", "70", "candump", "-L", "-r", "8388608", iface])
+        .args(["-f", "70", "candump", "-L", "-d", "-r", "8388608", iface])
         .stdout(f)
         .stderr(Stdio::null())
         .spawn()
@@ -75,16 +75,36 @@ fn status(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("status.json")).unwrap()).unwrap()
 }
 
+/// The capture's own losses: `candump -d` reports frames its socket dropped.
+fn capture_drops(text: &str) -> usize {
+    text.lines().filter(|l| l.starts_with("DROPCOUNT")).count()
+}
+
 #[test]
 fn one_khz_messages_hold_rate_counters_crcs_and_values() {
     let dir = common::tmpdir("vcan-rate");
     let launch = write_launch(&dir, "vcan0", 5.0);
     let cap = dir.join("cap.log");
-    let dump = candump("vcan0", &cap);
-    let o = run(&launch);
-    stop(dump);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let entries = candump::parse(&cap.display().to_string(), &std::fs::read_to_string(&cap).unwrap()).unwrap();
+    // The capture runs on the VM's single CPU next to the bridge. If the
+    // capture itself reports dropped frames, or the whole VM froze for more
+    // than 20 ms (the bridge's own lateness record shows it), the measurement
+    // failed, not the bridge, and it is taken again (at most three times);
+    // the assertions below hold either way.
+    let mut text = String::new();
+    for attempt in 1..=3 {
+        let dump = candump("vcan0", &cap);
+        let o = run(&launch);
+        stop(dump);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        text = std::fs::read_to_string(&cap).unwrap();
+        let stall_us = status(&dir)["lateness_us"]["max"].as_f64().unwrap_or(0.0);
+        if capture_drops(&text) == 0 && stall_us < 20_000.0 {
+            break;
+        }
+        eprintln!("attempt {attempt}: capture drops {}, longest stall {stall_us:.0} µs; measuring again", capture_drops(&text));
+    }
+    assert_eq!(capture_drops(&text), 0, "candump kept dropping frames in three attempts");
+    let entries = candump::parse(&cap.display().to_string(), &text).unwrap();
     let rec = Record::from_csv("run.csv", &std::fs::read_to_string(dir.join("run.csv")).unwrap()).unwrap();
     let col = |n: &str| rec.column(n).unwrap().to_vec();
     let (seat, pitch, floor3, rf2) = (col("seat_accel_m_s2"), col("cab_pitch_accel_rad_s2"), col("floor3_accel_m_s2"), col("rf_mount2_disp_m"));
@@ -116,7 +136,7 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
             check("Floor3Accel", floor3[tick]);
             check("RfDisp2", rf2[tick]);
         }
-        assert_eq!((rx.gaps, rx.lost), (0, 0), "{name}: alive counter gaps");
+        assert_eq!((rx.gaps, rx.lost), (0, 0), "{name}: alive counter gaps; bridge: {}", st["bus"]);
     }
     assert_eq!(st["state"], "FINISHED");
     assert_eq!(st["bus"]["tx_dropped"], 0);
@@ -201,7 +221,8 @@ fn interface_down_mid_run_is_survived() {
     let st = status(&dir);
     assert_eq!(st["state"], "FINISHED");
     assert!(st["bus"]["tx_down"].as_u64().unwrap() > 0, "the outage was seen: {}", st["bus"]);
-    let after = candump::parse("after.log", &std::fs::read_to_string(&cap).unwrap()).unwrap();
+    let text: String = std::fs::read_to_string(&cap).unwrap().lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
+    let after = candump::parse("after.log", &text).unwrap();
     let seat = after.iter().filter(|e| e.frame.id == 0x110).count();
     // The capture window is about 0.8 s; any steady stream shows the recovery.
     assert!(seat > 200, "sending resumed after the link came back: {seat} frames in 0.8 s");

@@ -78,11 +78,14 @@ fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
     anyhow::bail!("CAN interface {iface}: this build has no SocketCAN support (feature `socketcan`)")
 }
 
+/// Recorder files are written in 64 KiB pieces: on a kernel without
+/// preemption (the UML test guest) one large write holds the CPU long
+/// enough to stall the loop (1 MiB writes stalled it by ~55 ms there).
 fn create(path: &PathBuf) -> Result<BufWriter<File>> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    Ok(BufWriter::with_capacity(1 << 20, File::create(path).with_context(|| format!("creating {}", path.display()))?))
+    Ok(BufWriter::with_capacity(64 << 10, File::create(path).with_context(|| format!("creating {}", path.display()))?))
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {

@@ -191,7 +191,7 @@ impl Recorder {
             .library(concat!("roller-hil ", env!("CARGO_PKG_VERSION")))
             // Small chunks bound what a SIGKILL can lose (recover keeps every complete chunk).
             .chunk_size(Some(256 * 1024))
-            .create(BufWriter::with_capacity(1 << 20, file))
+            .create(BufWriter::with_capacity(64 << 10, file))
             .map_err(|e| err(&e))?;
         let meta = BTreeMap::new();
         let scalar = w.add_schema("roller_hil.Scalar", "jsonschema", SCALAR_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
