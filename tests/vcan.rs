@@ -114,9 +114,15 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
         let m = d.message(name).unwrap();
         let frames: Vec<_> = entries.iter().filter(|e| e.frame.id == m.id).collect();
         assert!(frames.len() > 4900, "{name}: {} frames captured; run: {}", frames.len(), st);
-        let span = frames.last().unwrap().t_s() - frames[0].t_s();
-        let rate = (frames.len() - 1) as f64 / span;
-        assert!((rate - 1000.0).abs() <= 10.0, "{name}: {rate:.1} frames/s");
+        // The rate over the run, less 0.2 s at each end: start-up and
+        // shut-down of the bridge and the capture in the VM are not the
+        // steady 1 kHz stream being measured (4.6 s of it).
+        let (t_first, t_last) = (frames[0].t_s(), frames.last().unwrap().t_s());
+        let (w0, w1) = (t_first + 0.2, t_last - 0.2);
+        let inside = frames.iter().filter(|e| e.t_s() >= w0 && e.t_s() < w1).count();
+        let rate = inside as f64 / (w1 - w0);
+        assert!(w1 - w0 > 4.4, "{name}: only {:.2} s captured", t_last - t_first);
+        assert!((rate - 1000.0).abs() <= 10.0, "{name}: {rate:.1} frames/s over {:.2} s", w1 - w0);
         let mut rx = e2e::CounterCheck::default();
         let mut vals = vec![0.0; m.signals.len()];
         for e in &frames {
