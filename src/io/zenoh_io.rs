@@ -148,8 +148,11 @@ pub fn run(
             session
                 .declare_publisher(format!("{p}/{k}"))
                 .encoding(encoding.clone())
-                // Never hold the I/O thread back: drop when the network cannot keep up.
-                .congestion_control(CongestionControl::Drop)
+                // Block this I/O thread, never the loop: if the network
+                // cannot keep up, the loop's bounded queue to this thread
+                // fills and the loop counts the drops, instead of zenoh
+                // dropping samples silently.
+                .congestion_control(CongestionControl::Block)
                 .priority(Priority::RealTime)
                 .express(true)
                 .wait()
@@ -163,7 +166,7 @@ pub fn run(
             session
                 .declare_publisher(format!("{p}/{k}"))
                 .encoding(encoding.clone())
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(CongestionControl::Block)
                 .express(true)
                 .wait()
                 .map_err(e)?,
