@@ -61,6 +61,36 @@ impl From<MountArg> for MountKind {
     }
 }
 
+/// Transport options shared by `run` and `replay`; each overrides the
+/// launch file, so a script can point a session anywhere.
+#[derive(Args, Clone, Debug, Default)]
+pub struct TransportArgs {
+    /// CAN interface (`null` discards frames; for `run` it overrides `[can] interface`).
+    #[arg(long)]
+    pub can_interface: Option<String>,
+    /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable).
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+}
+
+/// Opens a CAN transport by interface name; `null` is the discarding bus.
+pub fn open_bus(iface: &str) -> Result<std::sync::Arc<dyn roller_hil::io::bus::Bus>> {
+    if iface == "null" {
+        return Ok(std::sync::Arc::new(roller_hil::io::bus::NullBus));
+    }
+    #[cfg(feature = "socketcan")]
+    {
+        let b = roller_hil::can::socketcan_io::SocketCanBus::open(iface)
+            .with_context(|| format!("opening CAN interface {iface} (is it up? `ip link add {iface} type vcan && ip link set {iface} up`)"))?;
+        Ok(std::sync::Arc::new(b))
+    }
+    #[cfg(not(feature = "socketcan"))]
+    anyhow::bail!("CAN interface {iface}: this build has no SocketCAN support (feature `socketcan`)")
+}
+
 /// Options shared by every command that builds a model.
 #[derive(Args, Clone, Debug)]
 pub struct ModelArgs {

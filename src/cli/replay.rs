@@ -14,7 +14,7 @@ use zenoh::Wait;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::config::launch::ZenohSettings;
 use roller_hil::config::rig::read_file;
-use roller_hil::io::bus::{Bus, BusError, NullBus};
+use roller_hil::io::bus::BusError;
 use roller_hil::record::Record;
 use roller_hil::replay::{self, Event, Payload};
 use roller_hil::rt::{clock, stats::Histogram};
@@ -38,15 +38,9 @@ pub struct ReplayArgs {
     /// End of the replayed window, s (exclusive).
     #[arg(long)]
     pub to: Option<f64>,
-    /// CAN interface for CAN events (`null` discards them); without it CAN events are skipped.
-    #[arg(long)]
-    pub can_interface: Option<String>,
-    /// Zenoh endpoint to listen on (repeatable); with --zenoh-connect, enables zenoh output.
-    #[arg(long)]
-    pub zenoh_listen: Vec<String>,
-    /// Zenoh endpoint to connect to (repeatable).
-    #[arg(long)]
-    pub zenoh_connect: Vec<String>,
+    /// Where events go: CAN events need --can-interface, zenoh events an endpoint; others are skipped.
+    #[command(flatten)]
+    pub transport: super::TransportArgs,
     /// Rig id of the zenoh keys, `roller/<rig-id>/...`.
     #[arg(long, default_value = "rig1")]
     pub rig_id: String,
@@ -56,18 +50,6 @@ pub struct ReplayArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-}
-
-fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
-    if iface == "null" {
-        return Ok(Arc::new(NullBus));
-    }
-    #[cfg(feature = "socketcan")]
-    {
-        Ok(Arc::new(roller_hil::can::socketcan_io::SocketCanBus::open(iface).with_context(|| format!("opening CAN interface {iface}"))?))
-    }
-    #[cfg(not(feature = "socketcan"))]
-    anyhow::bail!("this build has no SocketCAN support")
 }
 
 fn load(a: &ReplayArgs) -> Result<Vec<Event>> {
@@ -96,11 +78,11 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     let events = replay::window(load(&a)?, a.from, a.to);
     anyhow::ensure!(!events.is_empty(), "{}: nothing to replay in the window", a.file.display());
     let span_s = events.last().map(|e| e.t_s).unwrap_or(0.0);
-    let bus = a.can_interface.as_deref().map(open_bus).transpose()?;
-    let zenoh = if a.zenoh_listen.is_empty() && a.zenoh_connect.is_empty() {
+    let bus = a.transport.can_interface.as_deref().map(super::open_bus).transpose()?;
+    let zenoh = if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
         None
     } else {
-        let s = ZenohSettings { mode: "peer".into(), listen: a.zenoh_listen.clone(), connect: a.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
+        let s = ZenohSettings { mode: "peer".into(), listen: a.transport.zenoh_listen.clone(), connect: a.transport.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
         Some(roller_hil::io::zenoh_io::open(&s)?)
     };
     let prefix = format!("roller/{}", a.rig_id);

@@ -23,7 +23,7 @@ use roller_hil::config::launch::{ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::csvout;
 use roller_hil::io::bridge::QueueIo;
-use roller_hil::io::bus::{self, Bus, BusCounters, LogItem, NullBus};
+use roller_hil::io::bus::{self, BusCounters, LogItem};
 use roller_hil::io::mcap_rec::Recorder;
 use roller_hil::io::zenoh_io::{self, MeasuredSample, ZenohCounters};
 use roller_hil::model::MountKind;
@@ -32,7 +32,7 @@ use roller_hil::rt::setup;
 use roller_hil::record::Record;
 use roller_hil::session::{self, TerrainSource};
 
-use super::{ModelArgs, MountArg};
+use super::{ModelArgs, MountArg, TransportArgs, open_bus};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -47,35 +47,14 @@ pub struct RunArgs {
     /// Record everything to this MCAP file (overrides `[outputs] mcap`).
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// CAN interface (overrides `[can] interface`).
-    #[arg(long)]
-    pub can_interface: Option<String>,
-    /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; overrides `[zenoh] listen`).
-    #[arg(long)]
-    pub zenoh_listen: Vec<String>,
-    /// Zenoh endpoint to connect to (repeatable; overrides `[zenoh] connect`).
-    #[arg(long)]
-    pub zenoh_connect: Vec<String>,
+    #[command(flatten)]
+    pub transport: TransportArgs,
     /// Feed the measured inputs recorded in this MCAP at their ticks (a replay of a run).
     #[arg(long)]
     pub inputs: Option<PathBuf>,
     /// Faster than real time: ticks back to back, no pacing.
     #[arg(long)]
     pub fast: bool,
-}
-
-fn open_bus(iface: &str) -> Result<Arc<dyn Bus>> {
-    if iface == "null" {
-        return Ok(Arc::new(NullBus));
-    }
-    #[cfg(feature = "socketcan")]
-    {
-        let b = roller_hil::can::socketcan_io::SocketCanBus::open(iface)
-            .with_context(|| format!("opening CAN interface {iface} (is it up? `ip link add {iface} type vcan && ip link set {iface} up`)"))?;
-        Ok(Arc::new(b))
-    }
-    #[cfg(not(feature = "socketcan"))]
-    anyhow::bail!("CAN interface {iface}: this build has no SocketCAN support (feature `socketcan`)")
 }
 
 /// Recorder files are written in 64 KiB pieces: on a kernel without
@@ -94,13 +73,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(p) = &a.record {
         launch.mcap = Some(p.clone());
     }
-    if let Some(i) = &a.can_interface {
+    if let Some(i) = &a.transport.can_interface {
         match launch.can.as_mut() {
             Some(c) => c.interface = i.clone(),
             None => anyhow::bail!("--can-interface {i}: the launch file has no [can] section saying what to send"),
         }
     }
-    if !a.zenoh_listen.is_empty() || !a.zenoh_connect.is_empty() {
+    if !a.transport.zenoh_listen.is_empty() || !a.transport.zenoh_connect.is_empty() {
         let z = launch.zenoh.get_or_insert_with(|| ZenohSettings {
             mode: "peer".into(),
             listen: Vec::new(),
@@ -111,11 +90,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             tls_listen_certificate: None,
             tls_listen_private_key: None,
         });
-        if !a.zenoh_listen.is_empty() {
-            z.listen = a.zenoh_listen.clone();
+        if !a.transport.zenoh_listen.is_empty() {
+            z.listen = a.transport.zenoh_listen.clone();
         }
-        if !a.zenoh_connect.is_empty() {
-            z.connect = a.zenoh_connect.clone();
+        if !a.transport.zenoh_connect.is_empty() {
+            z.connect = a.transport.zenoh_connect.clone();
         }
     }
     let margs = ModelArgs {
