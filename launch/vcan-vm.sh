@@ -94,6 +94,10 @@ IFS='
 for d in $rw; do mkdir -p "$d"; mount -t hostfs -o "$d" hostfs "$d"; done
 unset IFS
 ip link set lo up
+# vcan delivers through the per-CPU backlog (1000 frames by default); a burst
+# after a VM stall can overflow it and lose frames before any socket sees
+# them, so give it room.
+echo 100000 > /proc/sys/net/core/netdev_max_backlog 2>/dev/null || true
 # Pitfall 6: busybox ip cannot create vcan links; the host's iproute2 can.
 for n in $(echo "$ROLLER_VM_IFACES" | tr , ' '); do
   ip link add dev "$n" type vcan && ip link set up "$n"
