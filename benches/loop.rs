@@ -29,10 +29,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let (p, _, s) = rig::embedded("travel").unwrap();
     let mut sim = session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
     let db = Database::parse("d", EMBEDDED_DBC).unwrap();
-    let names: Vec<String> = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let counters = Arc::new(BusCounters::default());
     let tx = Arc::new(ArrayQueue::new(8192));
@@ -141,7 +138,7 @@ fn codec_ns_per_frame() -> serde_json::Value {
         rows.push(serde_json::json!({"message": name, "signals": m.signals.len(), "encode_ns": enc_ns, "decode_ns": dec_ns, "validate_decode_ns": rx_ns}));
     }
     // A whole 1 kHz tick's encoding.
-    let names: Vec<String> = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
+    let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let mut enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let st = LoopStatus::default();
     let t0 = Instant::now();
@@ -181,6 +178,6 @@ fn main() {
 }
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
-    let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
-    roller_hil::analysis::kinematics::FloorKinematics::new(xy.map(|(x, y)| roller_hil::analysis::kinematics::SensorXY { x_m: x, y_m: y })).unwrap()
+    let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
+    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::model::dynamics::Geometry::new(&p).floor_sensors()).unwrap()
 }

@@ -3,16 +3,12 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
 
-/// All allocations, any thread (kept for debugging).
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
         let _ = loop_thread::ON_THIS_THREAD.try_with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(l) }
     }
@@ -20,7 +16,6 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
         let _ = loop_thread::ON_THIS_THREAD.try_with(|c| c.set(c.get() + 1));
         unsafe { System.realloc(p, l, n) }
     }
@@ -69,10 +64,7 @@ mod loop_thread {
 
     fn loop_allocations(ticks: u64) -> u64 {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
-        let names: Vec<String> = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
         let tx = Arc::new(ArrayQueue::new(64));
         let rx = Arc::new(ArrayQueue::new(8));
@@ -102,6 +94,6 @@ mod loop_thread {
 }
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
-    let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
-    roller_hil::analysis::kinematics::FloorKinematics::new(xy.map(|(x, y)| roller_hil::analysis::kinematics::SensorXY { x_m: x, y_m: y })).unwrap()
+    let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
+    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::model::dynamics::Geometry::new(&p).floor_sensors()).unwrap()
 }

@@ -8,6 +8,10 @@ use super::dbc::{Database, MessageDef};
 use super::frame::Frame;
 use crate::model::TickOutputs;
 
+/// The four 1 kHz output messages, the CAN FD frame with every output, and
+/// the status: what a full bridge sends.
+pub const ALL_OUTPUT_MESSAGES: [&str; 6] = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"];
+
 /// Bridge states, as `BRIDGE_STATUS.BridgeState` encodes them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BridgeState {

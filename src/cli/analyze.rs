@@ -8,13 +8,11 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use roller_hil::analysis::compare::{self, Tolerances};
-use roller_hil::analysis::kinematics::SensorXY;
 use roller_hil::analysis::peaks::PeakOptions;
 use roller_hil::analysis::record::{self as rec_analysis, AnalyzeOptions, Kinematics, RecordAnalysis};
 use roller_hil::analysis::weighting::Weighting;
 use roller_hil::config::rig;
 use roller_hil::config::tolerances::parse_tolerances;
-use roller_hil::model::Params;
 use roller_hil::model::dynamics::Geometry;
 use roller_hil::record::Record;
 use roller_hil::report;
@@ -50,12 +48,6 @@ pub struct AnalysisArgs {
     pub sensor_rig: Option<PathBuf>,
 }
 
-/// Floor sensor positions: the cab mount points of the rig (MODEL.md §2, §9).
-pub fn sensors_of(params: &Params) -> [SensorXY; 4] {
-    let g = Geometry::new(params);
-    std::array::from_fn(|i| SensorXY { x_m: g.mount_x_cab_m[i], y_m: g.mount_y_m[i] })
-}
-
 impl AnalysisArgs {
     pub fn options(&self) -> Result<AnalyzeOptions> {
         let params = match &self.sensor_rig {
@@ -83,7 +75,7 @@ impl AnalysisArgs {
                 KinematicsArg::Pairs => Kinematics::Pairs,
                 KinematicsArg::Lsq => Kinematics::LeastSquares,
             },
-            sensors: sensors_of(&params),
+            sensors: Geometry::new(&params).floor_sensors(),
             peaks: PeakOptions::default(),
             mtvv_tau_s: 1.0,
         })

@@ -19,6 +19,7 @@ use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::{Decoded, InputDecoder};
 use roller_hil::can::outputs::{BridgeState, OutputEncoder};
 use roller_hil::analysis::kinematics::FloorKinematics;
+use roller_hil::model::dynamics::Geometry;
 use roller_hil::config::launch::{ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::csvout;
@@ -139,7 +140,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let encoder = OutputEncoder::new(&db, &send, 1000.0 / launch.rate_hz)?;
     let tx: Arc<ArrayQueue<Frame>> = Arc::new(ArrayQueue::new(8_192));
     let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
-    let kin = FloorKinematics::new(super::analyze::sensors_of(&params)).context("floor sensor layout of the rig")?;
+    let kin = FloorKinematics::new(Geometry::new(&params).floor_sensors()).context("floor sensor layout of the rig")?;
     let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), Arc::clone(&rxq), Arc::clone(&counters), kin, 50);
     if let Some(can) = &launch.can {
         let bus = open_bus(&can.interface)?;
@@ -444,7 +445,7 @@ fn iso_summary(csv: &std::path::Path, params: &roller_hil::model::Params, durati
         segment_s: ((duration_s - skip) / 2.0).clamp(0.5, 10.0),
         weighting_overrides: Vec::new(),
         kinematics: ra::Kinematics::Pairs,
-        sensors: super::analyze::sensors_of(params),
+        sensors: Geometry::new(params).floor_sensors(),
         peaks: roller_hil::analysis::peaks::PeakOptions::default(),
         mtvv_tau_s: 1.0,
     };

@@ -43,6 +43,12 @@ pub struct Geometry {
 }
 
 impl Geometry {
+    /// The four cab-floor sensors at the mount points (MODEL.md §2, §9), in
+    /// cab coordinates: where the floor accelerations are taken and measured.
+    pub fn floor_sensors(&self) -> [crate::analysis::kinematics::SensorXY; 4] {
+        std::array::from_fn(|i| crate::analysis::kinematics::SensorXY { x_m: self.mount_x_cab_m[i], y_m: self.mount_y_m[i] })
+    }
+
     pub fn new(p: &Params) -> Self {
         let l = &p.lengths;
         let y = [-l.b2_m, l.b3_m, -l.b2_m, l.b3_m];

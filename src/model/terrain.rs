@@ -80,11 +80,6 @@ impl Terrain {
         self
     }
 
-    /// A flat terrain (every elevation zero), for tests and rig calibration.
-    pub fn flat() -> Self {
-        Self { s0_m: 0.0, ds_m: 1.0, periodic: true, points: vec![Point::default(); 2], origin: "flat".into() }
-    }
-
     /// Refuses a non-periodic profile that does not cover `[from, to]`.
     pub fn check_covers(&self, from_m: f64, to_m: f64) -> Result<(), TerrainError> {
         if self.periodic {
