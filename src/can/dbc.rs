@@ -42,6 +42,9 @@ pub struct SignalDef {
     /// Physical range from the DBC.
     pub min: f64,
     pub max: f64,
+    /// Raw code meaning "signal not available" (a `VAL_` entry named
+    /// `SNA`): decodes to NaN, and NaN encodes to it.
+    pub sna_raw: Option<i64>,
     /// Frame bit index (byte·8 + bit) of each value bit, LSB first.
     bits: Vec<u16>,
     /// The same layout as runs of value bits inside one byte, so packing
@@ -87,6 +90,11 @@ impl SignalDef {
     pub fn to_raw(&self, physical: f64) -> (i64, bool) {
         let mut clamped = false;
         let mut v = physical;
+        if let Some(sna) = self.sna_raw
+            && !v.is_finite()
+        {
+            return (sna, false);
+        }
         if !v.is_finite() {
             v = 0.0_f64.clamp(self.min, self.max);
             clamped = true;
@@ -186,7 +194,8 @@ impl MessageDef {
     /// Real-time safe. The caller checks the length first.
     pub fn decode(&self, payload: &[u8], out: &mut [f64]) {
         for (s, o) in self.signals.iter().zip(out.iter_mut()) {
-            *o = s.to_physical(s.get(payload));
+            let raw = s.get(payload);
+            *o = if s.sna_raw == Some(raw) { f64::NAN } else { s.to_physical(raw) };
         }
     }
 
@@ -304,6 +313,10 @@ impl Database {
                     offset: s.offset,
                     min: numeric(&s.min),
                     max: numeric(&s.max),
+                    sna_raw: dbc
+                        .value_descriptions_for_signal(m.id, &s.name)
+                        .and_then(|v| v.iter().find(|d| d.description == "SNA"))
+                        .map(|d| d.id),
                     segments: segments_of(&pos.iter().map(|&b| b as u16).collect::<Vec<_>>()),
                     bits: pos.iter().map(|&b| b as u16).collect(),
                 });
@@ -410,7 +423,7 @@ mod tests {
                         continue;
                     }
                     let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
-                    let s = SignalDef { name: "s".into(), unit: String::new(), size, signed: false, big_endian: big, start_bit: start, factor: 1.0, offset: 0.0, min: 0.0, max: 0.0, segments: segments_of(&bits), bits: bits.clone() };
+                    let s = SignalDef { name: "s".into(), unit: String::new(), size, signed: false, big_endian: big, start_bit: start, factor: 1.0, offset: 0.0, min: 0.0, max: 0.0, sna_raw: None, segments: segments_of(&bits), bits: bits.clone() };
                     let raw = 0x5A5A_5A5Au64 as i64 & ((1i64 << size) - 1);
                     let mut a = [0xC3u8; 8];
                     s.put(&mut a, raw);
@@ -482,5 +495,30 @@ mod tests {
                 assert!(e.starts_with("t.dbc: ") && e.contains(want), "{e}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod sna_tests {
+    use super::*;
+
+    #[test]
+    fn sna_codes_decode_to_nan_and_nan_encodes_to_them() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let m = db.message("RIG_FLOOR_ACCEL_A").unwrap();
+        let k = m.signal_index("RigFloor1Accel").unwrap();
+        assert_eq!(m.signals[k].sna_raw, Some(-32768));
+        let mut v = vec![0.0; m.signals.len()];
+        v[k] = f64::NAN;
+        v[k + 1] = 1.5;
+        let (f, clamped) = m.encode(&v, 0);
+        assert_eq!(clamped, 0, "SNA is a valid code, not a clamp");
+        let mut out = vec![0.0; m.signals.len()];
+        m.decode(f.payload(), &mut out);
+        assert!(out[k].is_nan() && (out[k + 1] - 1.5).abs() < 1e-9);
+        // Without an SNA entry, NaN is still clamped and flagged.
+        let s = db.message("SEAT_ACCEL").unwrap();
+        let (_, c) = s.encode(&[0.0, 0.0, f64::NAN, 0.0], 0);
+        assert_ne!(c, 0);
     }
 }

@@ -207,7 +207,7 @@ impl OutputEncoder {
                     Source::SimTickLow => (o.tick % (1u64 << 16)) as f64,
                     Source::State => st.state as u8 as f64,
                     Source::Overruns => st.overruns.min(65_535) as f64,
-                    Source::LatenessP99 => st.lateness_p99_us.min(65_535.0),
+                    Source::LatenessP99 => st.lateness_p99_us.min(4_095.0),
                     Source::ModelHealth => f64::from(u8::from(st.model_faulted)),
                     Source::RxRejected => st.rx_rejected.min(255) as f64,
                 };

@@ -311,6 +311,45 @@ impl<'d, 'a> Section<'d, 'a> {
         parsed.ok_or_else(|| self.non_physical(key, &v.span(), "?", "", "not a representable number"))
     }
 
+    /// A bare number that must pass `check` (`unit` is only for the message).
+    pub fn checked(&self, key: &str, unit: &str, check: Check) -> Result<f64, ConfigError> {
+        let x = self.number(key)?;
+        match check.violation(x) {
+            Some(why) => {
+                let span = self.lookup(key).map(|v| v.span()).unwrap_or_else(|| self.span.clone());
+                Err(self.non_physical(key, &span, &x.to_string(), unit, &why))
+            }
+            None => Ok(x),
+        }
+    }
+
+    /// An array of tables (`[[key]]`), each a section named `key[i]`.
+    pub fn tables(&self, key: &str) -> Result<Vec<Section<'d, 'a>>, ConfigError> {
+        let v = self.lookup(key).ok_or_else(|| self.missing(key))?;
+        let DeValue::Array(items) = v.get_ref() else {
+            return Err(self.wrong_type(key, &v.span(), "an array of tables", v.get_ref()));
+        };
+        items
+            .iter()
+            .enumerate()
+            .map(|(i, item)| match item.get_ref() {
+                DeValue::Table(t) => Ok(Section {
+                    doc: self.doc,
+                    prefix: format!("{}[{}]", self.path(key), i + 1),
+                    table: t,
+                    span: item.span(),
+                    used: RefCell::new(BTreeSet::new()),
+                }),
+                other => Err(self.wrong_type(key, &item.span(), "a table", other)),
+            })
+            .collect()
+    }
+
+    /// The line this section starts on.
+    pub fn line(&self) -> usize {
+        self.doc.line(&self.span)
+    }
+
     /// Fails on the first key of this table that was never read.
     pub fn finish(&self) -> Result<(), ConfigError> {
         let used = self.used.borrow();

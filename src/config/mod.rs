@@ -8,6 +8,7 @@ pub mod error;
 pub mod launch;
 pub mod paper;
 pub mod rig;
+pub mod shaker;
 pub mod tolerances;
 
 pub use error::ConfigError;

@@ -30,11 +30,13 @@ pub struct Limiter {
     dt_s: f64,
     pos: f64,
     vel: f64,
+    /// The previous (sanitised) target, for the target's own velocity.
+    prev_target: Option<f64>,
 }
 
 impl Limiter {
     pub fn new(limits: Limits, dt_s: f64) -> Self {
-        Self { limits, dt_s, pos: 0.0, vel: 0.0 }
+        Self { limits, dt_s, pos: 0.0, vel: 0.0, prev_target: None }
     }
 
     pub fn position_m(&self) -> f64 {
@@ -72,11 +74,17 @@ impl Limiter {
             let adt = l.max_accel_m_s2 * dt;
             adt * ((0.25 + 2.0 * d.max(0.0) / (adt * dt)).sqrt() - 0.5)
         };
-        // Velocity that would brake to rest exactly at the target.
-        let err = target - self.pos;
-        let v_brake = err.signum() * stop_speed(err.abs());
-        // Not faster than reaching it in one tick, nor than the limits.
-        let mut v_want = v_brake.clamp(-err.abs() / dt, err.abs() / dt).clamp(-l.max_velocity_m_s, l.max_velocity_m_s);
+        // Follow the target's own velocity (a moving target is tracked
+        // without lag) and close the remaining error no faster than one
+        // could still brake to rest relative to the target.
+        let v_ref = match self.prev_target {
+            Some(prev) if target_m.is_finite() => (target - prev) / dt,
+            _ => 0.0,
+        };
+        self.prev_target = Some(target);
+        let err = target - v_ref * dt - self.pos;
+        let v_brake = err.signum() * stop_speed(err.abs()).min(err.abs() / dt);
+        let mut v_want = (v_ref + v_brake).clamp(-l.max_velocity_m_s, l.max_velocity_m_s);
         // Stopping distance to each stroke end.
         let to_top = (l.stroke_m - self.pos).max(0.0);
         let to_bottom = (self.pos + l.stroke_m).max(0.0);
@@ -96,9 +104,7 @@ impl Limiter {
             a = (v - self.vel) / dt;
             limited = true;
         }
-        if (p - target).abs() > 1e-12 && (target_m - p).abs() > 1e-12 {
-            limited |= (v_want - v_brake).abs() > 1e-12;
-        }
+        limited |= (p - target).abs() > 1e-9;
         self.pos = p;
         self.vel = v;
         Command { pos_m: p, vel_m_s: v, accel_m_s2: a, limited }

@@ -1,6 +1,8 @@
-//! Shaker-rig control (issue 6, in progress): the setpoint limiter and the
-//! rig state machine, both pure. The watchdog, the fade ramps, the CAN/zenoh
-//! command path and the rig emulator are not built yet.
+//! Shaker-rig control: the setpoint limiter, the rig state machine, the
+//! controller that turns model motion into safe setpoints (watchdogs, fade
+//! and fault ramps), the mapping of all of it onto DBC frames, and the rig
+//! emulator's plant. All pure: no clock, no socket.
 
+pub mod controller;
 pub mod limiter;
 pub mod state;

@@ -25,12 +25,52 @@ pub enum RigCommand {
 /// Why the rig went to FAULT.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FaultCause {
+    /// `RIG_HEARTBEAT` missing for longer than `heartbeat_timeout_s`.
     HeartbeatLost,
+    /// CRC, counter or length errors on one rig message, too many in a row.
     RigFrameErrors,
+    /// Feedback older than `feedback_timeout_s` (by arrival or by the echoed setpoint tick).
     StaleFeedback,
+    /// Feedback carrying "signal not available" (NaN), too many frames in a row.
+    FeedbackInvalid,
+    /// Measured stroke or force outside the actuator's limits, too many frames in a row.
+    FeedbackOutOfRange,
+    /// The ride model was quarantined (non-finite or exploding state).
     ModelFault,
+    /// Loop overruns beyond `max_consecutive_overruns`, or the overrun policy stopped the loop.
     Overruns,
+    /// The CAN interface went down or bus-off.
     InterfaceDown,
+    /// The rig's heartbeat reports its own FAULT.
+    RigReportedFault,
+}
+
+impl FaultCause {
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultCause::HeartbeatLost => "HEARTBEAT_LOST",
+            FaultCause::RigFrameErrors => "RIG_FRAME_ERRORS",
+            FaultCause::StaleFeedback => "STALE_FEEDBACK",
+            FaultCause::FeedbackInvalid => "FEEDBACK_INVALID",
+            FaultCause::FeedbackOutOfRange => "FEEDBACK_OUT_OF_RANGE",
+            FaultCause::ModelFault => "MODEL_FAULT",
+            FaultCause::Overruns => "OVERRUNS",
+            FaultCause::InterfaceDown => "INTERFACE_DOWN",
+            FaultCause::RigReportedFault => "RIG_REPORTED_FAULT",
+        }
+    }
+}
+
+impl RigState {
+    pub fn name(self) -> &'static str {
+        match self {
+            RigState::Idle => "IDLE",
+            RigState::Armed => "ARMED",
+            RigState::Running => "RUNNING",
+            RigState::Stopping => "STOPPING",
+            RigState::Fault => "FAULT",
+        }
+    }
 }
 
 /// The answer to a command.

@@ -1,0 +1,221 @@
+//! The shaker-rig description (`rig/shaker-4post.toml`): actuator
+//! positions and limits, the setpoint mode, the watchdog timeouts and the
+//! emulator's plant settings. Errors name the file, line and key.
+//!
+//! Pure: text in, a validated description out.
+
+use super::doc::{Check, TomlDoc};
+use super::error::ConfigError;
+use crate::rig::limiter::Limits;
+
+/// The shipped four-poster rig, used when a launch file names none.
+pub const EMBEDDED_SHAKER: &str = include_str!("../../rig/shaker-4post.toml");
+
+/// What the setpoint frames carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetpointMode {
+    /// Position only; `RigVel`/`RigAccel` are sent as 0.
+    Displacement,
+    /// Position with velocity and acceleration feed-forward, all three
+    /// from the same limited trajectory (so they are consistent).
+    DisplacementFeedforward,
+}
+
+/// One servo-hydraulic actuator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuator {
+    /// Position under the cab, cab coordinates (MODEL.md §2: x rearward, y to side 2), m.
+    pub x_m: f64,
+    pub y_m: f64,
+    pub limits: Limits,
+    /// Force the actuator can deliver; feedback beyond it is out of range, N.
+    pub max_force_n: f64,
+    /// Servo bandwidth (natural frequency of the position loop), Hz.
+    pub bandwidth_hz: f64,
+}
+
+/// How `roller-hil rig-emulator` plays the rig.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmulatorSettings {
+    /// Delay between receiving a setpoint and the servo acting on it, s.
+    pub transport_delay_s: f64,
+    /// Damping ratio of the actuator's second-order position loop.
+    pub damping_ratio: f64,
+    /// RMS of the white noise added to each measured acceleration, m/s².
+    pub sensor_noise_m_s2: f64,
+    pub seed: u64,
+    pub heartbeat_period_s: f64,
+    pub feedback_period_s: f64,
+}
+
+/// The validated rig description.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShakerRig {
+    pub file: String,
+    pub name: String,
+    pub setpoint_mode: SetpointMode,
+    /// Longest gap between rig heartbeats tolerated while ARMED, RUNNING or STOPPING, s.
+    pub heartbeat_timeout_s: f64,
+    /// Longest time from FAULT to every setpoint at neutral, s.
+    pub fault_ramp_s: f64,
+    /// Fade-in and fade-out time at start and stop, s.
+    pub fade_s: f64,
+    /// Rig frames with CRC, counter or length errors, or with invalid
+    /// values, tolerated in a row (per message) before FAULT.
+    pub max_consecutive_rig_errors: u32,
+    /// Feedback older than this (by arrival, or by the echoed setpoint tick) is stale, s.
+    pub feedback_timeout_s: f64,
+    /// Consecutive loop overruns tolerated before FAULT, whatever the loop's policy.
+    pub max_consecutive_overruns: u32,
+    pub actuators: [Actuator; 4],
+    pub emulator: EmulatorSettings,
+}
+
+impl ShakerRig {
+    /// Time the slowest actuator needs to travel a full half stroke to
+    /// neutral from rest at its limits (accelerate, cruise, brake), s.
+    pub fn worst_return_time_s(&self) -> f64 {
+        self.actuators
+            .iter()
+            .map(|a| {
+                let l = a.limits;
+                let t_acc = l.max_velocity_m_s / l.max_accel_m_s2;
+                let d_acc = l.max_velocity_m_s * t_acc;
+                if d_acc >= l.stroke_m { 2.0 * (l.stroke_m / l.max_accel_m_s2).sqrt() } else { 2.0 * t_acc + (l.stroke_m - d_acc) / l.max_velocity_m_s }
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Parses and validates a rig description.
+pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
+    let doc = TomlDoc::parse(file, text)?;
+    let root = doc.root();
+    let r = root.table("rig")?;
+    let name = r.string("name")?;
+    let setpoint_mode = match r.choice("setpoint_mode", &["displacement", "displacement+feedforward"])?.as_str() {
+        "displacement" => SetpointMode::Displacement,
+        _ => SetpointMode::DisplacementFeedforward,
+    };
+    let heartbeat_timeout_s = r.checked("heartbeat_timeout_s", "s", Check::Within(0.002, 10.0))?;
+    let fault_ramp_s = if r.has("fault_ramp_s") { r.checked("fault_ramp_s", "s", Check::Within(0.01, 10.0))? } else { 0.5 };
+    let fade_s = if r.has("fade_s") { r.checked("fade_s", "s", Check::Within(0.0, 60.0))? } else { 2.0 };
+    let max_consecutive_rig_errors = if r.has("max_consecutive_rig_errors") { r.count("max_consecutive_rig_errors", 1000)? as u32 } else { 5 };
+    let feedback_timeout_s = if r.has("feedback_timeout_s") { r.checked("feedback_timeout_s", "s", Check::Within(0.002, 10.0))? } else { 0.05 };
+    let max_consecutive_overruns = if r.has("max_consecutive_overruns") { r.count("max_consecutive_overruns", 1_000_000)? as u32 } else { 10 };
+    r.finish()?;
+
+    let sections = root.tables("actuator")?;
+    if sections.len() != 4 {
+        return Err(ConfigError::NonPhysical {
+            file: file.into(),
+            line: sections.last().map(|s| s.line()).unwrap_or(1),
+            key: "actuator".into(),
+            value: sections.len().to_string(),
+            why: "a four-poster rig has exactly four [[actuator]] tables, one under each cab mount, in mount order".into(),
+        });
+    }
+    let mut actuators = Vec::with_capacity(4);
+    for a in &sections {
+        let x_m = a.checked("x_m", "m", Check::Within(-5.0, 5.0))?;
+        let y_m = a.checked("y_m", "m", Check::Within(-5.0, 5.0))?;
+        let stroke_m = a.checked("stroke_m", "m", Check::Within(1e-4, 1.0))?;
+        let max_velocity_m_s = a.checked("max_velocity_m_s", "m/s", Check::Within(1e-3, 20.0))?;
+        let max_accel_m_s2 = a.checked("max_accel_m_s2", "m/s²", Check::Within(1e-2, 2000.0))?;
+        let max_force_n = a.checked("max_force_n", "N", Check::Positive)?;
+        let bandwidth_hz = a.checked("bandwidth_hz", "Hz", Check::Within(0.1, 500.0))?;
+        a.finish()?;
+        actuators.push(Actuator { x_m, y_m, limits: Limits { stroke_m, max_velocity_m_s, max_accel_m_s2 }, max_force_n, bandwidth_hz });
+    }
+
+    let mut emulator =
+        EmulatorSettings { transport_delay_s: 0.002, damping_ratio: 0.7, sensor_noise_m_s2: 0.02, seed: 7, heartbeat_period_s: 0.02, feedback_period_s: 0.01 };
+    if root.has("emulator") {
+        let e = root.table("emulator")?;
+        if e.has("transport_delay_s") {
+            emulator.transport_delay_s = e.checked("transport_delay_s", "s", Check::Within(0.0, 0.2))?;
+        }
+        if e.has("damping_ratio") {
+            emulator.damping_ratio = e.checked("damping_ratio", "", Check::Within(0.05, 5.0))?;
+        }
+        if e.has("sensor_noise_m_s2") {
+            emulator.sensor_noise_m_s2 = e.checked("sensor_noise_m_s2", "m/s²", Check::Within(0.0, 10.0))?;
+        }
+        if e.has("seed") {
+            emulator.seed = e.count("seed", u64::MAX)?;
+        }
+        if e.has("heartbeat_period_s") {
+            emulator.heartbeat_period_s = e.checked("heartbeat_period_s", "s", Check::Within(0.001, 10.0))?;
+        }
+        if e.has("feedback_period_s") {
+            emulator.feedback_period_s = e.checked("feedback_period_s", "s", Check::Within(0.001, 1.0))?;
+        }
+        e.finish()?;
+    }
+    root.finish()?;
+
+    let rig = ShakerRig {
+        file: file.into(),
+        name,
+        setpoint_mode,
+        heartbeat_timeout_s,
+        fault_ramp_s,
+        fade_s,
+        max_consecutive_rig_errors,
+        feedback_timeout_s,
+        max_consecutive_overruns,
+        actuators: [actuators[0], actuators[1], actuators[2], actuators[3]],
+        emulator,
+    };
+    // The ramp to neutral must be possible inside the limits: the bridge
+    // plans it over 80 % of fault_ramp_s and leaves the rest as margin.
+    let need = rig.worst_return_time_s();
+    if need > 0.8 * fault_ramp_s {
+        return Err(ConfigError::NonPhysical {
+            file: file.into(),
+            line: 1,
+            key: "rig.fault_ramp_s".into(),
+            value: format!("{fault_ramp_s} s"),
+            why: format!("a full half stroke needs {need:.3} s to return to neutral at the actuator limits; fault_ramp_s must be at least {:.3} s", need / 0.8),
+        });
+    }
+    if rig.emulator.heartbeat_period_s >= heartbeat_timeout_s {
+        return Err(ConfigError::NonPhysical {
+            file: file.into(),
+            line: 1,
+            key: "emulator.heartbeat_period_s".into(),
+            value: format!("{} s", rig.emulator.heartbeat_period_s),
+            why: format!("must be shorter than rig.heartbeat_timeout_s = {heartbeat_timeout_s} s"),
+        });
+    }
+    Ok(rig)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_rig_parses() {
+        let r = parse_shaker("rig/shaker-4post.toml", EMBEDDED_SHAKER).unwrap();
+        assert_eq!(r.actuators.len(), 4);
+        assert_eq!(r.setpoint_mode, SetpointMode::DisplacementFeedforward);
+        assert!(r.worst_return_time_s() < 0.8 * r.fault_ramp_s);
+    }
+
+    #[test]
+    fn errors_name_file_line_and_key() {
+        let bad = EMBEDDED_SHAKER.replacen("stroke_m = 0.10", "stroke_m = -0.10", 1);
+        let e = parse_shaker("s.toml", &bad).unwrap_err().to_string();
+        assert!(e.starts_with("s.toml:") && e.contains("actuator[1].stroke_m"), "{e}");
+        let bad = EMBEDDED_SHAKER.replacen("bandwidth_hz = 40.0", "bandwidth_hz = 40.0\nbandwith = 3", 1);
+        let e = parse_shaker("s.toml", &bad).unwrap_err().to_string();
+        assert!(e.contains("unknown key `actuator[1].bandwith`"), "{e}");
+        let bad = EMBEDDED_SHAKER.replacen("fault_ramp_s = 0.5", "fault_ramp_s = 0.05", 1);
+        let e = parse_shaker("s.toml", &bad).unwrap_err().to_string();
+        assert!(e.contains("rig.fault_ramp_s") && e.contains("at least"), "{e}");
+        let cut = EMBEDDED_SHAKER.rsplit_once("[[actuator]]").unwrap().0;
+        let e = parse_shaker("s.toml", cut).unwrap_err().to_string();
+        assert!(e.contains("exactly four"), "{e}");
+    }
+}
