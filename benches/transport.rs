@@ -75,6 +75,7 @@ fn recorder_throughput() -> serde_json::Value {
             lateness_ns: 20_000,
             compute_ns: 15_000,
             state: Default::default(),
+            rig: None,
         };
         r.outputs.tick = tick;
         r.outputs.t_s = tick as f64 * 1e-3;

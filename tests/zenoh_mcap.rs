@@ -277,6 +277,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
                 lateness_ns: 0,
                 compute_ns: 0,
                 state: Default::default(),
+                rig: None,
             };
             r.outputs.tick = tick;
             r.outputs.t_s = tick as f64 * 1e-3;

@@ -4,6 +4,7 @@
 
 pub mod compare;
 pub mod kinematics;
+pub mod live;
 pub mod metrics;
 pub mod peaks;
 pub mod weighting;

@@ -45,7 +45,13 @@ impl RejectCounts {
 /// The receive-side filter.
 pub struct InputDecoder {
     db: Database,
+    /// The node this decoder receives for: its own messages are not inputs.
+    node: String,
     checks: Vec<CounterCheck>,
+    /// Rejected frames in a row, per message (CRC, counter, length).
+    streaks: Vec<u32>,
+    /// Messages sent by the rig controller (their streaks feed the rig watchdog).
+    from_rig: Vec<bool>,
     /// Newest accepted frame of each message (what the bridge has applied).
     pub last: Vec<Option<Decoded>>,
     pub accepted: u64,
@@ -53,10 +59,30 @@ pub struct InputDecoder {
 }
 
 impl InputDecoder {
+    /// The bridge's decoder: receives everything not sent by `ROLLER_HIL`.
     pub fn new(db: Database) -> Self {
-        let checks = vec![CounterCheck::default(); db.messages.len()];
-        let last = vec![None; db.messages.len()];
-        Self { db, checks, last, accepted: 0, rejected: RejectCounts::default() }
+        Self::for_node(db, "ROLLER_HIL")
+    }
+
+    /// A decoder for `node` (the rig emulator receives as `RIG`).
+    pub fn for_node(db: Database, node: &str) -> Self {
+        let n = db.messages.len();
+        let from_rig = db.messages.iter().map(|m| m.transmitter == "RIG").collect();
+        Self {
+            db,
+            node: node.to_string(),
+            checks: vec![CounterCheck::default(); n],
+            streaks: vec![0; n],
+            from_rig,
+            last: vec![None; n],
+            accepted: 0,
+            rejected: RejectCounts::default(),
+        }
+    }
+
+    /// Longest current run of rejected frames of any one message the rig sends.
+    pub fn rig_error_streak(&self) -> u32 {
+        self.streaks.iter().zip(&self.from_rig).filter(|(_, r)| **r).map(|(s, _)| *s).max().unwrap_or(0)
     }
 
     pub fn database(&self) -> &Database {
@@ -76,15 +102,23 @@ impl InputDecoder {
             Ok(d) => {
                 self.accepted += 1;
                 self.last[d.message] = Some(*d);
+                self.streaks[d.message] = 0;
             }
-            Err(e) => self.rejected.add(*e),
+            Err(e) => {
+                self.rejected.add(*e);
+                if *e != Reject::UnknownId
+                    && let Some((k, _)) = self.db.by_id(f.id, f.extended)
+                {
+                    self.streaks[k] = self.streaks[k].saturating_add(1);
+                }
+            }
         }
         r
     }
 
     fn check(&mut self, f: &Frame) -> Result<Decoded, Reject> {
         let (k, m) = self.db.by_id(f.id, f.extended).ok_or(Reject::UnknownId)?;
-        if m.transmitter == "ROLLER_HIL" || m.signals.len() > MAX_SIGNALS {
+        if m.transmitter == self.node || m.signals.len() > MAX_SIGNALS {
             return Err(Reject::UnknownId);
         }
         if f.len as usize != m.dlc || f.fd != m.fd {
@@ -125,8 +159,10 @@ mod tests {
         // Our own transmit IDs are not inputs.
         assert_eq!(dec.accept(&Frame::new(0x110, false, false, &[0; 8])), Err(Reject::UnknownId));
         assert_eq!(dec.rejected, RejectCounts { bad_crc: 1, stale_counter: 1, wrong_length: 1, unknown_id: 2 });
+        assert_eq!(dec.rig_error_streak(), 3, "three rejected heartbeats in a row; unknown IDs do not count");
         assert_eq!(dec.accepted, 1);
         let (next, _) = hb.encode(&vals, 6);
         assert!(dec.accept(&next).is_ok(), "the stream continues after rejections");
+        assert_eq!(dec.rig_error_streak(), 0);
     }
 }

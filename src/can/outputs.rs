@@ -7,6 +7,7 @@
 use super::dbc::{Database, MessageDef};
 use super::frame::Frame;
 use crate::model::TickOutputs;
+use crate::rig::controller::{RigTick, cause_code, state_code};
 
 /// The four 1 kHz output messages, the CAN FD frame with every output, and
 /// the status: what a full bridge sends.
@@ -43,6 +44,14 @@ pub struct LoopStatus {
     pub lateness_p99_us: f64,
     pub model_faulted: bool,
     pub rx_rejected: u64,
+    /// Overruns in a row at the last tick.
+    pub consecutive_overruns: u32,
+    /// The overrun policy stopped the loop.
+    pub overrun_stop: bool,
+    /// The loop is ending (duration reached, stop requested, fault): I/O winds down.
+    pub stopping: bool,
+    /// The shaker-rig side, when a rig is configured (filled in by the I/O).
+    pub rig: Option<RigTick>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,6 +73,12 @@ enum Source {
     LatenessP99,
     ModelHealth,
     RxRejected,
+    RigCtlState,
+    RigFaultCause,
+    SetpointDisp(usize),
+    SetpointVel(usize),
+    SetpointAccel(usize),
+    SetpointTick,
 }
 
 fn indexed(name: &str, prefix: &str) -> Option<usize> {
@@ -86,6 +101,9 @@ fn source_of(msg: &MessageDef, name: &str) -> Option<Source> {
         "LatenessP99" => Some(Source::LatenessP99),
         "ModelHealth" => Some(Source::ModelHealth),
         "RxRejected" => Some(Source::RxRejected),
+        "RigCtlState" => Some(Source::RigCtlState),
+        "RigFaultCause" => Some(Source::RigFaultCause),
+        "SetpointTick" => Some(Source::SetpointTick),
         _ => None,
     };
     fixed.or_else(|| {
@@ -93,14 +111,25 @@ fn source_of(msg: &MessageDef, name: &str) -> Option<Source> {
         if let Some(i) = strip("Floor").filter(|i| (1..=4).contains(i)) {
             return Some(Source::Floor(i - 1));
         }
-        if let Some(i) = indexed(name, "RfDisp").or_else(|| indexed(name, "RigDisp")) {
+        if let Some(i) = indexed(name, "RfDisp") {
             return Some(Source::RfDisp(i));
         }
-        if let Some(i) = indexed(name, "RfVel").or_else(|| indexed(name, "RigVel")) {
+        if let Some(i) = indexed(name, "RfVel") {
             return Some(Source::RfVel(i));
         }
-        if let Some(i) = indexed(name, "RfAccel").or_else(|| indexed(name, "RigAccel")) {
+        if let Some(i) = indexed(name, "RfAccel") {
             return Some(Source::RfAccel(i));
+        }
+        // Rig setpoints come from the rig controller (limited, faded), never
+        // straight from the model.
+        if let Some(i) = indexed(name, "RigDisp") {
+            return Some(Source::SetpointDisp(i));
+        }
+        if let Some(i) = indexed(name, "RigVel") {
+            return Some(Source::SetpointVel(i));
+        }
+        if let Some(i) = indexed(name, "RigAccel") {
+            return Some(Source::SetpointAccel(i));
         }
         if let Some(j) = indexed(name, "DrumSoilForce").filter(|j| *j < 2) {
             return Some(Source::DrumForce(j));
@@ -140,7 +169,7 @@ pub struct EncodeStats {
 /// Encodes the configured messages at their DBC cycle times.
 pub struct OutputEncoder {
     entries: Vec<Entry>,
-    last_state: Option<BridgeState>,
+    last_state: Option<(BridgeState, Option<u8>, u8)>,
     pub stats: EncodeStats,
 }
 
@@ -171,6 +200,11 @@ impl OutputEncoder {
         Ok(Self { entries, last_state: None, stats: EncodeStats::default() })
     }
 
+    /// Whether any configured message carries rig setpoints (which need a rig controller).
+    pub fn sends_setpoints(&self) -> bool {
+        self.entries.iter().any(|e| e.sources.iter().any(|s| matches!(s, Source::SetpointDisp(_) | Source::SetpointVel(_) | Source::SetpointAccel(_))))
+    }
+
     /// Encodes every message due at `tick` and hands each frame to `sink`.
     /// Status messages are also sent at once when the state changes.
     /// Real-time safe.
@@ -184,8 +218,10 @@ impl OutputEncoder {
     }
 
     fn encode(&mut self, tick: u64, o: &TickOutputs, st: &LoopStatus, status_only: bool, mut sink: impl FnMut(&Frame)) {
-        let state_changed = self.last_state != Some(st.state);
-        self.last_state = Some(st.state);
+        let key = (st.state, st.rig.map(|r| state_code(r.state)), st.rig.map(|r| cause_code(r.cause)).unwrap_or(0));
+        let state_changed = self.last_state != Some(key);
+        self.last_state = Some(key);
+        let rig = st.rig.unwrap_or_default();
         for e in &mut self.entries {
             let due = if status_only { e.is_status } else { tick % e.every_ticks == 0 || (e.is_status && state_changed) };
             if !due {
@@ -210,6 +246,12 @@ impl OutputEncoder {
                     Source::LatenessP99 => st.lateness_p99_us.min(4_095.0),
                     Source::ModelHealth => f64::from(u8::from(st.model_faulted)),
                     Source::RxRejected => st.rx_rejected.min(255) as f64,
+                    Source::RigCtlState => f64::from(state_code(rig.state)),
+                    Source::RigFaultCause => f64::from(cause_code(rig.cause)),
+                    Source::SetpointDisp(i) => rig.setpoint[i].pos_m,
+                    Source::SetpointVel(i) => rig.setpoint[i].vel_m_s,
+                    Source::SetpointAccel(i) => rig.setpoint[i].accel_m_s2,
+                    Source::SetpointTick => (rig.tick % 256) as f64,
                 };
             }
             let (frame, clamped) = e.msg.encode(&e.values, e.counter);

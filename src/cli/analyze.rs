@@ -157,32 +157,33 @@ pub struct CompareArgs {
     pub analysis: AnalysisArgs,
 }
 
-pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
-    let mut opt = a.analysis.options()?;
-    let tol = match &a.tolerances {
-        Some(p) => {
-            let (t, peaks) = parse_tolerances(&p.display().to_string(), &rig::read_file(p)?)?;
-            opt.peaks = peaks;
-            t
-        }
-        None => Tolerances::default(),
-    };
-    let measured = rec_analysis::analyze(&load_record(&a.measured)?, &opt)?;
-    let simulated = rec_analysis::analyze(&load_record(&a.simulated)?, &opt)?;
-    let only = (!a.signals.is_empty()).then_some(a.signals.as_slice());
-    let cmp = compare::compare(&measured, &simulated, &tol, only);
+/// Analyses both records, compares them, writes the report into `dir` and
+/// prints the table. Shared by `compare` and the rig session's report at stop.
+#[allow(clippy::too_many_arguments)]
+pub fn compare_and_report(
+    measured: &Record,
+    mname: &str,
+    simulated: &Record,
+    sname: &str,
+    opt: &rec_analysis::AnalyzeOptions,
+    tol: &Tolerances,
+    only: Option<&[String]>,
+    dir: &Path,
+) -> Result<compare::Comparison> {
+    let measured = rec_analysis::analyze(measured, opt)?;
+    let simulated = rec_analysis::analyze(simulated, opt)?;
+    let cmp = compare::compare(&measured, &simulated, tol, only);
     anyhow::ensure!(!cmp.signals.is_empty(), "the two records share no acceleration signal to compare");
-    std::fs::create_dir_all(&a.report).with_context(|| format!("creating {}", a.report.display()))?;
-    let (mname, sname) = (a.measured.display().to_string(), a.simulated.display().to_string());
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     report::compare::write_report(
-        &a.report,
+        dir,
         &report::compare::CompareInputs {
-            measured_name: &mname,
-            simulated_name: &sname,
+            measured_name: mname,
+            simulated_name: sname,
             measured: &measured,
             simulated: &simulated,
             comparison: &cmp,
-            tolerances: &tol,
+            tolerances: tol,
         },
     )?;
     println!("{:<26} {:>10} {:>10} {:>9}  peaks (measured→simulated Hz)", "signal", "meas a_w", "sim a_w", "dev");
@@ -205,6 +206,22 @@ pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
             if s.pass() { "" } else { "FAIL" }
         );
     }
+    Ok(cmp)
+}
+
+pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
+    let mut opt = a.analysis.options()?;
+    let tol = match &a.tolerances {
+        Some(p) => {
+            let (t, peaks) = parse_tolerances(&p.display().to_string(), &rig::read_file(p)?)?;
+            opt.peaks = peaks;
+            t
+        }
+        None => Tolerances::default(),
+    };
+    let (mname, sname) = (a.measured.display().to_string(), a.simulated.display().to_string());
+    let only = (!a.signals.is_empty()).then_some(a.signals.as_slice());
+    let cmp = compare_and_report(&load_record(&a.measured)?, &mname, &load_record(&a.simulated)?, &sname, &opt, &tol, only, &a.report)?;
     let verdict = if cmp.pass() { "PASS" } else { "FAIL" };
     println!("{verdict}: report in {}", a.report.join("index.html").display());
     Ok(if cmp.pass() { ExitCode::SUCCESS } else { ExitCode::from(1) })

@@ -23,10 +23,15 @@ use roller_hil::model::dynamics::Geometry;
 use roller_hil::config::launch::{ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::csvout;
-use roller_hil::io::bridge::QueueIo;
+use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+use roller_hil::io::bridge::{QueueIo, ZenohCommand};
+use roller_hil::rig::controller::AckOut;
+use roller_hil::rig::link::RigLink;
+use roller_hil::rig::monitor::RigMonitor;
+use roller_hil::rig::state::RigState;
 use roller_hil::io::bus::{self, BusCounters, LogItem};
 use roller_hil::io::mcap_rec::Recorder;
-use roller_hil::io::zenoh_io::{self, MeasuredSample, ZenohCounters};
+use roller_hil::io::zenoh_io::{self, MeasuredSample, RigZenoh, ZenohCounters};
 use roller_hil::model::MountKind;
 use roller_hil::rt::runloop::{self, LoopConfig, NoIo, StatusRecord, TickIo, TickRecord};
 use roller_hil::rt::setup;
@@ -56,11 +61,18 @@ pub struct RunArgs {
     /// Faster than real time: ticks back to back, no pacing.
     #[arg(long)]
     pub fast: bool,
+    /// Arm and start the shaker rig on its first valid heartbeat (as `[shaker_rig] auto_start = true`).
+    #[arg(long)]
+    pub auto_start: bool,
 }
 
 /// Recorder files are written in 64 KiB pieces: on a kernel without
 /// preemption (the UML test guest) one large write holds the CPU long
 /// enough to stall the loop (1 MiB writes stalled it by ~55 ms there).
+/// What the recorder thread hands back: the status history, candump
+/// lines written, MCAP messages written, and the rig monitor.
+type RecorderResult = (Vec<StatusRecord>, u64, Option<u64>, Option<RigMonitor>);
+
 fn create(path: &PathBuf) -> Result<BufWriter<File>> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
@@ -141,7 +153,35 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let tx: Arc<ArrayQueue<Frame>> = Arc::new(ArrayQueue::new(8_192));
     let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
     let kin = FloorKinematics::new(Geometry::new(&params).floor_sensors()).context("floor sensor layout of the rig")?;
+    let sends_setpoints = encoder.sends_setpoints();
     let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), Arc::clone(&rxq), Arc::clone(&counters), kin, 50);
+    let shaker = match &launch.shaker {
+        Some(s) => Some(match &s.file {
+            Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
+            None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER)?,
+        }),
+        None => None,
+    };
+    anyhow::ensure!(
+        !sends_setpoints || shaker.is_some(),
+        "{}: [can] send lists RIG_SETPOINT messages but there is no [shaker_rig] section: setpoints only come from the rig controller (limits, fades, watchdogs)",
+        a.launch.display()
+    );
+    if let Some(rig) = &shaker {
+        let auto = a.auto_start || launch.shaker.as_ref().is_some_and(|s| s.auto_start);
+        let link = RigLink::new(&db, rig, &Geometry::new(&params).floor_sensors(), scenario.dt_tick_s, auto)?;
+        qio = qio.with_rig(link);
+        eprintln!(
+            "shaker rig {} ({}): {:?} setpoints, fade {} s, fault ramp {} s, heartbeat timeout {} s{}",
+            rig.name,
+            rig.file,
+            rig.setpoint_mode,
+            rig.fade_s,
+            rig.fault_ramp_s,
+            rig.heartbeat_timeout_s,
+            if auto { ", auto start" } else { "" }
+        );
+    }
     if let Some(can) = &launch.can {
         let bus = open_bus(&can.interface)?;
         bus_name = bus.name().to_string();
@@ -167,13 +207,22 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let zticks: Arc<ArrayQueue<TickRecord>> = Arc::new(ArrayQueue::new(16_384));
     let zstatus: Arc<ArrayQueue<StatusRecord>> = Arc::new(ArrayQueue::new(256));
     let zcounters = Arc::new(ZenohCounters::default());
+    let zdocs: Arc<ArrayQueue<(&'static str, String)>> = Arc::new(ArrayQueue::new(64));
     let mut zenoh_handle = None;
     if let Some(z) = &launch.zenoh {
         let session = zenoh_io::open(z)?;
         let ingest: Arc<ArrayQueue<MeasuredSample>> = Arc::new(ArrayQueue::new(1_024));
         qio = qio.with_zenoh_ingest(Arc::clone(&ingest));
+        let rz = if shaker.is_some() {
+            let commands: Arc<ArrayQueue<ZenohCommand>> = Arc::new(ArrayQueue::new(64));
+            let acks: Arc<ArrayQueue<AckOut>> = Arc::new(ArrayQueue::new(64));
+            qio = qio.with_zenoh_commands(Arc::clone(&commands), Arc::clone(&acks));
+            Some(RigZenoh { commands, acks, docs: Arc::clone(&zdocs) })
+        } else {
+            None
+        };
         let (z, t, st, c, s) = (z.clone(), Arc::clone(&zticks), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
-        zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s))?);
+        zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s, rz))?);
     }
     if let Some(p) = &a.inputs {
         let inputs = roller_hil::io::mcap_rec::read_ingest(p)?;
@@ -223,7 +272,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         );
         b
     });
-    let recorder = std::thread::Builder::new().name("recorder".into()).spawn(move || -> Result<(Vec<StatusRecord>, u64, Option<u64>)> {
+    let rate_hz = launch.rate_hz;
+    let mut live = shaker.as_ref().map(|_| RigMonitor::new(rate_hz));
+    let live_docs = launch.zenoh.is_some().then(|| Arc::clone(&zdocs));
+    let recorder = std::thread::Builder::new().name("recorder".into()).spawn(move || -> Result<RecorderResult> {
         let mut buf = String::with_capacity(512);
         let mut history = Vec::new();
         let mut lines = 0u64;
@@ -231,6 +283,16 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             let mut any = false;
             while let Some(r) = rq.pop() {
                 any = true;
+                if let Some(l) = live.as_mut()
+                    && let Some(doc) = l.push(&r)
+                {
+                    if let Some(m) = mcap.as_mut() {
+                        m.live(&doc, r.outputs.t_s)?;
+                    }
+                    if let Some(q) = &live_docs {
+                        let _ = q.force_push(("compare/live", doc));
+                    }
+                }
                 if let Some(w) = csv.as_mut() {
                     buf.clear();
                     csvout::push_row(&mut buf, &r.outputs, decimals);
@@ -293,7 +355,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                         Some(m) => Some(m.finish()?),
                         None => None,
                     };
-                    return Ok((history, lines, recorded));
+                    return Ok((history, lines, recorded, live));
                 }
                 std::thread::sleep(std::time::Duration::from_millis(2));
             }
@@ -325,9 +387,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let notes = setup::apply(&rt);
         let queues: Vec<&ArrayQueue<TickRecord>> = if with_zenoh { vec![&*rq, &*zq] } else { vec![&*rq] };
         let report = runloop::run(&mut sim, &cfg, io.as_mut(), &queues, Some(&sq), &st);
-        (report, notes)
+        (report, notes, io.rig())
     })?;
-    let (report, notes) = looper.join().map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    let (report, notes, rig_last) = looper.join().map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
     // Let the TX thread drain the final status frames before stopping it.
     std::thread::sleep(std::time::Duration::from_millis(50));
     stop_io.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -342,7 +404,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             Err(_) => eprintln!("roller-hil: the zenoh thread panicked"),
         }
     }
-    let (history, lines, recorded) = recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("recording")?;
+    let (history, lines, recorded, live) = recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("recording")?;
     let logged = launch.can.as_ref().and_then(|c| c.candump_log.as_ref()).map(|_| lines);
     if let (Some(p), Some(n)) = (&launch.mcap, recorded) {
         let drops = report.dropped_records + counters.log_dropped.load(std::sync::atomic::Ordering::Relaxed);
@@ -406,6 +468,18 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 m
             }),
             "candump_lines": logged,
+            "rig": rig_last.map(|g| {
+                let m = live.as_ref();
+                json!({
+                    "state": g.state.name(),
+                    "cause": g.cause.map(|c| c.name()),
+                    "limited_steps": g.limited_steps,
+                    "fault_tick": m.and_then(|m| m.fault_tick),
+                    "fault_to_neutral_s": m.and_then(|m| m.fault_to_neutral_s()),
+                    "history": m.map(|m| m.changes.iter().map(|c| json!({"tick": c.tick, "state": c.state.name(), "cause": c.cause.map(|x| x.name())})).collect::<Vec<_>>()),
+                    "live": m.map(|m| m.summary().to_json(report.ticks as f64 * scenario.dt_tick_s)),
+                })
+            }),
             "rt_setup": notes.iter().map(|(ok, n)| json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
             "status_history": history.iter().map(|s| json!({"t_s": s.t_s, "state": s.state.name(), "ticks": s.ticks, "overruns": s.overruns,
                 "lateness_p99_us": s.lateness_p99_us, "compute_p99_us": s.compute_p99_us, "rx_rejected": s.rx_rejected, "io_errors": s.io_errors})).collect::<Vec<_>>(),
@@ -417,13 +491,61 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(csv) = &launch.csv {
         iso_summary(csv, &params, report.ticks as f64 * scenario.dt_tick_s);
     }
+    let rig_faulted = rig_last.is_some_and(|g| g.state == RigState::Fault);
+    if let (Some(g), Some(m)) = (rig_last, live.as_ref()) {
+        rig_summary(&g, m, launch.shaker.as_ref().and_then(|s| s.report.as_deref()), &params, scenario.dt_tick_s);
+    }
     if let Some(p) = &launch.mcap {
         eprintln!("recording: {} (open it in Foxglove or with `mcap`; replay it with `roller-hil replay`)", p.display());
     }
     Ok(match report.state {
         BridgeState::SafeStop => ExitCode::from(3),
+        _ if rig_faulted => ExitCode::from(4),
         _ => ExitCode::SUCCESS,
     })
+}
+
+/// The rig's end of a session: state history, fault-to-neutral time, the
+/// live comparison and the compare report. Reported, not returned: the run
+/// itself is over.
+fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_dir: Option<&std::path::Path>, params: &roller_hil::model::Params, dt_s: f64) {
+    let history: Vec<String> = m
+        .changes
+        .iter()
+        .map(|c| format!("{}{} @ {:.3} s", c.state.name(), c.cause.map(|x| format!(" ({})", x.name())).unwrap_or_default(), c.tick as f64 * dt_s))
+        .collect();
+    eprintln!("shaker rig: {}; setpoint steps limited {}", history.join(" → "), g.limited_steps);
+    if let Some(s) = m.fault_to_neutral_s() {
+        eprintln!("shaker rig: FAULT ({}) to neutral in {:.3} s", g.cause.map(|c| c.name()).unwrap_or("?"), s);
+    }
+    let live = m.summary();
+    if live.samples > 0 {
+        eprintln!("live comparison over {:.1} s at full gain (measured vs simulated weighted RMS):", live.window_s);
+        for s in &live.signals {
+            eprintln!("  {:<24} {} {:.4} vs {:.4} ({:+.2} %)", s.name, s.weighting.name(), s.measured_weighted_rms, s.simulated_weighted_rms, s.deviation_pct);
+        }
+    }
+    let (Some(dir), Some((meas, sim))) = (report_dir, m.records()) else { return };
+    let window_s = meas.t_s.len() as f64 * dt_s;
+    if window_s < 2.0 {
+        return eprintln!("compare report skipped: only {window_s:.1} s at full gain (needs 2 s)");
+    }
+    use roller_hil::analysis::record as ra;
+    let opt = ra::AnalyzeOptions {
+        skip_s: 0.0,
+        duration_s: None,
+        segment_s: (window_s / 2.0).clamp(1.0, 10.0),
+        weighting_overrides: Vec::new(),
+        kinematics: ra::Kinematics::Pairs,
+        sensors: Geometry::new(params).floor_sensors(),
+        peaks: roller_hil::analysis::peaks::PeakOptions::default(),
+        mtvv_tau_s: 1.0,
+    };
+    let tol = roller_hil::analysis::compare::Tolerances::default();
+    match super::analyze::compare_and_report(&meas, "rig (measured)", &sim, "model (simulated)", &opt, &tol, None, dir) {
+        Ok(c) => eprintln!("compare report ({}): {}", if c.pass() { "PASS" } else { "FAIL" }, dir.join("index.html").display()),
+        Err(e) => eprintln!("compare report not written: {e:#}"),
+    }
 }
 
 /// The ISO 2631-1 summary of a finished run, and PSD plots beside its CSV.

@@ -32,6 +32,11 @@
 //! tls_listen_certificate = "server.pem"   # optional, for a tls/ listener
 //! tls_listen_private_key = "server.key"
 //!
+//! [shaker_rig]                   # optional: drive a shaker rig (RIG_SETPOINT_n)
+//! file = "../rig/shaker-4post.toml"   # optional (default: embedded)
+//! auto_start = true              # arm and start on the first valid heartbeat
+//! report = "out/rig-report"      # optional: compare report written at stop
+//!
 //! [outputs]                      # optional
 //! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
 //! status = "out/status.json"     # loop and bus statistics at the end
@@ -71,6 +76,15 @@ pub struct ZenohSettings {
 }
 
 #[derive(Debug, Clone, PartialEq)]
+pub struct ShakerSettings {
+    /// The rig description (`None`: the embedded `rig/shaker-4post.toml`).
+    pub file: Option<PathBuf>,
+    pub auto_start: bool,
+    /// Directory for the measured-vs-simulated report written at stop.
+    pub report: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
 pub struct Launch {
     pub file: PathBuf,
     pub scenario: String,
@@ -83,6 +97,7 @@ pub struct Launch {
     pub rt: RtSettings,
     pub can: Option<CanSettings>,
     pub zenoh: Option<ZenohSettings>,
+    pub shaker: Option<ShakerSettings>,
     pub csv: Option<PathBuf>,
     pub status: Option<PathBuf>,
     pub mcap: Option<PathBuf>,
@@ -179,6 +194,17 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         None
     };
 
+    let shaker = if root.has("shaker_rig") {
+        let r = root.table("shaker_rig")?;
+        let file = r.opt_string("file")?.map(path);
+        let auto_start = if r.has("auto_start") { r.boolean("auto_start")? } else { false };
+        let report = r.opt_string("report")?.map(path);
+        r.finish()?;
+        Some(ShakerSettings { file, auto_start, report })
+    } else {
+        None
+    };
+
     let (mut csv, mut status, mut mcap) = (None, None, None);
     if root.has("outputs") {
         let o = root.table("outputs")?;
@@ -188,7 +214,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         o.finish()?;
     }
     root.finish()?;
-    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, zenoh, csv, status, mcap })
+    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, zenoh, shaker, csv, status, mcap })
 }
 
 #[cfg(test)]
@@ -197,7 +223,7 @@ mod tests {
 
     #[test]
     fn shipped_launch_files_parse() {
-        for f in ["launch/demo.toml", "launch/vcan-demo.toml"] {
+        for f in ["launch/demo.toml", "launch/vcan-demo.toml", "launch/rig-vcan.toml"] {
             let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(f);
             let text = std::fs::read_to_string(&p).unwrap();
             let l = parse_launch(&p, &text).unwrap_or_else(|e| panic!("{e}"));

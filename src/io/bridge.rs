@@ -16,7 +16,16 @@ use crate::can::dbc::Database;
 use crate::can::inputs::Decoded;
 use crate::can::outputs::{LoopStatus, OutputEncoder};
 use crate::model::TickOutputs;
+use crate::rig::controller::{AckOut, CommandSource, LoopHealth, RigTick};
+use crate::rig::link::RigLink;
 use crate::rt::runloop::{Measured, TickIo};
+
+/// A command from zenoh: wire code and sequence number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ZenohCommand {
+    pub code: u8,
+    pub seq: u8,
+}
 
 /// Where a measured floor sensor's value sits in a received CAN message.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,6 +54,10 @@ pub struct QueueIo {
     /// Inputs scheduled by tick `(tick, sensor, value)`, ascending (a replay).
     scheduled: Vec<(u64, usize, f64)>,
     next_scheduled: usize,
+    rig: Option<RigLink>,
+    zenoh_commands: Option<(Arc<ArrayQueue<ZenohCommand>>, Arc<ArrayQueue<AckOut>>)>,
+    /// Interface-down and bus-off events seen so far (a rise faults the rig).
+    down_events: u64,
 }
 
 impl QueueIo {
@@ -91,7 +104,36 @@ impl QueueIo {
             arrived: [false; 4],
             scheduled: Vec::new(),
             next_scheduled: 0,
+            rig: None,
+            zenoh_commands: None,
+            down_events: 0,
         }
+    }
+
+    /// Drives a shaker rig: setpoints from the rig controller, its
+    /// commands, heartbeat and feedback from the received frames.
+    pub fn with_rig(mut self, link: RigLink) -> Self {
+        self.rig = Some(link);
+        self
+    }
+
+    /// Rig commands from zenoh, answered on `acks`.
+    pub fn with_zenoh_commands(mut self, commands: Arc<ArrayQueue<ZenohCommand>>, acks: Arc<ArrayQueue<AckOut>>) -> Self {
+        self.zenoh_commands = Some((commands, acks));
+        self
+    }
+
+    fn push_tx(&self, f: &Frame) {
+        if self.tx.push(*f).is_err() {
+            self.counters.tx_queue_full.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// The status the encoder sees: the loop's, with the rig's side added.
+    fn with_rig_status(&self, status: &LoopStatus) -> LoopStatus {
+        let mut st = *status;
+        st.rig = self.rig.as_ref().map(|l| *l.ctl.last());
+        st
     }
 
     /// Feeds recorded measured samples at their ticks instead of (or next
@@ -137,6 +179,9 @@ impl TickIo for QueueIo {
     fn read(&mut self, tick: u64) {
         self.tick = tick;
         self.arrived = [false; 4];
+        if let Some(l) = self.rig.as_mut() {
+            l.ctl.begin_tick(tick);
+        }
         while let Some(&(t, sensor, v)) = self.scheduled.get(self.next_scheduled) {
             if t > tick {
                 break;
@@ -157,6 +202,17 @@ impl TickIo for QueueIo {
             if let Some(slot) = self.latest.get_mut(d.message) {
                 *slot = Some(d);
             }
+            if let Some(l) = self.rig.as_mut()
+                && let Some(ack) = l.on_frame(&d)
+            {
+                let f = l.ack_frame(&ack);
+                self.push_tx(&f);
+            }
+        }
+        if let (Some(l), Some((cmds, acks))) = (self.rig.as_mut(), &self.zenoh_commands) {
+            while let Some(c) = cmds.pop() {
+                let _ = acks.force_push(l.ctl.command(c.code, c.seq, CommandSource::Zenoh));
+            }
         }
         if let Some(q) = &self.zenoh_in {
             while let Some(s) = q.pop() {
@@ -171,6 +227,21 @@ impl TickIo for QueueIo {
     }
 
     fn write(&mut self, out: &TickOutputs, status: &LoopStatus) {
+        if let Some(l) = self.rig.as_mut() {
+            let c = &self.counters;
+            let down = c.tx_down.load(Ordering::Relaxed) + c.bus_off_events.load(Ordering::Relaxed);
+            let h = LoopHealth {
+                model_faulted: status.model_faulted,
+                consecutive_overruns: status.consecutive_overruns,
+                overrun_stop: status.overrun_stop,
+                interface_down: down > self.down_events,
+                rig_error_streak: c.rig_error_streak.load(Ordering::Relaxed).min(u64::from(u32::MAX)) as u32,
+                stop_requested: status.stopping,
+            };
+            self.down_events = down;
+            l.ctl.step(&out.rf_mount_disp_m, &h);
+        }
+        let status = &self.with_rig_status(status);
         let (tx, c) = (&self.tx, &self.counters);
         self.encoder.encode_tick(out.tick, out, status, |f| {
             if tx.push(*f).is_err() {
@@ -180,6 +251,7 @@ impl TickIo for QueueIo {
     }
 
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
+        let status = &self.with_rig_status(status);
         let (tx, c) = (&self.tx, &self.counters);
         self.encoder.encode_status(out, status, |f| {
             if tx.push(*f).is_err() {
@@ -198,6 +270,14 @@ impl TickIo for QueueIo {
 
     fn measured(&self) -> Measured {
         self.measured
+    }
+
+    fn rig(&self) -> Option<RigTick> {
+        self.rig.as_ref().map(|l| *l.ctl.last())
+    }
+
+    fn safe_to_stop(&self) -> bool {
+        self.rig.as_ref().is_none_or(|l| l.ctl.safe_to_stop())
     }
 }
 

@@ -100,6 +100,8 @@ pub struct BusCounters {
     /// Loop-side drops: TX queue full.
     pub tx_queue_full: AtomicU64,
     pub log_dropped: AtomicU64,
+    /// Longest current run of rejected frames of one rig message (the rig watchdog reads it).
+    pub rig_error_streak: AtomicU64,
 }
 
 impl BusCounters {
@@ -248,6 +250,7 @@ pub fn rx_thread(
                     let _ = accepted.force_push(d);
                 }
                 c.set_rejects(&decoder.rejected, decoder.lost_frames());
+                c.rig_error_streak.store(u64::from(decoder.rig_error_streak()), Ordering::Relaxed);
             }
             Ok(Some(RxItem::Error { bus_off })) => {
                 c.error_frames.fetch_add(1, Ordering::Relaxed);

@@ -34,6 +34,43 @@ const OUTPUTS_SCHEMA: &str = r#"{"type":"object","title":"roller-hil tick output
 const STATS_SCHEMA: &str = r#"{"type":"object","title":"roller-hil loop statistics","properties":{"t_s":{"type":"number"},"ticks":{"type":"integer"},"state":{"type":"string"},"overruns":{"type":"integer"},"skipped_ticks":{"type":"integer"},"lateness_p50_us":{"type":"number"},"lateness_p99_us":{"type":"number"},"lateness_max_us":{"type":"number"},"compute_p99_us":{"type":"number"},"rx_rejected":{"type":"integer"},"io_errors":{"type":"integer"},"dropped_records":{"type":"integer"}}}"#;
 const CAN_SCHEMA: &str = r#"{"type":"object","title":"raw CAN frame","properties":{"id":{"type":"integer"},"extended":{"type":"boolean"},"fd":{"type":"boolean"},"len":{"type":"integer"},"data":{"type":"string","contentEncoding":"base16"}},"required":["id","data"]}"#;
 
+const RIG_SCHEMA: &str = r#"{"type":"object","title":"roller-hil shaker-rig tick","properties":{"tick":{"type":"integer"},"state":{"type":"string"},"cause":{"type":["string","null"]},"fade":{"type":"number"},"setpoint_m":{"type":"array","items":{"type":"number"}},"setpoint_vel_m_s":{"type":"array","items":{"type":"number"}},"setpoint_accel_m_s2":{"type":"array","items":{"type":"number"}},"at_neutral":{"type":"boolean"},"feedback_age_ticks":{"type":["integer","null"]},"meas_disp_m":{"type":"array","items":{"type":"number"}},"meas_force_n":{"type":"array","items":{"type":"number"}},"meas_seat_accel_m_s2":{"type":["number","null"]},"limited_steps":{"type":"integer"}}}"#;
+const JSON_SCHEMA: &str = r#"{"type":"object","title":"roller-hil JSON document"}"#;
+
+/// The rig side of one tick as JSON (MCAP `/rig/state`, zenoh `rig/state`).
+pub fn rig_json(out: &mut String, r: &crate::rig::controller::RigTick) {
+    out.clear();
+    let _ = write!(
+        out,
+        "{{\"tick\":{},\"state\":\"{}\",\"cause\":{},\"fade\":{}",
+        r.tick,
+        r.state.name(),
+        r.cause.map(|c| format!("\"{}\"", c.name())).unwrap_or_else(|| "null".into()),
+        json_num(r.fade)
+    );
+    arr(out, "setpoint_m", &r.setpoint.map(|c| c.pos_m));
+    arr(out, "setpoint_vel_m_s", &r.setpoint.map(|c| c.vel_m_s));
+    arr(out, "setpoint_accel_m_s2", &r.setpoint.map(|c| c.accel_m_s2));
+    arr(out, "meas_disp_m", &r.meas_disp_m);
+    arr(out, "meas_force_n", &r.meas_force_n);
+    let _ = write!(
+        out,
+        ",\"meas_seat_accel_m_s2\":{},\"at_neutral\":{},\"feedback_age_ticks\":{},\"limited_steps\":{}}}",
+        json_num(r.meas_seat_m_s2),
+        r.at_neutral,
+        r.feedback_age_ticks.map(|a| a.to_string()).unwrap_or_else(|| "null".into()),
+        r.limited_steps
+    );
+}
+
+/// One answered command as JSON (MCAP `/rig/events`, zenoh `rig/ack`).
+pub fn ack_json(a: &crate::rig::controller::AckOut, tick: u64) -> String {
+    let cmd = crate::rig::controller::command_of(a.code).map(|c| format!("{c:?}").to_lowercase()).unwrap_or_else(|| format!("code {}", a.code));
+    serde_json::json!({"tick": tick, "event": "ack", "command": cmd, "seq": a.seq, "source": format!("{:?}", a.source).to_lowercase(),
+        "result": a.result.name(), "accepted": a.result == crate::rig::controller::AckResult::Accepted, "state": a.state.name()})
+    .to_string()
+}
+
 /// Topics of the scalar output channels, in the order of [`scalars`].
 pub const SCALAR_TOPICS: [&str; 7] = [
     "/seat/accel",
@@ -169,6 +206,10 @@ pub struct Recorder {
     measured_ch: [u16; 6],
     /// Raw ingested samples, at the tick they arrived.
     ingest_ch: [u16; 4],
+    rig_ch: u16,
+    rig_events_ch: u16,
+    live_ch: u16,
+    last_rig: Option<(crate::rig::state::RigState, Option<crate::rig::state::FaultCause>)>,
     seq: u32,
     clock: WallClock,
     buf: String,
@@ -214,12 +255,17 @@ impl Recorder {
         for (k, t) in INGEST_TOPICS.iter().enumerate() {
             ingest_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
         }
+        let rig = w.add_schema("roller_hil.RigTick", "jsonschema", RIG_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
+        let doc = w.add_schema("roller_hil.Json", "jsonschema", JSON_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
+        let rig_ch = w.add_channel(rig, "/rig/state", "json", &meta).map_err(|e| err(&e))?;
+        let rig_events_ch = w.add_channel(doc, "/rig/events", "json", &meta).map_err(|e| err(&e))?;
+        let live_ch = w.add_channel(doc, "/compare/live", "json", &meta).map_err(|e| err(&e))?;
         let t = now_ns();
         for (n, bytes, media) in attachments {
             w.attach(&Attachment { log_time: t, create_time: t, name: n.to_string(), media_type: media.to_string(), data: std::borrow::Cow::Borrowed(bytes) })
                 .map_err(|e| err(&e))?;
         }
-        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
+        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, rig_ch, rig_events_ch, live_ch, last_rig: None, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
     }
 
     fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
@@ -260,7 +306,28 @@ impl Recorder {
                 self.put(self.measured_ch[4 + k], now, pt)?;
             }
         }
+        if let Some(g) = &r.rig {
+            rig_json(&mut self.buf, g);
+            self.put(self.rig_ch, now, pt)?;
+            // State changes and answered commands, as discrete events.
+            if self.last_rig != Some((g.state, g.cause)) {
+                self.last_rig = Some((g.state, g.cause));
+                self.buf = serde_json::json!({"tick": g.tick, "event": "state", "state": g.state.name(), "cause": g.cause.map(|c| c.name())}).to_string();
+                self.put(self.rig_events_ch, now, pt)?;
+            }
+            for a in g.acks.iter().flatten() {
+                self.buf = ack_json(a, g.tick);
+                self.put(self.rig_events_ch, now, pt)?;
+            }
+        }
         Ok(())
+    }
+
+    /// Records the live comparison document.
+    pub fn live(&mut self, doc: &str, t_s: f64) -> Result<(), RecordError> {
+        self.buf.clear();
+        self.buf.push_str(doc);
+        self.put(self.live_ch, now_ns(), (t_s * 1e9) as u64)
     }
 
     /// Records a loop statistics record.

@@ -21,7 +21,9 @@ use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 
-use super::mcap_rec::{scalar_json, scalars};
+use super::bridge::ZenohCommand;
+use super::mcap_rec::{ack_json, rig_json, scalar_json, scalars};
+use crate::rig::controller::AckOut;
 use crate::config::launch::ZenohSettings;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
@@ -128,6 +130,41 @@ pub fn status_json(s: &StatusRecord) -> String {
     .to_string()
 }
 
+/// The rig's zenoh side: commands to the loop and their answers back, and
+/// documents other threads publish (the live comparison).
+pub struct RigZenoh {
+    pub commands: Arc<ArrayQueue<ZenohCommand>>,
+    pub acks: Arc<ArrayQueue<AckOut>>,
+    /// `(key suffix, JSON)` to publish under `roller/<rig-id>/`.
+    pub docs: Arc<ArrayQueue<(&'static str, String)>>,
+}
+
+/// The command a query asks for: `?cmd=arm`, or a payload `arm` or
+/// `{"command":"arm"}`. Returns the wire code.
+pub fn parse_command(parameter: Option<&str>, payload: Option<&[u8]>) -> Result<u8, String> {
+    let name = match (parameter, payload) {
+        (Some(p), _) => p.trim().to_string(),
+        (None, Some(b)) => {
+            let text = String::from_utf8_lossy(b).trim().to_string();
+            match serde_json::from_str::<serde_json::Value>(&text) {
+                Ok(v) => v["command"].as_str().map(str::to_string).ok_or("JSON payload without a string `command`")?,
+                Err(_) => text,
+            }
+        }
+        (None, None) => return Err("no command: use ?cmd=arm|start|stop|reset or a payload".into()),
+    };
+    match name.to_ascii_lowercase().as_str() {
+        "arm" => Ok(1),
+        "start" => Ok(2),
+        "stop" => Ok(3),
+        "reset" => Ok(4),
+        other => Err(format!("unknown command `{other}`: expected arm, start, stop or reset")),
+    }
+}
+
+/// How long a command query waits for the loop's answer.
+const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// The zenoh side of a run: declares everything, then publishes from the
 /// queues until `stop` and the queues are drained.
 pub fn run(
@@ -138,6 +175,7 @@ pub fn run(
     ingest: Arc<ArrayQueue<MeasuredSample>>,
     c: Arc<ZenohCounters>,
     stop: Arc<AtomicBool>,
+    rig: Option<RigZenoh>,
 ) -> Result<(), ZenohError> {
     let e = |x: zenoh::Error| ZenohError(x.to_string());
     let p = prefix(&s);
@@ -207,11 +245,89 @@ pub fn run(
         .wait()
         .map_err(e)?;
 
+    let mut rig_pubs = None;
+    let mut _rig_queryable = None;
+    if let Some(rz) = &rig {
+        let json_pub = |k: &str| session.declare_publisher(format!("{p}/{k}")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e);
+        rig_pubs = Some((json_pub("rig/state")?, json_pub("rig/ack")?, json_pub("compare/live")?));
+        let (cmds, acks) = (Arc::clone(&rz.commands), Arc::clone(&rz.acks));
+        let mailbox: Arc<Mutex<Vec<AckOut>>> = Arc::new(Mutex::new(Vec::new()));
+        let next_seq = Arc::new(std::sync::atomic::AtomicU8::new(1));
+        let c4 = Arc::clone(&c);
+        _rig_queryable = Some(
+            session
+                .declare_queryable(format!("{p}/rig/command"))
+                .callback(move |q| {
+                    c4.queries.fetch_add(1, Ordering::Relaxed);
+                    let payload = q.payload().map(|z| z.to_bytes().to_vec());
+                    let code = match parse_command(q.parameters().get("cmd"), payload.as_deref()) {
+                        Ok(code) => code,
+                        Err(why) => {
+                            let _ = q.reply_err(serde_json::json!({"error": why}).to_string()).wait();
+                            return;
+                        }
+                    };
+                    let seq = next_seq.fetch_add(1, Ordering::Relaxed);
+                    if cmds.push(ZenohCommand { code, seq }).is_err() {
+                        let _ = q.reply_err(r#"{"error":"command queue full"}"#).wait();
+                        return;
+                    }
+                    // Answers may arrive for another query first: they wait
+                    // in the mailbox for their own.
+                    let deadline = std::time::Instant::now() + COMMAND_TIMEOUT;
+                    let answer = loop {
+                        if let Ok(mut m) = mailbox.lock() {
+                            while let Some(a) = acks.pop() {
+                                m.push(a);
+                            }
+                            if let Some(k) = m.iter().position(|a| a.seq == seq) {
+                                break Some(m.swap_remove(k));
+                            }
+                        }
+                        if std::time::Instant::now() > deadline {
+                            break None;
+                        }
+                        std::thread::sleep(Duration::from_millis(1));
+                    };
+                    match answer {
+                        Some(a) => {
+                            let _ = q.reply(q.key_expr().clone(), ack_json(&a, 0)).encoding(Encoding::APPLICATION_JSON).wait();
+                        }
+                        None => {
+                            let _ = q.reply_err(r#"{"error":"the loop did not answer within 1 s"}"#).wait();
+                        }
+                    }
+                })
+                .wait()
+                .map_err(e)?,
+        );
+    }
+    let mut last_rig_state = None;
+
     let mut buf = String::with_capacity(128);
     loop {
         let mut any = false;
+        if let (Some(rz), Some((_, _, live_pub))) = (&rig, &rig_pubs) {
+            while let Some((key, doc)) = rz.docs.pop() {
+                any = true;
+                if key == "compare/live" {
+                    let _ = live_pub.put(doc).wait();
+                }
+            }
+        }
         while let Some(r) = ticks.pop() {
             any = true;
+            if let (Some(g), Some((state_pub, ack_pub, _))) = (&r.rig, &rig_pubs) {
+                let key = (g.state, g.cause);
+                if g.tick % 100 == 0 || last_rig_state != Some(key) {
+                    last_rig_state = Some(key);
+                    rig_json(&mut buf, g);
+                    let _ = state_pub.put(buf.as_str()).wait();
+                }
+                for a in g.acks.iter().flatten() {
+                    let _ = ack_pub.put(ack_json(a, g.tick)).wait();
+                }
+            }
             let vals = scalars(&r.outputs);
             for (k, v) in vals.iter().enumerate() {
                 let res = if s.binary {

@@ -5,4 +5,6 @@
 
 pub mod controller;
 pub mod limiter;
+pub mod link;
+pub mod monitor;
 pub mod state;

@@ -51,6 +51,20 @@ impl Pacer {
         self.consecutive
     }
 
+    /// Puts the next deadline on the first grid point after `now_ns`
+    /// without counting an overrun (after the policy stopped the loop, the
+    /// wind-down still needs a steady tick).
+    pub fn resync(&mut self, now_ns: u64) {
+        let next = self.deadline_ns + self.period_ns;
+        if now_ns >= next {
+            let passed = (now_ns - next) / self.period_ns + 1;
+            self.deadline_ns = next + passed * self.period_ns;
+        } else {
+            self.deadline_ns = next;
+        }
+        self.consecutive = 0;
+    }
+
     /// Called when the tick that was due at [`Pacer::deadline_ns`] has
     /// finished at `now_ns`; moves the deadline on by the policy.
     pub fn after_tick(&mut self, now_ns: u64) -> Pace {

@@ -15,6 +15,7 @@ use super::pacing::{OverrunPolicy, Pace, Pacer};
 use super::stats::Histogram;
 use crate::can::outputs::{BridgeState, LoopStatus};
 use crate::model::{Fault, Simulator, TickOutputs};
+use crate::rig::controller::RigTick;
 
 /// The loop's view of its inputs and outputs. Every method must be
 /// real-time safe: no allocation, no lock, no blocking call.
@@ -37,7 +38,21 @@ pub trait TickIo {
     fn measured(&self) -> Measured {
         Measured::default()
     }
+    /// The shaker-rig side as of this tick (after `write`), when there is a rig.
+    fn rig(&self) -> Option<RigTick> {
+        None
+    }
+    /// Whether the loop may end now. Once the loop wants to end it keeps
+    /// ticking (with `LoopStatus::stopping` set) until this holds: a rig
+    /// fades out or ramps to neutral first.
+    fn safe_to_stop(&self) -> bool {
+        true
+    }
 }
+
+/// Longest wind-down after the loop wants to end, s (a rig that never
+/// reaches neutral cannot keep the session alive).
+pub const MAX_WIND_DOWN_S: f64 = 10.0;
 
 /// Measured cab-floor accelerations and the cab motion derived from them
 /// (MODEL.md §9), as of one tick. Sensors run at their own rate; each tick
@@ -79,6 +94,7 @@ pub struct TickRecord {
     /// From wake-up to the end of the tick's work, ns.
     pub compute_ns: u64,
     pub state: BridgeState,
+    pub rig: Option<RigTick>,
 }
 
 /// Published once per status period (1 s by default).
@@ -146,10 +162,20 @@ pub fn run(
     let (mut ticks, mut dropped, mut fault) = (0u64, 0u64, None);
     let every = cfg.status_every_ticks.max(1);
     let p99_every = (every / 10).max(1);
+    let max_wind_down = (MAX_WIND_DOWN_S * 1e9 / cfg.period_ns.max(1) as f64) as u64;
+    let mut wind_down_ticks = 0u64;
     loop {
-        if stop.load(Ordering::Relaxed) || cfg.max_ticks.is_some_and(|m| ticks >= m) {
-            status.state = BridgeState::Finished;
-            break;
+        if !status.stopping && (stop.load(Ordering::Relaxed) || cfg.max_ticks.is_some_and(|m| ticks >= m)) {
+            status.stopping = true;
+        }
+        if status.stopping {
+            if io.safe_to_stop() || wind_down_ticks >= max_wind_down {
+                if status.state != BridgeState::SafeStop {
+                    status.state = BridgeState::Finished;
+                }
+                break;
+            }
+            wind_down_ticks += 1;
         }
         let deadline = pacer.deadline_ns();
         let (wake, late) = if cfg.fast {
@@ -162,16 +188,22 @@ pub fn run(
         lateness.record(late);
 
         io.read(ticks);
-        match sim.step_tick() {
-            Ok(o) => last = o,
-            Err(f) => {
-                fault = Some(f);
-                status.model_faulted = true;
-                status.state = BridgeState::SafeStop;
-                break;
+        // A quarantined model is not stepped again: its last outputs hold
+        // while the I/O winds down.
+        if !status.model_faulted {
+            match sim.step_tick() {
+                Ok(o) => last = o,
+                Err(f) => {
+                    fault = Some(f);
+                    status.model_faulted = true;
+                    status.state = BridgeState::SafeStop;
+                    status.stopping = true;
+                    continue;
+                }
             }
         }
         status.overruns = pacer.overruns;
+        status.consecutive_overruns = pacer.consecutive_overruns();
         status.rx_rejected = io.rx_rejected();
         if ticks % p99_every == 0 {
             status.lateness_p99_us = lateness.quantile_us(0.99);
@@ -183,7 +215,15 @@ pub fn run(
         let end = clock::now_ns();
         let c = end.saturating_sub(wake);
         compute.record(c);
-        let rec = TickRecord { outputs: last, measured: io.measured(), wake_ns: wake, lateness_ns: late, compute_ns: c, state: status.state };
+        let rec = TickRecord {
+            outputs: last,
+            measured: io.measured(),
+            wake_ns: wake,
+            lateness_ns: late,
+            compute_ns: c,
+            state: status.state,
+            rig: io.rig(),
+        };
         for q in records {
             if q.push(rec).is_err() {
                 dropped += 1;
@@ -215,8 +255,11 @@ pub fn run(
             continue;
         }
         if pacer.after_tick(end) == Pace::Stop {
+            // The policy gave up: wind down on the grid from now on.
             status.state = BridgeState::SafeStop;
-            break;
+            status.overrun_stop = true;
+            status.stopping = true;
+            pacer.resync(clock::now_ns());
         }
     }
     status.overruns = pacer.overruns;
