@@ -6,6 +6,7 @@
 
 pub mod adam_kopf;
 pub mod bekker;
+pub mod cab_rig;
 pub mod dof;
 pub mod dynamics;
 pub mod equilibrium;

@@ -1,0 +1,422 @@
+//! The rig emulator's pure core: four servo-hydraulic actuators (second
+//! order at the rig file's bandwidth, velocity and acceleration
+//! feed-forward, transport delay) carrying the cab + seat subsystem of the
+//! model, the frames a rig controller sends back, and fault injection.
+//!
+//! No clock and no socket: setpoints in, frames out, one call per tick.
+//! `roller-hil rig-emulator` wires it to a bus and a pacer.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::can::Frame;
+use crate::can::dbc::{Database, MessageDef};
+use crate::config::shaker::ShakerRig;
+use crate::model::cab_rig::{BaseMotion, CabOnRig};
+use crate::model::{MountKind, Params};
+
+/// A fault the emulator can inject (`--fault KIND@T`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultKind {
+    /// No more heartbeats.
+    HeartbeatStop,
+    /// Every frame's CRC byte inverted.
+    CrcCorrupt,
+    /// Every message keeps the alive counter it had.
+    CounterFreeze,
+    /// Feedback, floor and seat frames dropped (the heartbeat goes on).
+    Drop,
+    /// Feedback, floor and seat frames delayed by this many ms.
+    Delay(u32),
+    /// Measured values sent as "signal not available".
+    Nan,
+    /// Measured stroke twice the stroke limit, force 1.5 × the force limit.
+    OutOfRange,
+    /// One bus-off error frame, then silence.
+    BusOff,
+}
+
+/// A fault and when it starts, s from the emulator's start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultAt {
+    pub kind: FaultKind,
+    pub at_s: f64,
+}
+
+/// Parses `KIND@T` (`heartbeat-stop@3`, `delay-80@2.5`, …).
+pub fn parse_fault(s: &str) -> Result<FaultAt, String> {
+    let (kind, at) = s.split_once('@').ok_or_else(|| format!("--fault `{s}`: expected KIND@T (T in seconds)"))?;
+    let at_s: f64 = at.parse().ok().filter(|t: &f64| t.is_finite() && *t >= 0.0).ok_or_else(|| format!("--fault `{s}`: `{at}` is not a time in seconds"))?;
+    let kind = match kind {
+        "heartbeat-stop" => FaultKind::HeartbeatStop,
+        "crc-corrupt" => FaultKind::CrcCorrupt,
+        "counter-freeze" => FaultKind::CounterFreeze,
+        "drop" => FaultKind::Drop,
+        "nan" => FaultKind::Nan,
+        "out-of-range" => FaultKind::OutOfRange,
+        "bus-off" => FaultKind::BusOff,
+        k => match k.strip_prefix("delay-").and_then(|ms| ms.parse::<u32>().ok()) {
+            Some(ms) if (1..=10_000).contains(&ms) => FaultKind::Delay(ms),
+            _ => {
+                return Err(format!(
+                    "--fault `{s}`: `{k}` is not one of heartbeat-stop, crc-corrupt, counter-freeze, drop, delay-<ms> (1..10000), nan, out-of-range, bus-off"
+                ));
+            }
+        },
+    };
+    Ok(FaultAt { kind, at_s })
+}
+
+/// One received setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Setpoint {
+    pub disp_m: f64,
+    pub vel_m_s: f64,
+    pub accel_m_s2: f64,
+    /// `SetpointTick`, echoed back as `RigEchoTick`.
+    pub tick8: u8,
+}
+
+/// What the rig measures at one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    pub floor_accel_m_s2: [f64; 4],
+    pub seat_accel_m_s2: f64,
+    pub disp_m: [f64; 4],
+    pub force_n: [f64; 4],
+    /// SetpointTick of the setpoint the actuators were following.
+    pub echo_tick: u8,
+    /// Setpoints have arrived within the last 100 ms.
+    pub driven: bool,
+}
+
+const DELAY_RING: usize = 1024;
+
+/// The plant: actuators and cab.
+pub struct RigPlant {
+    rig: ShakerRig,
+    dt_s: f64,
+    substeps: u32,
+    cab: CabOnRig,
+    /// Actuator position and velocity.
+    act: [(f64, f64); 4],
+    newest: [Setpoint; 4],
+    last_setpoint_tick: Option<u64>,
+    ring: Vec<[Setpoint; 4]>,
+    delay_ticks: usize,
+    rng: ChaCha8Rng,
+    tick: u64,
+    pub setpoints_received: u64,
+}
+
+impl RigPlant {
+    pub fn new(rig: &ShakerRig, params: &Params, mount: MountKind, dt_s: f64) -> Self {
+        let delay_ticks = ((rig.emulator.transport_delay_s / dt_s).round() as usize).min(DELAY_RING - 1);
+        Self {
+            rig: rig.clone(),
+            dt_s,
+            // 0.25 ms RK4 steps, as the model's own integrator.
+            substeps: (dt_s / 0.25e-3).ceil().max(1.0) as u32,
+            cab: CabOnRig::new(params, mount),
+            act: [(0.0, 0.0); 4],
+            newest: [Setpoint::default(); 4],
+            last_setpoint_tick: None,
+            ring: vec![[Setpoint::default(); 4]; DELAY_RING],
+            delay_ticks,
+            rng: ChaCha8Rng::seed_from_u64(rig.emulator.seed),
+            tick: 0,
+            setpoints_received: 0,
+        }
+    }
+
+    /// A setpoint for actuator `i` arrived (non-finite values are ignored:
+    /// a servo holds its last command).
+    pub fn on_setpoint(&mut self, i: usize, s: Setpoint) {
+        if i < 4 && s.disp_m.is_finite() && s.vel_m_s.is_finite() && s.accel_m_s2.is_finite() {
+            self.newest[i] = s;
+            self.last_setpoint_tick = Some(self.tick);
+            self.setpoints_received += 1;
+        }
+    }
+
+    fn gauss(&mut self) -> f64 {
+        // Box–Muller; 1 − u keeps the logarithm finite.
+        let u1: f64 = 1.0 - self.rng.random::<f64>();
+        let u2: f64 = self.rng.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    /// One tick of the plant.
+    pub fn step(&mut self) -> Measurement {
+        let slot = (self.tick as usize) % DELAY_RING;
+        self.ring[slot] = self.newest;
+        let applied = self.ring[(self.tick as usize + DELAY_RING - self.delay_ticks) % DELAY_RING];
+        let h = self.dt_s / f64::from(self.substeps);
+        let zeta = self.rig.emulator.damping_ratio;
+        let mut out = Default::default();
+        for _ in 0..self.substeps {
+            let b0 = BaseMotion { disp_m: self.act.map(|a| a.0), vel_m_s: self.act.map(|a| a.1) };
+            for (i, a) in self.act.iter_mut().enumerate() {
+                let w = 2.0 * std::f64::consts::PI * self.rig.actuators[i].bandwidth_hz;
+                let s = applied[i];
+                // Servo: feed-forward plus a second-order position loop.
+                let f = |y: f64, v: f64| s.accel_m_s2 + 2.0 * zeta * w * (s.vel_m_s - v) + w * w * (s.disp_m - y);
+                let (y, v) = *a;
+                let (k1y, k1v) = (v, f(y, v));
+                let (k2y, k2v) = (v + 0.5 * h * k1v, f(y + 0.5 * h * k1y, v + 0.5 * h * k1v));
+                let (k3y, k3v) = (v + 0.5 * h * k2v, f(y + 0.5 * h * k2y, v + 0.5 * h * k2v));
+                let (k4y, k4v) = (v + h * k3v, f(y + h * k3y, v + h * k3v));
+                *a = (y + h / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y), v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v));
+            }
+            let b1 = BaseMotion { disp_m: self.act.map(|a| a.0), vel_m_s: self.act.map(|a| a.1) };
+            out = self.cab.step(&b0, &b1, h);
+        }
+        let sigma = self.rig.emulator.sensor_noise_m_s2;
+        let mut m = Measurement {
+            seat_accel_m_s2: out.seat_accel_m_s2 + sigma * self.gauss(),
+            disp_m: self.act.map(|a| a.0),
+            force_n: out.mount_force_n,
+            echo_tick: applied[0].tick8,
+            driven: self.last_setpoint_tick.is_some_and(|t| self.tick - t <= (0.1 / self.dt_s) as u64),
+            ..Measurement::default()
+        };
+        for i in 0..4 {
+            m.floor_accel_m_s2[i] = out.floor_accel_m_s2[i] + sigma * self.gauss();
+        }
+        self.tick += 1;
+        m
+    }
+}
+
+/// Which faults are on.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Active {
+    pub heartbeat_stop: bool,
+    pub crc_corrupt: bool,
+    pub counter_freeze: bool,
+    pub drop: bool,
+    pub delay_ms: u32,
+    pub nan: bool,
+    pub out_of_range: bool,
+    pub bus_off: bool,
+}
+
+impl Active {
+    /// The faults of `plan` started by `t_s`.
+    pub fn at(plan: &[FaultAt], t_s: f64) -> Self {
+        let mut a = Active::default();
+        for f in plan.iter().filter(|f| t_s >= f.at_s) {
+            match f.kind {
+                FaultKind::HeartbeatStop => a.heartbeat_stop = true,
+                FaultKind::CrcCorrupt => a.crc_corrupt = true,
+                FaultKind::CounterFreeze => a.counter_freeze = true,
+                FaultKind::Drop => a.drop = true,
+                FaultKind::Delay(ms) => a.delay_ms = a.delay_ms.max(ms),
+                FaultKind::Nan => a.nan = true,
+                FaultKind::OutOfRange => a.out_of_range = true,
+                FaultKind::BusOff => a.bus_off = true,
+            }
+        }
+        a
+    }
+}
+
+/// Why the emulator cannot talk to this database.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("{file}: the rig emulator needs message {message}")]
+pub struct EmulatorDbError {
+    pub file: String,
+    pub message: String,
+}
+
+struct Out {
+    msg: MessageDef,
+    values: Vec<f64>,
+    counter: u8,
+}
+
+impl Out {
+    fn set(&mut self, name: &str, v: f64) {
+        if let Some(k) = self.msg.signal_index(name) {
+            self.values[k] = v;
+        }
+    }
+}
+
+/// A frame to send and the emulator tick it may leave at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outgoing {
+    pub frame: Frame,
+    pub release_tick: u64,
+    /// Not a data frame: report bus-off (an error frame) instead of `frame`.
+    pub bus_off: bool,
+}
+
+/// Encodes what the rig sends, with the active faults applied.
+pub struct RigTx {
+    heartbeat: Out,
+    feedback: Vec<Out>,
+    floor: [Out; 2],
+    seat: Out,
+    command: Out,
+    command_seq: u8,
+    hb_every: u64,
+    fb_every: u64,
+    stroke_m: [f64; 4],
+    max_force_n: [f64; 4],
+    bus_off_sent: bool,
+}
+
+impl RigTx {
+    pub fn new(db: &Database, rig: &ShakerRig, dt_s: f64) -> Result<Self, EmulatorDbError> {
+        let out = |name: &str| -> Result<Out, EmulatorDbError> {
+            let msg = db.message(name).ok_or_else(|| EmulatorDbError { file: db.origin.clone(), message: name.into() })?.clone();
+            Ok(Out { values: vec![0.0; msg.signals.len()], msg, counter: 0 })
+        };
+        Ok(Self {
+            heartbeat: out("RIG_HEARTBEAT")?,
+            feedback: (1..=4).map(|i| out(&format!("RIG_FEEDBACK_{i}"))).collect::<Result<_, _>>()?,
+            floor: [out("RIG_FLOOR_ACCEL_A")?, out("RIG_FLOOR_ACCEL_B")?],
+            seat: out("RIG_SEAT_ACCEL")?,
+            command: out("RIG_COMMAND")?,
+            command_seq: 0,
+            hb_every: ((rig.emulator.heartbeat_period_s / dt_s).round() as u64).max(1),
+            fb_every: ((rig.emulator.feedback_period_s / dt_s).round() as u64).max(1),
+            stroke_m: rig.actuators.map(|a| a.limits.stroke_m),
+            max_force_n: rig.actuators.map(|a| a.max_force_n),
+            bus_off_sent: false,
+        })
+    }
+
+    fn emit(o: &mut Out, a: &Active, release_tick: u64, sink: &mut impl FnMut(Outgoing)) {
+        let (mut f, _) = o.msg.encode(&o.values, o.counter);
+        if !a.counter_freeze {
+            o.counter = (o.counter + 1) & 0x0F;
+        }
+        if a.crc_corrupt {
+            f.data[0] ^= 0xFF;
+        }
+        sink(Outgoing { frame: f, release_tick, bus_off: false });
+    }
+
+    /// The frames of tick `tick` (emulator ticks since start).
+    pub fn frames(&mut self, tick: u64, m: &Measurement, a: &Active, dt_s: f64, mut sink: impl FnMut(Outgoing)) {
+        if a.bus_off {
+            if !self.bus_off_sent {
+                self.bus_off_sent = true;
+                sink(Outgoing { frame: Frame::new(0, false, false, &[]), release_tick: tick, bus_off: true });
+            }
+            return;
+        }
+        if tick % self.hb_every == 0 && !a.heartbeat_stop {
+            let h = &mut self.heartbeat;
+            h.set("RigState", if m.driven { 2.0 } else { 0.0 });
+            h.set("RigUptime", ((tick as f64 * dt_s) as u64 % 65_536) as f64);
+            Self::emit(h, a, tick, &mut sink);
+        }
+        if a.drop {
+            return;
+        }
+        let release = tick + (f64::from(a.delay_ms) * 1e-3 / dt_s).round() as u64;
+        let meas = |v: f64| if a.nan { f64::NAN } else { v };
+        if tick % self.fb_every == 0 {
+            for (i, o) in self.feedback.iter_mut().enumerate() {
+                let (d, f) = if a.out_of_range { (2.0 * self.stroke_m[i], 1.5 * self.max_force_n[i]) } else { (m.disp_m[i], m.force_n[i]) };
+                o.set(&format!("RigMeasDisp{}", i + 1), meas(d));
+                o.set(&format!("RigForce{}", i + 1), f);
+                o.set(&format!("RigStatus{}", i + 1), 0.0);
+                Self::emit(o, a, release, &mut sink);
+            }
+        }
+        for (j, o) in self.floor.iter_mut().enumerate() {
+            o.set(&format!("RigFloor{}Accel", 2 * j + 1), meas(m.floor_accel_m_s2[2 * j]));
+            o.set(&format!("RigFloor{}Accel", 2 * j + 2), meas(m.floor_accel_m_s2[2 * j + 1]));
+            o.set("RigEchoTick", f64::from(m.echo_tick));
+            Self::emit(o, a, release, &mut sink);
+        }
+        self.seat.set("RigSeatAccel", meas(m.seat_accel_m_s2));
+        self.seat.set("RigEchoTick", f64::from(m.echo_tick));
+        Self::emit(&mut self.seat, a, release, &mut sink);
+    }
+
+    /// A `RIG_COMMAND` frame (1 arm, 2 start, 3 stop, 4 reset); returns it and its sequence number.
+    pub fn command(&mut self, code: u8) -> (Frame, u8) {
+        self.command_seq = self.command_seq.wrapping_add(1);
+        let seq = self.command_seq;
+        self.command.set("Command", f64::from(code));
+        self.command.set("CommandSeq", f64::from(seq));
+        let (f, _) = self.command.msg.encode(&self.command.values, self.command.counter);
+        self.command.counter = (self.command.counter + 1) & 0x0F;
+        (f, seq)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::dbc::EMBEDDED_DBC;
+    use crate::can::inputs::InputDecoder;
+    use crate::can::e2e::Reject;
+    use crate::config::rig::{EMBEDDED_RIG, parse_rig};
+    use crate::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+
+    #[test]
+    fn fault_flags_parse_and_bad_ones_are_named() {
+        assert_eq!(parse_fault("delay-80@2.5"), Ok(FaultAt { kind: FaultKind::Delay(80), at_s: 2.5 }));
+        assert_eq!(parse_fault("bus-off@0").map(|f| f.kind), Ok(FaultKind::BusOff));
+        assert!(parse_fault("melt@1").unwrap_err().contains("`melt` is not one of"));
+        assert!(parse_fault("drop").unwrap_err().contains("KIND@T"));
+        assert!(parse_fault("drop@-1").is_err());
+    }
+
+    #[test]
+    fn actuators_follow_a_step_at_their_bandwidth_after_the_delay() {
+        let rig = parse_shaker("r", EMBEDDED_SHAKER).unwrap();
+        let params = parse_rig("p", EMBEDDED_RIG).unwrap();
+        let mut p = RigPlant::new(&rig, &params, MountKind::Rubber, 1e-3);
+        for i in 0..4 {
+            p.on_setpoint(i, Setpoint { disp_m: 0.01, tick8: 9, ..Setpoint::default() });
+        }
+        let m1 = p.step();
+        assert!(m1.disp_m[0].abs() < 1e-12, "nothing moves during the 2 ms transport delay");
+        let mut m = m1;
+        for _ in 0..80 {
+            m = p.step();
+        }
+        assert!((m.disp_m[0] - 0.01).abs() < 1e-4 && m.echo_tick == 9 && m.driven, "{m:?}");
+    }
+
+    #[test]
+    fn injected_faults_show_up_as_the_bridge_would_see_them() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let rig = parse_shaker("r", EMBEDDED_SHAKER).unwrap();
+        let mut tx = RigTx::new(&db, &rig, 1e-3).unwrap();
+        let mut dec = InputDecoder::new(db.clone());
+        let m = Measurement::default();
+        let collect = |tx: &mut RigTx, tick: u64, a: &Active| {
+            let mut v = Vec::new();
+            tx.frames(tick, &m, a, 1e-3, |o| v.push(o));
+            v
+        };
+        let ok = collect(&mut tx, 0, &Active::default());
+        assert_eq!(ok.len(), 1 + 4 + 3, "heartbeat, four feedbacks, two floors, seat at tick 0");
+        assert!(ok.iter().all(|o| dec.accept(&o.frame).is_ok()));
+        let bad = collect(&mut tx, 1, &Active { crc_corrupt: true, ..Active::default() });
+        assert!(bad.iter().all(|o| dec.accept(&o.frame) == Err(Reject::BadCrc)));
+        let frozen = Active { counter_freeze: true, ..Active::default() };
+        let _ = collect(&mut tx, 2, &frozen).iter().map(|o| dec.accept(&o.frame)).count();
+        assert!(collect(&mut tx, 3, &frozen).iter().all(|o| dec.accept(&o.frame) == Err(Reject::StaleCounter)));
+        let nan = collect(&mut tx, 4, &Active { nan: true, ..Active::default() });
+        let d = InputDecoder::new(db.clone()).accept(&nan[0].frame).unwrap();
+        assert!(d.values[2].is_nan(), "SNA decodes to NaN");
+        let delayed = collect(&mut tx, 5, &Active { delay_ms: 80, ..Active::default() });
+        assert!(delayed.iter().all(|o| o.release_tick == 85));
+        assert!(collect(&mut tx, 6, &Active { drop: true, ..Active::default() }).is_empty());
+        let off = collect(&mut tx, 7, &Active { bus_off: true, ..Active::default() });
+        assert!(off.len() == 1 && off[0].bus_off);
+        assert!(collect(&mut tx, 8, &Active { bus_off: true, ..Active::default() }).is_empty());
+        let plan = [parse_fault("nan@1").unwrap(), parse_fault("delay-20@2").unwrap()];
+        assert_eq!(Active::at(&plan, 1.5), Active { nan: true, ..Active::default() });
+        assert_eq!(Active::at(&plan, 2.0).delay_ms, 20);
+    }
+}
