@@ -32,7 +32,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let counters = Arc::new(BusCounters::default());
-    let tx = Arc::new(ArrayQueue::new(8192));
+    let tx = Arc::new(roller_hil::io::bus::TxQueue::new(8192));
     let rx = Arc::new(ArrayQueue::new(64));
     let stop_io = Arc::new(AtomicBool::new(false));
     let bus: Arc<dyn bus::Bus> = Arc::new(NullBus);

@@ -98,6 +98,15 @@ ip link set lo up
 # after a VM stall can overflow it and lose frames before any socket sees
 # them, so give it room.
 echo 100000 > /proc/sys/net/core/netdev_max_backlog 2>/dev/null || true
+# Pitfall 8: vcan hands every frame to the receivers in softirq context;
+# when real-time tasks keep the one CPU busy the softirqs fall to
+# ksoftirqd, an ordinary thread, and frames reach their sockets ~100 ms
+# late in bursts that overflow the receive buffers. Run ksoftirqd above
+# the real-time tasks (as PREEMPT_RT tuning does), and give every socket
+# room for a burst.
+for p in $(pgrep ksoftirqd); do chrt -f -p 90 "$p" 2>/dev/null || true; done
+echo 4194304 > /proc/sys/net/core/rmem_default 2>/dev/null || true
+echo 8388608 > /proc/sys/net/core/rmem_max 2>/dev/null || true
 # Pitfall 6: busybox ip cannot create vcan links; the host's iproute2 can.
 for n in $(echo "$ROLLER_VM_IFACES" | tr , ' '); do
   ip link add dev "$n" type vcan && ip link set up "$n"
@@ -105,6 +114,7 @@ done
 # Pitfall 3: the consoles turn \n into \r\n.
 stty -opost </dev/tty0
 stty -opost </dev/tty1
+: > "$J/started"
 bash -c 'set -o pipefail; { bash "$1" | cat >/dev/tty0; } 2>&1 | cat >/dev/tty1' sh "$J/cmd.sh" </dev/null
 echo $? > "$J/rc"
 sync
@@ -114,20 +124,30 @@ chmod +x "$job/init"
 
 # Pitfall 2: UML sets O_NONBLOCK on the descriptors it is given, which would
 # break the caller's pipes afterwards: give it FIFOs and copy them out.
-mkfifo "$job/out" "$job/err"
-cat "$job/out" & out_pid=$!
-cat "$job/err" >&2 & err_pid=$!
 # Pitfall 4: UML runs in its own process group; forward signals, bound the run.
-timeout -k 5 "${ROLLER_VM_TIMEOUT:-900}" env LD_PRELOAD="$shim" linux.uml \
-  mem="${ROLLER_VM_MEM:-1024M}" uml_dir="$job" umid=vm quiet \
-  root=/dev/root rootfstype=hostfs rootflags=/ ro init="$job/init" \
-  ROLLER_VM_JOB="$job" ROLLER_VM_IFACES="$ifaces" \
-  con=null ssl=null con0=null,fd:1 con1=null,fd:3 con2=null,fd:4 console=tty2 \
-  </dev/null >"$job/out" 3>"$job/err" 4>"$job/kernel.log" 2>&4 &
-vm=$!
-trap 'kill "$vm" 2>/dev/null || :' INT TERM HUP
-while kill -0 "$vm" 2>/dev/null; do wait "$vm" || :; done
-wait "$out_pid" "$err_pid" || :
+# Pitfall 7: now and then (seen right after a large build) the guest dies
+# while booting, before it runs anything ("Failed to initialize ubd device
+# 0"); such a boot is retried, a run that started is never repeated.
+for attempt in 1 2 3; do
+  rm -f "$job/out" "$job/err"
+  mkfifo "$job/out" "$job/err"
+  cat "$job/out" & out_pid=$!
+  cat "$job/err" >&2 & err_pid=$!
+  timeout -k 5 "${ROLLER_VM_TIMEOUT:-900}" env LD_PRELOAD="$shim" linux.uml \
+    mem="${ROLLER_VM_MEM:-1024M}" uml_dir="$job" umid=vm quiet \
+    root=/dev/root rootfstype=hostfs rootflags=/ ro init="$job/init" \
+    ROLLER_VM_JOB="$job" ROLLER_VM_IFACES="$ifaces" \
+    con=null ssl=null con0=null,fd:1 con1=null,fd:3 con2=null,fd:4 console=tty2 \
+    </dev/null >"$job/out" 3>"$job/err" 4>"$job/kernel.log" 2>&4 &
+  vm=$!
+  trap 'kill "$vm" 2>/dev/null || :' INT TERM HUP
+  while kill -0 "$vm" 2>/dev/null; do wait "$vm" || :; done
+  wait "$out_pid" "$err_pid" || :
+  [ -e "$job/started" ] && break
+  echo "vcan-vm: the guest died while booting (attempt $attempt); retrying" >&2
+  rm -rf "$job/vm"
+  sleep 1
+done
 if [ -s "$job/rc" ]; then exit "$(cat "$job/rc")"; fi
 echo "vcan-vm: the VM gave no exit status (timeout or crash); kernel log:" >&2
 tail -n 20 "$job/kernel.log" >&2

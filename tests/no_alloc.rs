@@ -66,7 +66,7 @@ mod loop_thread {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
         let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
-        let tx = Arc::new(ArrayQueue::new(64));
+        let tx = Arc::new(roller_hil::io::bus::TxQueue::new(64));
         let rx = Arc::new(ArrayQueue::new(8));
         let mut io = QueueIo::new(enc, &db, tx, rx, Arc::new(BusCounters::default()), super::kin(), 50);
         let records = ArrayQueue::new(16);

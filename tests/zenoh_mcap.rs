@@ -268,7 +268,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         let sub = sub_session.declare_subscriber("roller/ip/cab/floor/3/accel").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
         std::thread::sleep(Duration::from_millis(300));
         let (t, st, ig, c, sp) = (Arc::clone(&ticks), Arc::clone(&statuses), Arc::clone(&ingest), Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
-        let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp));
+        let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp, None));
         for tick in 0..1000u64 {
             let mut r = roller_hil::rt::runloop::TickRecord {
                 outputs: Default::default(),

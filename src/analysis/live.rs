@@ -27,13 +27,14 @@ const SEGMENT: usize = 4096;
 struct Side {
     w: IirWeighting,
     sum_sq: f64,
-    history: Vec<f64>,
+    /// The newest SEGMENT samples (a ring: pushing is O(1)).
+    history: std::collections::VecDeque<f64>,
     psd_sum: Vec<f64>,
 }
 
 impl Side {
     fn new(w: Weighting, fs: f64) -> Self {
-        Self { w: IirWeighting::new(w, fs), sum_sq: 0.0, history: Vec::with_capacity(SEGMENT), psd_sum: Vec::new() }
+        Self { w: IirWeighting::new(w, fs), sum_sq: 0.0, history: std::collections::VecDeque::with_capacity(SEGMENT), psd_sum: Vec::new() }
     }
 }
 
@@ -95,9 +96,9 @@ impl LiveCompare {
                 let y = side.w.process(x);
                 side.sum_sq += y * y;
                 if side.history.len() == SEGMENT {
-                    side.history.remove(0);
+                    side.history.pop_front();
                 }
-                side.history.push(x);
+                side.history.push_back(x);
             }
         }
         if self.samples as usize >= SEGMENT && self.since_segment >= SEGMENT / 2 {
@@ -105,7 +106,7 @@ impl LiveCompare {
             self.segments += 1;
             for (m, s) in &mut self.sides {
                 for side in [m, s] {
-                    if let Ok(p) = welch(&side.history, self.fs_hz, SEGMENT) {
+                    if let Ok(p) = welch(side.history.make_contiguous(), self.fs_hz, SEGMENT) {
                         if side.psd_sum.is_empty() {
                             side.psd_sum = vec![0.0; p.value.len()];
                         }

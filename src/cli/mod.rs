@@ -3,6 +3,7 @@
 mod analyze;
 mod modes;
 mod replay;
+mod rig_emulator;
 mod run;
 mod simulate;
 mod study;
@@ -41,6 +42,8 @@ enum Cmd {
     Recover(RecoverArgs),
     /// Put a recording, candump log or measured CSV back onto CAN and/or zenoh, time-accurately.
     Replay(replay::ReplayArgs),
+    /// Play the shaker rig: servo actuators carrying the cab, heartbeat and measured floor accelerations, with fault injection.
+    RigEmulator(rig_emulator::EmulatorArgs),
 }
 
 /// Cab mount type.
@@ -109,6 +112,20 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
+    /// The model a launch file's `[session]` names.
+    pub fn of_launch(l: &roller_hil::config::launch::Launch) -> Self {
+        Self {
+            scenario: l.scenario.clone(),
+            mount: match l.mount {
+                MountKind::Rubber => MountArg::Rubber,
+                MountKind::Hydraulic => MountArg::Hydraulic,
+                MountKind::Pneumatic => MountArg::Pneumatic,
+            },
+            rig: l.rig.clone(),
+            terrain_classes: None,
+        }
+    }
+
     pub fn mount_name(&self) -> &'static str {
         MountKind::from(self.mount).name()
     }
@@ -173,6 +190,7 @@ pub fn run() -> ExitCode {
         Cmd::Run(a) => run::run(a),
         Cmd::Recover(a) => recover(a),
         Cmd::Replay(a) => replay::run(a),
+        Cmd::RigEmulator(a) => rig_emulator::run(a),
     };
     match result {
         Ok(code) => code,

@@ -14,7 +14,6 @@ use clap::Args;
 use crossbeam::queue::ArrayQueue;
 use serde_json::json;
 
-use roller_hil::can::Frame;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::{Decoded, InputDecoder};
 use roller_hil::can::outputs::{BridgeState, OutputEncoder};
@@ -32,13 +31,12 @@ use roller_hil::rig::state::RigState;
 use roller_hil::io::bus::{self, BusCounters, LogItem};
 use roller_hil::io::mcap_rec::Recorder;
 use roller_hil::io::zenoh_io::{self, MeasuredSample, RigZenoh, ZenohCounters};
-use roller_hil::model::MountKind;
 use roller_hil::rt::runloop::{self, LoopConfig, NoIo, StatusRecord, TickIo, TickRecord};
 use roller_hil::rt::setup;
 use roller_hil::record::Record;
 use roller_hil::session::{self, TerrainSource};
 
-use super::{ModelArgs, MountArg, TransportArgs, open_bus};
+use super::{ModelArgs, TransportArgs, open_bus};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -110,16 +108,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             z.connect = a.transport.zenoh_connect.clone();
         }
     }
-    let margs = ModelArgs {
-        scenario: launch.scenario.clone(),
-        mount: match launch.mount {
-            MountKind::Rubber => MountArg::Rubber,
-            MountKind::Hydraulic => MountArg::Hydraulic,
-            MountKind::Pneumatic => MountArg::Pneumatic,
-        },
-        rig: launch.rig.clone(),
-        terrain_classes: None,
-    };
+    let margs = ModelArgs::of_launch(&launch);
     let (params, _, mut scenario) = margs.load()?;
     // The loop rate sets the control tick; the RK4 step never grows.
     let h_s = scenario.dt_tick_s / f64::from(scenario.substeps);
@@ -150,7 +139,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     };
     let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
     let encoder = OutputEncoder::new(&db, &send, 1000.0 / launch.rate_hz)?;
-    let tx: Arc<ArrayQueue<Frame>> = Arc::new(ArrayQueue::new(8_192));
+    let tx: Arc<bus::TxQueue> = Arc::new(bus::TxQueue::new(8_192));
     let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
     let kin = FloorKinematics::new(Geometry::new(&params).floor_sensors()).context("floor sensor layout of the rig")?;
     let sends_setpoints = encoder.sends_setpoints();
@@ -200,7 +189,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let (b, l, c, s) = (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         let decoder = InputDecoder::new(db.clone());
         let rq = Arc::clone(&rxq);
-        rx_handle = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || bus::rx_thread(b, decoder, rq, l, c, s))?);
+        // Real-time too: inputs (a rig's heartbeat and feedback) must not
+        // starve behind ordinary threads when the CPU is busy.
+        let rx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 8).max(1)), mlockall: false, cpu: None };
+        rx_handle = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || {
+            for (ok, note) in setup::apply(&rx_rt) {
+                if !ok {
+                    eprintln!("can-rx: {note}");
+                }
+            }
+            bus::rx_thread(b, decoder, rq, l, c, s)
+        })?);
     }
 
     // Zenoh, on its own thread, fed by its own queues.
@@ -517,6 +516,9 @@ fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_
     eprintln!("shaker rig: {}; setpoint steps limited {}", history.join(" → "), g.limited_steps);
     if let Some(s) = m.fault_to_neutral_s() {
         eprintln!("shaker rig: FAULT ({}) to neutral in {:.3} s", g.cause.map(|c| c.name()).unwrap_or("?"), s);
+        if let Some((arrival, echo)) = g.fault_feedback_ages {
+            eprintln!("shaker rig: at the fault, oldest feedback arrived {arrival} ticks ago; floor frames echoed a setpoint {echo} ticks old");
+        }
     }
     let live = m.summary();
     if live.samples > 0 {
@@ -538,7 +540,8 @@ fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_
         weighting_overrides: Vec::new(),
         kinematics: ra::Kinematics::Pairs,
         sensors: Geometry::new(params).floor_sensors(),
-        peaks: roller_hil::analysis::peaks::PeakOptions::default(),
+        // The ride band: above 20 Hz the sensor noise floor is all a rig shows.
+        peaks: roller_hil::analysis::peaks::PeakOptions { f_max_hz: 20.0, ..Default::default() },
         mtvv_tau_s: 1.0,
     };
     let tol = roller_hil::analysis::compare::Tolerances::default();

@@ -179,6 +179,17 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
             why: format!("a full half stroke needs {need:.3} s to return to neutral at the actuator limits; fault_ramp_s must be at least {:.3} s", need / 0.8),
         });
     }
+    // The feedback age is also read from the echoed 8-bit SetpointTick,
+    // which is unambiguous only below half its 256-tick wrap (at 1 kHz).
+    if feedback_timeout_s > 0.127 {
+        return Err(ConfigError::NonPhysical {
+            file: file.into(),
+            line: 1,
+            key: "rig.feedback_timeout_s".into(),
+            value: format!("{feedback_timeout_s} s"),
+            why: "must be at most 0.127 s: the echoed 8-bit SetpointTick tells feedback age only up to 127 ticks at 1 kHz".into(),
+        });
+    }
     if rig.emulator.heartbeat_period_s >= heartbeat_timeout_s {
         return Err(ConfigError::NonPhysical {
             file: file.into(),

@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 
 use crossbeam::queue::ArrayQueue;
 
-use super::bus::BusCounters;
+use super::bus::{BusCounters, TxQueue};
 use super::zenoh_io::MeasuredSample;
 use crate::analysis::kinematics::FloorKinematics;
 use crate::can::Frame;
@@ -37,7 +37,7 @@ struct SensorSlot {
 
 pub struct QueueIo {
     encoder: OutputEncoder,
-    tx: Arc<ArrayQueue<Frame>>,
+    tx: Arc<TxQueue>,
     rx: Arc<ArrayQueue<Decoded>>,
     zenoh_in: Option<Arc<ArrayQueue<MeasuredSample>>>,
     counters: Arc<BusCounters>,
@@ -64,7 +64,7 @@ impl QueueIo {
     pub fn new(
         encoder: OutputEncoder,
         db: &Database,
-        tx: Arc<ArrayQueue<Frame>>,
+        tx: Arc<TxQueue>,
         rx: Arc<ArrayQueue<Decoded>>,
         counters: Arc<BusCounters>,
         kin: FloorKinematics,
@@ -248,6 +248,7 @@ impl TickIo for QueueIo {
                 c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
             }
         });
+        self.tx.notify();
     }
 
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
@@ -258,6 +259,7 @@ impl TickIo for QueueIo {
                 c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
             }
         });
+        self.tx.notify();
     }
 
     fn rx_rejected(&self) -> u64 {
@@ -294,7 +296,7 @@ mod tests {
         let rx = Arc::new(ArrayQueue::new(64));
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
-        let io = QueueIo::new(enc, &db, Arc::new(ArrayQueue::new(64)), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 5);
+        let io = QueueIo::new(enc, &db, Arc::new(TxQueue::new(64)), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 5);
         (io, rx, db)
     }
 

@@ -56,6 +56,23 @@ pub trait Bus: Send + Sync {
     }
     /// Waits up to `timeout` for one item.
     fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError>;
+    /// Waits up to `timeout` for at least one item, then takes every item
+    /// already queued, up to `out.len()`; returns how many. Transports
+    /// override it to use one system call for the whole batch.
+    fn recv_batch(&self, timeout: Duration, out: &mut [RxItem]) -> Result<usize, BusError> {
+        match (out.first_mut(), self.recv(timeout)?) {
+            (Some(slot), Some(item)) => {
+                *slot = item;
+                Ok(1)
+            }
+            _ => Ok(0),
+        }
+    }
+    /// Reports bus-off to every receiver with an error frame, as a CAN
+    /// controller does (the rig emulator's `bus-off` fault).
+    fn send_bus_off(&self) -> Result<(), BusError> {
+        Err(BusError::Io(std::io::Error::new(std::io::ErrorKind::Unsupported, "this transport cannot send error frames")))
+    }
     /// A name for messages and logs (the interface).
     fn name(&self) -> &str;
 }
@@ -137,6 +154,36 @@ impl BusCounters {
     }
 }
 
+/// The bounded TX queue between producers (the loop, a replay, the rig
+/// emulator) and the TX thread. Producers `notify` after pushing a tick's
+/// frames: the TX thread sleeps until then instead of polling, which costs
+/// a system call per tick instead of five (it matters in the UML guest,
+/// where every system call is trapped). `notify` never blocks.
+pub struct TxQueue {
+    queue: ArrayQueue<Frame>,
+    consumer: std::sync::OnceLock<std::thread::Thread>,
+}
+
+impl TxQueue {
+    pub fn new(capacity: usize) -> Self {
+        Self { queue: ArrayQueue::new(capacity), consumer: std::sync::OnceLock::new() }
+    }
+
+    /// Wakes the TX thread (a futex wake only if it is asleep). Real-time safe.
+    pub fn notify(&self) {
+        if let Some(t) = self.consumer.get() {
+            t.unpark();
+        }
+    }
+}
+
+impl std::ops::Deref for TxQueue {
+    type Target = ArrayQueue<Frame>;
+    fn deref(&self) -> &ArrayQueue<Frame> {
+        &self.queue
+    }
+}
+
 /// A frame to log, with its wall-clock time and direction.
 #[derive(Debug, Clone, Copy)]
 pub struct LogItem {
@@ -154,10 +201,11 @@ const TX_RETRY_BUDGET: Duration = Duration::from_millis(5);
 const TX_BATCH: usize = 32;
 
 /// TX thread body: drains `queue` onto `bus` until `stop` and the queue is empty.
-pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
+pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<TxQueue>, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
     let mut batch = [Frame::new(0, false, false, &[]); TX_BATCH];
     let mut n = 0;
     let mut started = std::time::Instant::now();
+    let _ = queue.consumer.set(std::thread::current());
     loop {
         while n < TX_BATCH {
             match queue.pop() {
@@ -175,8 +223,8 @@ pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<A
             if stop.load(Ordering::Relaxed) {
                 return;
             }
-            // Poll at a fifth of the tick: adds at most 0.2 ms of latency.
-            std::thread::sleep(Duration::from_micros(200));
+            // Producers notify; the timeout only bounds a missed wake-up.
+            std::thread::park_timeout(Duration::from_millis(5));
             continue;
         }
         let (sent, result) = bus.send_batch(&batch[..n]);
@@ -224,6 +272,9 @@ pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<ArrayQueue<Frame>>, log: Option<A
     }
 }
 
+/// Frames taken per receive system call at most.
+const RX_BATCH: usize = 32;
+
 /// RX thread body: validates frames and pushes accepted ones to `accepted`.
 pub fn rx_thread(
     bus: Arc<dyn Bus>,
@@ -233,36 +284,44 @@ pub fn rx_thread(
     c: Arc<BusCounters>,
     stop: Arc<AtomicBool>,
 ) -> InputDecoder {
+    let mut items = [RxItem::Error { bus_off: false }; RX_BATCH];
     while !stop.load(Ordering::Relaxed) {
-        match bus.recv(Duration::from_millis(50)) {
-            Ok(None) => {}
-            Ok(Some(RxItem::Frame(f))) => {
-                c.rx_frames.fetch_add(1, Ordering::Relaxed);
-                if let Some(l) = &log
-                    && l.push(LogItem { at: SystemTime::now(), frame: f, tx: false }).is_err()
-                {
-                    c.log_dropped.fetch_add(1, Ordering::Relaxed);
-                }
-                if let Ok(d) = decoder.accept(&f) {
-                    c.rx_accepted.fetch_add(1, Ordering::Relaxed);
-                    // The loop keeps only the newest per message; a full
-                    // queue means it is not draining, and old inputs are worthless.
-                    let _ = accepted.force_push(d);
-                }
-                c.set_rejects(&decoder.rejected, decoder.lost_frames());
-                c.rig_error_streak.store(u64::from(decoder.rig_error_streak()), Ordering::Relaxed);
-            }
-            Ok(Some(RxItem::Error { bus_off })) => {
-                c.error_frames.fetch_add(1, Ordering::Relaxed);
-                if bus_off {
-                    c.bus_off_events.fetch_add(1, Ordering::Relaxed);
-                }
-            }
+        let n = match bus.recv_batch(Duration::from_millis(50), &mut items) {
+            Ok(n) => n,
             Err(_) => {
                 c.rx_errors.fetch_add(1, Ordering::Relaxed);
                 // Interface down: do not spin.
                 std::thread::sleep(Duration::from_millis(20));
+                continue;
             }
+        };
+        for item in &items[..n] {
+            match *item {
+                RxItem::Frame(f) => {
+                    c.rx_frames.fetch_add(1, Ordering::Relaxed);
+                    if let Some(l) = &log
+                        && l.push(LogItem { at: SystemTime::now(), frame: f, tx: false }).is_err()
+                    {
+                        c.log_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    if let Ok(d) = decoder.accept(&f) {
+                        c.rx_accepted.fetch_add(1, Ordering::Relaxed);
+                        // The loop keeps only the newest per message; a full
+                        // queue means it is not draining, and old inputs are worthless.
+                        let _ = accepted.force_push(d);
+                    }
+                }
+                RxItem::Error { bus_off } => {
+                    c.error_frames.fetch_add(1, Ordering::Relaxed);
+                    if bus_off {
+                        c.bus_off_events.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+        if n > 0 {
+            c.set_rejects(&decoder.rejected, decoder.lost_frames());
+            c.rig_error_streak.store(u64::from(decoder.rig_error_streak()), Ordering::Relaxed);
         }
     }
     decoder

@@ -161,6 +161,9 @@ pub struct RigTick {
     pub feedback_age_ticks: Option<u64>,
     /// Tick at which FAULT was entered.
     pub fault_tick: Option<u64>,
+    /// At the fault: oldest feedback by arrival, and the echoed-tick age
+    /// of the floor frames, ticks (what a stale-feedback fault saw).
+    pub fault_feedback_ages: Option<(u64, u64)>,
     /// Commands answered at this tick.
     pub acks: [Option<AckOut>; 2],
 }
@@ -387,6 +390,8 @@ impl RigController {
             && self.machine.state != RigState::Fault
         {
             self.machine.fault(c);
+            let arrival = self.fb_last.iter().chain(&self.floor_last).map(|t| t.map_or(u64::MAX, |t| self.tick.saturating_sub(t))).max().unwrap_or(0);
+            self.out.fault_feedback_ages = Some((arrival, self.echo_age_at_arrival.iter().copied().max().unwrap_or(0)));
         }
     }
 

@@ -77,6 +77,55 @@ pub struct Setpoint {
     pub tick8: u8,
 }
 
+/// Assembles the four actuators' setpoints of each bridge tick (by
+/// `SetpointTick`) into complete sets, in arrival order. The emulated servo
+/// clock is disciplined by the setpoint stream: it steps once per complete
+/// set, so bus jitter does not drop or repeat setpoint samples (a rig
+/// controller synchronised to its master, as EtherCAT drives are).
+#[derive(Debug, Clone)]
+pub struct SetpointAssembler {
+    slots: [[Option<Setpoint>; 4]; 256],
+    ready: std::collections::VecDeque<[Setpoint; 4]>,
+}
+
+impl Default for SetpointAssembler {
+    fn default() -> Self {
+        Self { slots: [[None; 4]; 256], ready: std::collections::VecDeque::with_capacity(256) }
+    }
+}
+
+impl SetpointAssembler {
+    /// Setpoint of actuator `i` (0..3).
+    pub fn push(&mut self, i: usize, s: Setpoint) {
+        if i >= 4 {
+            return;
+        }
+        let slot = &mut self.slots[s.tick8 as usize];
+        slot[i] = Some(s);
+        if let [Some(a), Some(b), Some(c), Some(d)] = *slot {
+            *slot = [None; 4];
+            if self.ready.len() == self.ready.capacity() {
+                self.ready.pop_front();
+            }
+            self.ready.push_back([a, b, c, d]);
+        }
+    }
+
+    /// The oldest complete set.
+    pub fn pop(&mut self) -> Option<[Setpoint; 4]> {
+        self.ready.pop_front()
+    }
+
+    /// Complete sets waiting.
+    pub fn len(&self) -> usize {
+        self.ready.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ready.is_empty()
+    }
+}
+
 /// What the rig measures at one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Measurement {
@@ -262,6 +311,8 @@ pub struct RigTx {
     command_seq: u8,
     hb_every: u64,
     fb_every: u64,
+    next_hb: u64,
+    next_fb: u64,
     stroke_m: [f64; 4],
     max_force_n: [f64; 4],
     bus_off_sent: bool,
@@ -282,6 +333,8 @@ impl RigTx {
             command_seq: 0,
             hb_every: ((rig.emulator.heartbeat_period_s / dt_s).round() as u64).max(1),
             fb_every: ((rig.emulator.feedback_period_s / dt_s).round() as u64).max(1),
+            next_hb: 0,
+            next_fb: 0,
             stroke_m: rig.actuators.map(|a| a.limits.stroke_m),
             max_force_n: rig.actuators.map(|a| a.max_force_n),
             bus_off_sent: false,
@@ -299,27 +352,32 @@ impl RigTx {
         sink(Outgoing { frame: f, release_tick, bus_off: false });
     }
 
-    /// The frames of tick `tick` (emulator ticks since start).
+    /// The frames due at wall tick `tick` (ticks since the emulator's
+    /// start) for the newest measurement `m`.
     pub fn frames(&mut self, tick: u64, m: &Measurement, a: &Active, dt_s: f64, mut sink: impl FnMut(Outgoing)) {
+        let now_tick = tick;
         if a.bus_off {
             if !self.bus_off_sent {
                 self.bus_off_sent = true;
-                sink(Outgoing { frame: Frame::new(0, false, false, &[]), release_tick: tick, bus_off: true });
+                sink(Outgoing { frame: Frame::new(0, false, false, &[]), release_tick: now_tick, bus_off: true });
             }
             return;
         }
-        if tick % self.hb_every == 0 && !a.heartbeat_stop {
+        // Cadences by "due", not by multiples: a late wake-up still sends.
+        if tick >= self.next_hb && !a.heartbeat_stop {
+            self.next_hb = tick + self.hb_every;
             let h = &mut self.heartbeat;
             h.set("RigState", if m.driven { 2.0 } else { 0.0 });
             h.set("RigUptime", ((tick as f64 * dt_s) as u64 % 65_536) as f64);
-            Self::emit(h, a, tick, &mut sink);
+            Self::emit(h, a, now_tick, &mut sink);
         }
         if a.drop {
             return;
         }
-        let release = tick + (f64::from(a.delay_ms) * 1e-3 / dt_s).round() as u64;
+        let release = now_tick + (f64::from(a.delay_ms) * 1e-3 / dt_s).round() as u64;
         let meas = |v: f64| if a.nan { f64::NAN } else { v };
-        if tick % self.fb_every == 0 {
+        if tick >= self.next_fb {
+            self.next_fb = tick + self.fb_every;
             for (i, o) in self.feedback.iter_mut().enumerate() {
                 let (d, f) = if a.out_of_range { (2.0 * self.stroke_m[i], 1.5 * self.max_force_n[i]) } else { (m.disp_m[i], m.force_n[i]) };
                 o.set(&format!("RigMeasDisp{}", i + 1), meas(d));
@@ -359,6 +417,23 @@ mod tests {
     use crate::can::e2e::Reject;
     use crate::config::rig::{EMBEDDED_RIG, parse_rig};
     use crate::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+
+    #[test]
+    fn setpoint_sets_complete_in_order_whatever_the_interleaving() {
+        let mut a = SetpointAssembler::default();
+        let s = |t: u8, d: f64| Setpoint { disp_m: d, tick8: t, ..Setpoint::default() };
+        // Tick 7's frames straddle tick 8's (a burst after a stall).
+        for i in 0..3 {
+            a.push(i, s(7, 0.7));
+        }
+        for i in 0..4 {
+            a.push(i, s(8, 0.8));
+        }
+        a.push(3, s(7, 0.7));
+        assert_eq!(a.pop().map(|x| x[0].tick8), Some(8));
+        assert_eq!(a.pop().map(|x| x[3].tick8), Some(7));
+        assert_eq!(a.pop(), None);
+    }
 
     #[test]
     fn fault_flags_parse_and_bad_ones_are_named() {
