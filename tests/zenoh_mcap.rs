@@ -297,3 +297,56 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         }
     }
 }
+
+/// The rig command queryable answers every command with the state machine's
+/// verdict, and the rig's state is published. No rig is connected (the null
+/// bus), so ARM is refused for want of a heartbeat and START for the state.
+#[test]
+fn zenoh_rig_commands_are_answered_and_refused_in_invalid_states() {
+    let dir = tmpdir("zenoh-rig");
+    let p = port(7);
+    let l = dir.join("launch.toml");
+    std::fs::write(
+        &l,
+        format!(
+            "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 2\nduration = 3\n\
+             [can]\ninterface = \"null\"\nsend = [\"RIG_SETPOINT_1\", \"RIG_SETPOINT_2\", \"RIG_SETPOINT_3\", \"RIG_SETPOINT_4\", \"BRIDGE_STATUS\"]\n\
+             [shaker_rig]\nauto_start = false\n\
+             [zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{p}\"]\nrig_id = \"t\"\n\
+             [outputs]\nstatus = \"status.json\"\nmcap = \"run.mcap\"\n"
+        ),
+    )
+    .unwrap();
+    let run = spawn(&l);
+    let s = client(p);
+    let state = s.declare_subscriber("roller/t/rig/state").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
+    let ask = |q: &str| -> Option<serde_json::Value> {
+        let replies = s.get(format!("roller/t/rig/command?{q}")).wait().ok()?;
+        let r = replies.recv_timeout(Duration::from_millis(1500)).ok()??;
+        let body = match r.result() {
+            Ok(ok) => ok.payload().to_bytes().to_vec(),
+            Err(e) => e.payload().to_bytes().to_vec(),
+        };
+        serde_json::from_slice(&body).ok()
+    };
+    let t0 = Instant::now();
+    let mut start = None;
+    while start.is_none() && t0.elapsed() < Duration::from_secs(2) {
+        start = ask("cmd=start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let start = start.expect("the queryable answers");
+    assert_eq!((start["accepted"].as_bool(), start["state"].as_str()), (Some(false), Some("IDLE")), "{start}");
+    assert!(start["result"].as_str().unwrap().contains("not valid in this state"), "{start}");
+    let arm = ask("cmd=arm").unwrap();
+    assert!(arm["result"].as_str().unwrap().contains("rig not ready"), "no heartbeat, no arming: {arm}");
+    let bad = ask("cmd=launch").unwrap();
+    assert!(bad["error"].as_str().unwrap().contains("unknown command `launch`"), "{bad}");
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let states: Vec<_> = state.drain().collect();
+    assert!(!states.is_empty(), "rig/state is published");
+    let (topics, _) = mcap_topics(&dir.join("run.mcap"));
+    assert!(topics.get("/rig/state").copied().unwrap_or(0) > 2000, "{topics:?}");
+    assert!(topics.get("/rig/events").copied().unwrap_or(0) >= 3, "the two answered commands and the state: {topics:?}");
+}

@@ -20,8 +20,10 @@ use crate::rig::controller::RigTick;
 /// The loop's view of its inputs and outputs. Every method must be
 /// real-time safe: no allocation, no lock, no blocking call.
 pub trait TickIo {
-    /// Takes the inputs that arrived since the last tick.
-    fn read(&mut self, tick: u64);
+    /// Takes the inputs that arrived since the last tick. `slot` is the
+    /// tick's place on the loop's fixed time grid (ticks run plus slots
+    /// skipped by the overrun policy), so it advances with wall time.
+    fn read(&mut self, slot: u64);
     /// Emits this tick's outputs.
     fn write(&mut self, out: &TickOutputs, status: &LoopStatus);
     /// Emits only the status (on the way out, or on a state change).
@@ -187,7 +189,10 @@ pub fn run(
         };
         lateness.record(late);
 
-        io.read(ticks);
+        // The I/O's clock is the schedule slot, not the tick count: with the
+        // skip policy they differ by the skipped slots, and watchdogs and
+        // ramps must run in wall time.
+        io.read(ticks + pacer.skipped_ticks);
         // A quarantined model is not stepped again: its last outputs hold
         // while the I/O winds down.
         if !status.model_faulted {
