@@ -62,33 +62,82 @@ mod loop_thread {
         pub static ON_THIS_THREAD: Cell<u64> = const { Cell::new(0) };
     }
 
-    fn loop_allocations(ticks: u64) -> u64 {
+    fn loop_allocations(ticks: u64, with_rig: bool) -> u64 {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
-        let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
+        let mut names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
+        if with_rig {
+            names.extend((1..=4).map(|n| format!("RIG_SETPOINT_{n}")));
+        }
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
         let tx = Arc::new(roller_hil::io::bus::TxQueue::new(64));
-        let rx = Arc::new(ArrayQueue::new(8));
-        let mut io = QueueIo::new(enc, &db, tx, rx, Arc::new(BusCounters::default()), super::kin(), 50);
+        let rx = Arc::new(ArrayQueue::new(64));
+        let mut io = QueueIo::new(enc, &db, tx, Arc::clone(&rx), Arc::new(BusCounters::default()), super::kin(), 50);
+        let feeding = Arc::new(AtomicBool::new(with_rig));
+        let mut feeder = None;
+        if with_rig {
+            let rig = roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
+            let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
+            let mounts = roller_hil::model::dynamics::Geometry::new(&p).floor_sensors();
+            io = io.with_rig(roller_hil::rig::link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
+            // The rig's frames, decoded as the RX thread would hand them over,
+            // and a command now and then (answered with an ack frame).
+            let mut dec = roller_hil::can::inputs::InputDecoder::new(db.clone());
+            let mut frames = Vec::new();
+            for k in 0..64u8 {
+                for name in ["RIG_HEARTBEAT", "RIG_FEEDBACK_1", "RIG_FEEDBACK_2", "RIG_FEEDBACK_3", "RIG_FEEDBACK_4", "RIG_FLOOR_ACCEL_A", "RIG_FLOOR_ACCEL_B", "RIG_SEAT_ACCEL", "RIG_COMMAND"] {
+                    let m = db.message(name).unwrap();
+                    let mut v = vec![0.0; m.signals.len()];
+                    if let Some(i) = m.signal_index("Command") {
+                        v[i] = 2.0;
+                    }
+                    frames.push(dec.accept(&m.encode(&v, k % 16).0).unwrap());
+                }
+            }
+            let (q, on) = (Arc::clone(&rx), Arc::clone(&feeding));
+            feeder = Some(std::thread::spawn(move || {
+                let mut k = 0;
+                while on.load(std::sync::atomic::Ordering::Relaxed) {
+                    for _ in 0..9 {
+                        let _ = q.push(frames[k % frames.len()]);
+                        k += 1;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+            }));
+        }
         let records = ArrayQueue::new(16);
         let statuses = ArrayQueue::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
         let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::CatchUp, max_ticks: Some(ticks), status_every_ticks: 100, start_delay_ns: 0, fast: false };
         let stop = AtomicBool::new(false);
-        std::thread::spawn(move || {
+        let feeding2 = Arc::clone(&feeding);
+        let n = std::thread::spawn(move || {
+            let feeding = feeding2;
             let before = ON_THIS_THREAD.with(Cell::get);
             // Queues fill up and overflow: the drop path must not allocate either.
             let r = runloop::run(&mut sim, &cfg, &mut io, &[&records], Some(&statuses), &stop);
             let after = ON_THIS_THREAD.with(Cell::get);
             assert_eq!(r.ticks, ticks);
+            feeding.store(false, std::sync::atomic::Ordering::Relaxed);
             after - before
         })
         .join()
-        .unwrap()
+        .unwrap();
+        if let Some(f) = feeder {
+            f.join().unwrap();
+        }
+        n
     }
 
     #[test]
     fn the_loop_allocates_nothing_per_tick() {
-        let (short, long) = (loop_allocations(300), loop_allocations(900));
+        let (short, long) = (loop_allocations(300, false), loop_allocations(900, false));
+        assert_eq!(short, long, "600 more ticks made {} more allocations", long as i64 - short as i64);
+    }
+
+    #[test]
+    fn the_loop_driving_a_shaker_rig_allocates_nothing_per_tick() {
+        let (short, long) = (loop_allocations(300, true), loop_allocations(900, true));
         assert_eq!(short, long, "600 more ticks made {} more allocations", long as i64 - short as i64);
     }
 }

@@ -332,11 +332,11 @@ fn commands_attempt(last: bool) -> bool {
     let _ = Command::new("kill").args(["-TERM", &emu.id().to_string()]).status();
     finish(emu, "emulator");
     stop_capture(dump);
-    assert!(o.status.success());
     let c = read_capture(&cap);
     if c.status.iter().any(|s| s.1 == 4) && !last {
         return false;
     }
+    assert!(o.status.success());
     // Only the emulator's six real commands were answered, in order.
     let got: Vec<(u8, u8, u8)> = c.acks.iter().map(|a| (a.1, a.2, a.3)).collect();
     assert_eq!(
