@@ -100,11 +100,9 @@ ip link set lo up
 echo 100000 > /proc/sys/net/core/netdev_max_backlog 2>/dev/null || true
 # Pitfall 8: vcan hands every frame to the receivers in softirq context;
 # when real-time tasks keep the one CPU busy the softirqs fall to
-# ksoftirqd, an ordinary thread, and frames reach their sockets ~100 ms
-# late in bursts that overflow the receive buffers. Run ksoftirqd above
-# the real-time tasks (as PREEMPT_RT tuning does), and give every socket
-# room for a burst.
-for p in $(pgrep ksoftirqd); do chrt -f -p 90 "$p" 2>/dev/null || true; done
+# ksoftirqd, an ordinary thread, and frames reach their sockets late in
+# bursts: give every socket room for a burst. (Raising ksoftirqd above the
+# real-time tasks was tried; the guest then hung now and then.)
 echo 4194304 > /proc/sys/net/core/rmem_default 2>/dev/null || true
 echo 8388608 > /proc/sys/net/core/rmem_max 2>/dev/null || true
 # Pitfall 6: busybox ip cannot create vcan links; the host's iproute2 can.

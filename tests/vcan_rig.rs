@@ -101,6 +101,9 @@ struct Capture {
 
 fn read_capture(path: &Path) -> Capture {
     let db = Database::parse("dbc", EMBEDDED_DBC).unwrap();
+    // Acks are judged as the rig would: E2E-valid ones only (the rogue
+    // frame the commands test puts on the ack ID is not one).
+    let mut as_rig = roller_hil::can::inputs::InputDecoder::for_node(db.clone(), "RIG");
     let text: String = std::fs::read_to_string(path).unwrap().lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
     let entries = candump::parse("capture", &text).unwrap();
     let mut c = Capture { status: Vec::new(), setpoints: Vec::new(), acks: Vec::new() };
@@ -111,7 +114,11 @@ fn read_capture(path: &Path) -> Capture {
         let s = |n: &str| v[m.signal_index(n).unwrap()];
         match m.name.as_str() {
             "BRIDGE_STATUS" => c.status.push((e.t_s(), s("RigCtlState") as u8, s("RigFaultCause") as u8)),
-            "RIG_COMMAND_ACK" => c.acks.push((e.t_s(), s("AckCommand") as u8, s("AckResult") as u8, s("AckState") as u8)),
+            "RIG_COMMAND_ACK" => {
+                if as_rig.accept(&e.frame).is_ok() {
+                    c.acks.push((e.t_s(), s("AckCommand") as u8, s("AckResult") as u8, s("AckState") as u8));
+                }
+            }
             name if name.starts_with("RIG_SETPOINT_") => {
                 let n: usize = name["RIG_SETPOINT_".len()..].parse().unwrap();
                 c.setpoints.push((e.t_s(), s("SetpointTick") as u8, n - 1, s(&format!("RigDisp{n}")), s(&format!("RigVel{n}")), s(&format!("RigAccel{n}"))));
@@ -126,7 +133,7 @@ fn read_capture(path: &Path) -> Capture {
 /// harness's timing test sees the same); the rig watchdog rightly calls a
 /// rig that silent lost. A run spoiled that way (a heartbeat or feedback
 /// fault before anything was injected) is retaken, at most three times.
-const ATTEMPTS: usize = 3;
+const ATTEMPTS: usize = 4;
 
 fn spoiled_by_a_stall(cause: Option<&str>) -> bool {
     matches!(cause, Some("STALE_FEEDBACK" | "HEARTBEAT_LOST"))
@@ -196,8 +203,11 @@ fn fault_attempt(name: &str, flag: &str, cause: u8, last: bool) -> bool {
     let fault = c.status.iter().find(|s| s.1 == 4);
     // Injected at 3.5 s of the emulator's time; the bridge runs from its
     // first heartbeat (emulator time ≈ 0), so anything before +3 s is not it.
+    // A stall shows as a lost heartbeat or stale feedback; when that is
+    // not what was injected, the run says nothing about the flag.
+    let stall_cause = |c: u8| (c == 1 || c == 3) && c != cause;
     let early = match (running, fault) {
-        (Some(r), Some(f)) => f.0 < r.0 + 3.0,
+        (Some(r), Some(f)) => f.0 < r.0 + 3.0 || stall_cause(f.2),
         _ => true,
     };
     if early && !last {
@@ -333,7 +343,8 @@ fn commands_attempt(last: bool) -> bool {
     finish(emu, "emulator");
     stop_capture(dump);
     let c = read_capture(&cap);
-    if c.status.iter().any(|s| s.1 == 4) && !last {
+    let st = json(&dir.join("status.json"));
+    if (c.status.iter().any(|s| s.1 == 4) || st["rig"]["state"] == "FAULT") && !last {
         return false;
     }
     assert!(o.status.success());
@@ -349,7 +360,6 @@ fn commands_attempt(last: bool) -> bool {
     assert!(first_move >= arm_ack - 0.005, "nothing moved the state before the genuine ARM");
     let emu_st = json(&dir.join("emulator.json"));
     assert_eq!(emu_st["acks"].as_array().unwrap().len(), 6, "the emulator saw the same six acks");
-    let st = json(&dir.join("status.json"));
     assert!(st["bus"]["rx_rejected"].as_u64().unwrap() >= 5, "the five rogue frames were counted: {}", st["bus"]);
     true
 }
