@@ -1,0 +1,98 @@
+//! The loop driving a rig through commands, in-process: a feeder plays the
+//! rig (heartbeat, feedback, floor frames echoing the setpoint ticks it
+//! takes from the TX queue) and sends the vcan test's command sequence. In
+//! the UML guest that sequence wedged the bridge's loop thread in some runs
+//! (cause not found); here, on plain queues, it must end on time and idle.
+
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crossbeam::queue::ArrayQueue;
+use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
+use roller_hil::can::inputs::InputDecoder;
+use roller_hil::can::outputs::OutputEncoder;
+use roller_hil::io::bridge::QueueIo;
+use roller_hil::io::bus::{BusCounters, TxQueue};
+use roller_hil::rt::pacing::OverrunPolicy;
+use roller_hil::rt::runloop::{self, LoopConfig};
+
+#[test]
+fn arm_start_stop_by_command_ends_the_run_on_time() {
+    let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+    let names: Vec<String> = ["RIG_SETPOINT_1", "RIG_SETPOINT_2", "RIG_SETPOINT_3", "RIG_SETPOINT_4", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
+    let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
+    let tx = Arc::new(TxQueue::new(4096));
+    let rx = Arc::new(ArrayQueue::new(1024));
+    let (params, _) = common::preset("travel");
+    let geo = roller_hil::model::dynamics::Geometry::new(&params);
+    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(geo.floor_sensors()).unwrap();
+    let rig = roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
+    let link = roller_hil::rig::link::RigLink::new(&db, &rig, &geo.floor_sensors(), 1e-3, false).unwrap();
+    let mut io = QueueIo::new(enc, &db, Arc::clone(&tx), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 50).with_rig(link);
+    let on = Arc::new(AtomicBool::new(true));
+    let (txq, rxq, on2, db2) = (Arc::clone(&tx), Arc::clone(&rx), Arc::clone(&on), db.clone());
+    let feeder = std::thread::spawn(move || {
+        let mut dec = InputDecoder::new(db2.clone());
+        let sp = db2.message("RIG_SETPOINT_1").unwrap().clone();
+        let tick_sig = sp.signal_index("SetpointTick").unwrap();
+        let mut echo = 0u8;
+        let mut counters = std::collections::HashMap::new();
+        let t0 = Instant::now();
+        let cmds = [(1.0, 2.0), (1.5, 1.0), (2.0, 4.0), (2.5, 2.0), (3.0, 1.0), (4.5, 3.0)];
+        let mut next = 0;
+        let mut k = 0u64;
+        while on2.load(Ordering::Relaxed) {
+            while let Some(f) = txq.pop() {
+                if f.id == sp.id {
+                    let mut v = vec![0.0; sp.signals.len()];
+                    sp.decode(f.payload(), &mut v);
+                    echo = v[tick_sig] as u8;
+                }
+            }
+            let mut send = |name: &str, vals: &[(&str, f64)]| {
+                let m = db2.message(name).unwrap();
+                let mut v = vec![0.0; m.signals.len()];
+                for (s, x) in vals {
+                    v[m.signal_index(s).unwrap()] = *x;
+                }
+                let c = counters.entry(name.to_string()).or_insert(0u8);
+                let d = dec.accept(&m.encode(&v, *c).0).unwrap();
+                *c = (*c + 1) & 0x0F;
+                let _ = rxq.push(d);
+            };
+            if k % 20 == 0 {
+                send("RIG_HEARTBEAT", &[("RigState", 2.0)]);
+            }
+            if k % 10 == 0 {
+                for n in 1..=4 {
+                    send(&format!("RIG_FEEDBACK_{n}"), &[]);
+                }
+            }
+            send("RIG_FLOOR_ACCEL_A", &[("RigEchoTick", f64::from(echo))]);
+            send("RIG_FLOOR_ACCEL_B", &[("RigEchoTick", f64::from(echo))]);
+            if next < cmds.len() && t0.elapsed().as_secs_f64() >= cmds[next].0 {
+                send("RIG_COMMAND", &[("Command", cmds[next].1), ("CommandSeq", next as f64)]);
+                next += 1;
+            }
+            k += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    });
+    let mut sim = common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 20.0);
+    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(7000), status_every_ticks: 1000, start_delay_ns: 0, fast: false };
+    let stop = AtomicBool::new(false);
+    let t0 = Instant::now();
+    let r = runloop::run(&mut sim, &cfg, &mut io, &[], None, &stop);
+    on.store(false, Ordering::Relaxed);
+    feeder.join().unwrap();
+    let g = roller_hil::rt::runloop::TickIo::rig(&io).unwrap();
+    eprintln!("ticks {} in {:.2} s, rig {:?} {:?}", r.ticks, t0.elapsed().as_secs_f64(), g.state, g.cause);
+    assert!(t0.elapsed() < Duration::from_secs(12), "the run ends: {:?}", t0.elapsed());
+    // start refused, arm, reset refused, start, arm refused, stop: RUNNING
+    // from 2.5 s, fade-out from 4.5 s, IDLE before the 7 s end.
+    assert_eq!((g.state, g.cause), (roller_hil::rig::state::RigState::Idle, None));
+    assert_eq!(r.ticks, 7000, "no wind-down needed: the rig was idle at the end");
+}
