@@ -176,11 +176,11 @@ impl QueueIo {
 }
 
 impl TickIo for QueueIo {
-    fn read(&mut self, tick: u64) {
+    fn read(&mut self, tick: u64, slot: u64) {
         self.tick = tick;
         self.arrived = [false; 4];
         if let Some(l) = self.rig.as_mut() {
-            l.ctl.begin_tick(tick);
+            l.ctl.begin_tick(slot);
         }
         while let Some(&(t, sensor, v)) = self.scheduled.get(self.next_scheduled) {
             if t > tick {
@@ -316,7 +316,7 @@ mod tests {
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let a = xy.map(|(x, y)| 1.0 + x * 2.0 + y * -3.0);
         floors(&db, &mut dec, 1, a, &rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
-        io.read(10);
+        io.read(10, 10);
         let m = io.measured();
         assert_eq!(m.fresh, [true; 4]);
         // Within the 1 mm/s² LSB of the CAN signals.
@@ -326,7 +326,7 @@ mod tests {
         // pitch then has no aligned pair, roll falls back to (3, 4).
         for t in 11..20 {
             floors(&db, &mut dec, (t % 16) as u8, a, &rx, &["MEAS_FLOOR_ACCEL_B"]);
-            io.read(t);
+            io.read(t, t);
         }
         let m = io.measured();
         assert_eq!(m.fresh, [false, false, true, true]);

@@ -20,10 +20,12 @@ use crate::rig::controller::RigTick;
 /// The loop's view of its inputs and outputs. Every method must be
 /// real-time safe: no allocation, no lock, no blocking call.
 pub trait TickIo {
-    /// Takes the inputs that arrived since the last tick. `slot` is the
-    /// tick's place on the loop's fixed time grid (ticks run plus slots
-    /// skipped by the overrun policy), so it advances with wall time.
-    fn read(&mut self, slot: u64);
+    /// Takes the inputs that arrived since the last tick. `tick` counts
+    /// the ticks run (the model's clock: recorded inputs replay by it);
+    /// `slot` is the tick's place on the loop's fixed time grid (ticks run
+    /// plus slots skipped by the overrun policy), which advances with wall
+    /// time: watchdogs and ramps run on it.
+    fn read(&mut self, tick: u64, slot: u64);
     /// Emits this tick's outputs.
     fn write(&mut self, out: &TickOutputs, status: &LoopStatus);
     /// Emits only the status (on the way out, or on a state change).
@@ -79,7 +81,7 @@ pub struct Measured {
 pub struct NoIo;
 
 impl TickIo for NoIo {
-    fn read(&mut self, _: u64) {}
+    fn read(&mut self, _: u64, _: u64) {}
     fn write(&mut self, _: &TickOutputs, _: &LoopStatus) {}
     fn write_status(&mut self, _: &TickOutputs, _: &LoopStatus) {}
 }
@@ -189,10 +191,10 @@ pub fn run(
         };
         lateness.record(late);
 
-        // The I/O's clock is the schedule slot, not the tick count: with the
-        // skip policy they differ by the skipped slots, and watchdogs and
-        // ramps must run in wall time.
-        io.read(ticks + pacer.skipped_ticks);
+        // With the skip policy the schedule slot runs ahead of the tick
+        // count by the skipped slots: the rig's watchdogs and ramps need
+        // wall time, recorded inputs need the model's tick.
+        io.read(ticks, ticks + pacer.skipped_ticks);
         // A quarantined model is not stepped again: its last outputs hold
         // while the I/O winds down.
         if !status.model_faulted {
