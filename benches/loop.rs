@@ -10,7 +10,6 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use crossbeam::queue::ArrayQueue;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::InputDecoder;
 use roller_hil::can::outputs::{LoopStatus, OutputEncoder};
@@ -33,7 +32,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let counters = Arc::new(BusCounters::default());
     let tx = Arc::new(roller_hil::io::bus::TxQueue::new(8192));
-    let rx = Arc::new(ArrayQueue::new(64));
+    let (_rx_producer, rx) = rtrb::RingBuffer::new(64);
     let stop_io = Arc::new(AtomicBool::new(false));
     let bus: Arc<dyn bus::Bus> = Arc::new(NullBus);
     let txt = {

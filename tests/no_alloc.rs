@@ -70,8 +70,8 @@ mod loop_thread {
         }
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
         let tx = Arc::new(roller_hil::io::bus::TxQueue::new(64));
-        let rx = Arc::new(ArrayQueue::new(64));
-        let mut io = QueueIo::new(enc, &db, tx, Arc::clone(&rx), Arc::new(BusCounters::default()), super::kin(), 50);
+        let (mut rx, rx_cons) = rtrb::RingBuffer::new(64);
+        let mut io = QueueIo::new(enc, &db, tx, rx_cons, Arc::new(BusCounters::default()), super::kin(), 50);
         let feeding = Arc::new(AtomicBool::new(with_rig));
         let mut feeder = None;
         if with_rig {
@@ -93,7 +93,8 @@ mod loop_thread {
                     frames.push(dec.accept(&m.encode(&v, k % 16).0).unwrap());
                 }
             }
-            let (q, on) = (Arc::clone(&rx), Arc::clone(&feeding));
+            let on = Arc::clone(&feeding);
+            let mut q = std::mem::replace(&mut rx, rtrb::RingBuffer::new(1).0);
             feeder = Some(std::thread::spawn(move || {
                 let mut k = 0;
                 while on.load(std::sync::atomic::Ordering::Relaxed) {

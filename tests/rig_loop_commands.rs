@@ -10,7 +10,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crossbeam::queue::ArrayQueue;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::InputDecoder;
 use roller_hil::can::outputs::OutputEncoder;
@@ -25,15 +24,15 @@ fn arm_start_stop_by_command_ends_the_run_on_time() {
     let names: Vec<String> = ["RIG_SETPOINT_1", "RIG_SETPOINT_2", "RIG_SETPOINT_3", "RIG_SETPOINT_4", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let tx = Arc::new(TxQueue::new(4096));
-    let rx = Arc::new(ArrayQueue::new(1024));
+    let (rx, rx_cons) = rtrb::RingBuffer::new(1024);
     let (params, _) = common::preset("travel");
     let geo = roller_hil::model::dynamics::Geometry::new(&params);
     let kin = roller_hil::analysis::kinematics::FloorKinematics::new(geo.floor_sensors()).unwrap();
     let rig = roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
     let link = roller_hil::rig::link::RigLink::new(&db, &rig, &geo.floor_sensors(), 1e-3, false).unwrap();
-    let mut io = QueueIo::new(enc, &db, Arc::clone(&tx), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 50).with_rig(link);
+    let mut io = QueueIo::new(enc, &db, Arc::clone(&tx), rx_cons, Arc::new(BusCounters::default()), kin, 50).with_rig(link);
     let on = Arc::new(AtomicBool::new(true));
-    let (txq, rxq, on2, db2) = (Arc::clone(&tx), Arc::clone(&rx), Arc::clone(&on), db.clone());
+    let (txq, mut rxq, on2, db2) = (Arc::clone(&tx), rx, Arc::clone(&on), db.clone());
     let feeder = std::thread::spawn(move || {
         let mut dec = InputDecoder::new(db2.clone());
         let sp = db2.message("RIG_SETPOINT_1").unwrap().clone();

@@ -140,10 +140,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
     let encoder = OutputEncoder::new(&db, &send, 1000.0 / launch.rate_hz)?;
     let tx: Arc<bus::TxQueue> = Arc::new(bus::TxQueue::new(8_192));
-    let rxq: Arc<ArrayQueue<Decoded>> = Arc::new(ArrayQueue::new(1_024));
+    let (rx_producer, rx_consumer) = rtrb::RingBuffer::<Decoded>::new(1_024);
     let kin = FloorKinematics::new(Geometry::new(&params).floor_sensors()).context("floor sensor layout of the rig")?;
     let sends_setpoints = encoder.sends_setpoints();
-    let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), Arc::clone(&rxq), Arc::clone(&counters), kin, 50);
+    let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), rx_consumer, Arc::clone(&counters), kin, 50);
     let shaker = match &launch.shaker {
         Some(s) => Some(match &s.file {
             Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
@@ -188,7 +188,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         })?);
         let (b, l, c, s) = (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         let decoder = InputDecoder::new(db.clone());
-        let rq = Arc::clone(&rxq);
+        let rq = rx_producer;
         // Real-time too: inputs (a rig's heartbeat and feedback) must not
         // starve behind ordinary threads when the CPU is busy.
         let rx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 8).max(1)), mlockall: false, cpu: None };

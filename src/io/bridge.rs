@@ -38,7 +38,11 @@ struct SensorSlot {
 pub struct QueueIo {
     encoder: OutputEncoder,
     tx: Arc<TxQueue>,
-    rx: Arc<ArrayQueue<Decoded>>,
+    /// Accepted frames from the RX thread. A wait-free SPSC ring, not an
+    /// ArrayQueue: on one CPU the loop spun forever in `ArrayQueue::pop`
+    /// waiting for a lower-priority RX thread preempted in the middle of
+    /// its push (priority inversion, seen in the UML guest).
+    rx: rtrb::Consumer<Decoded>,
     zenoh_in: Option<Arc<ArrayQueue<MeasuredSample>>>,
     counters: Arc<BusCounters>,
     /// Newest accepted frame of each database message.
@@ -65,7 +69,7 @@ impl QueueIo {
         encoder: OutputEncoder,
         db: &Database,
         tx: Arc<TxQueue>,
-        rx: Arc<ArrayQueue<Decoded>>,
+        rx: rtrb::Consumer<Decoded>,
         counters: Arc<BusCounters>,
         kin: FloorKinematics,
         stale_after_ticks: u64,
@@ -191,7 +195,7 @@ impl TickIo for QueueIo {
             self.arrived[sensor] = true;
             self.next_scheduled += 1;
         }
-        while let Some(d) = self.rx.pop() {
+        while let Ok(d) = self.rx.pop() {
             for s in &self.slots {
                 if s.message == d.message {
                     self.value[s.sensor] = d.values[s.signal];
@@ -290,17 +294,17 @@ mod tests {
     use crate::can::dbc::EMBEDDED_DBC;
     use crate::can::inputs::InputDecoder;
 
-    fn setup() -> (QueueIo, Arc<ArrayQueue<Decoded>>, Database) {
+    fn setup() -> (QueueIo, rtrb::Producer<Decoded>, Database) {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
         let enc = OutputEncoder::new(&db, &[], 1.0).unwrap();
-        let rx = Arc::new(ArrayQueue::new(64));
+        let (rx, rx_cons) = rtrb::RingBuffer::new(64);
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
-        let io = QueueIo::new(enc, &db, Arc::new(TxQueue::new(64)), Arc::clone(&rx), Arc::new(BusCounters::default()), kin, 5);
+        let io = QueueIo::new(enc, &db, Arc::new(TxQueue::new(64)), rx_cons, Arc::new(BusCounters::default()), kin, 5);
         (io, rx, db)
     }
 
-    fn floors(db: &Database, dec: &mut InputDecoder, counter: u8, a: [f64; 4], rx: &ArrayQueue<Decoded>, which: &[&str]) {
+    fn floors(db: &Database, dec: &mut InputDecoder, counter: u8, a: [f64; 4], rx: &mut rtrb::Producer<Decoded>, which: &[&str]) {
         for name in which {
             let m = db.message(name).unwrap();
             let vals = if *name == "MEAS_FLOOR_ACCEL_A" { [0.0, 0.0, a[0], a[1]] } else { [0.0, 0.0, a[2], a[3]] };
@@ -311,11 +315,11 @@ mod tests {
 
     #[test]
     fn measured_floors_from_can_give_pitch_and_roll_and_go_stale() {
-        let (mut io, rx, db) = setup();
+        let (mut io, mut rx, db) = setup();
         let mut dec = InputDecoder::new(db.clone());
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let a = xy.map(|(x, y)| 1.0 + x * 2.0 + y * -3.0);
-        floors(&db, &mut dec, 1, a, &rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
+        floors(&db, &mut dec, 1, a, &mut rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
         io.read(10, 10);
         let m = io.measured();
         assert_eq!(m.fresh, [true; 4]);
@@ -325,7 +329,7 @@ mod tests {
         // Only sensors 3 and 4 keep coming: 1 and 2 go stale after 5 ticks;
         // pitch then has no aligned pair, roll falls back to (3, 4).
         for t in 11..20 {
-            floors(&db, &mut dec, (t % 16) as u8, a, &rx, &["MEAS_FLOOR_ACCEL_B"]);
+            floors(&db, &mut dec, (t % 16) as u8, a, &mut rx, &["MEAS_FLOOR_ACCEL_B"]);
             io.read(t, t);
         }
         let m = io.measured();

@@ -117,6 +117,8 @@ pub struct BusCounters {
     /// Loop-side drops: TX queue full.
     pub tx_queue_full: AtomicU64,
     pub log_dropped: AtomicU64,
+    /// Accepted frames dropped because the loop's input queue was full.
+    pub rx_queue_full: AtomicU64,
     /// Longest current run of rejected frames of one rig message (the rig watchdog reads it).
     pub rig_error_streak: AtomicU64,
 }
@@ -150,6 +152,7 @@ impl BusCounters {
             "rx_wrong_length": l(&self.rx_wrong_length), "rx_unknown_id": l(&self.rx_unknown_id),
             "rx_lost_frames": l(&self.rx_lost_frames), "error_frames": l(&self.error_frames),
             "bus_off_events": l(&self.bus_off_events), "rx_errors": l(&self.rx_errors), "log_dropped": l(&self.log_dropped),
+            "rx_queue_full": l(&self.rx_queue_full),
         })
     }
 }
@@ -279,7 +282,7 @@ const RX_BATCH: usize = 32;
 pub fn rx_thread(
     bus: Arc<dyn Bus>,
     mut decoder: InputDecoder,
-    accepted: Arc<ArrayQueue<Decoded>>,
+    mut accepted: rtrb::Producer<Decoded>,
     log: Option<Arc<ArrayQueue<LogItem>>>,
     c: Arc<BusCounters>,
     stop: Arc<AtomicBool>,
@@ -306,9 +309,11 @@ pub fn rx_thread(
                     }
                     if let Ok(d) = decoder.accept(&f) {
                         c.rx_accepted.fetch_add(1, Ordering::Relaxed);
-                        // The loop keeps only the newest per message; a full
-                        // queue means it is not draining, and old inputs are worthless.
-                        let _ = accepted.force_push(d);
+                        // Full means the loop is not draining: the frame is
+                        // dropped and counted.
+                        if accepted.push(d).is_err() {
+                            c.rx_queue_full.fetch_add(1, Ordering::Relaxed);
+                        }
                     }
                 }
                 RxItem::Error { bus_off } => {
