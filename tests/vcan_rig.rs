@@ -303,7 +303,7 @@ fn fault_bus_off() {
 }
 
 #[test]
-#[ignore = "wedges the UML guest (bridge and emulator both stop making progress) in most runs; cause not found yet. The same behaviour is covered without a VM by rig::link and rig::controller unit tests and tests/zenoh_mcap.rs. Run it with --ignored."]
+#[ignore = "in the UML guest its 4 s of state changes are cut by a stale-feedback stall in most attempts (the fault tests need 1 s). The same behaviour is covered without a VM by rig::link and rig::controller unit tests, tests/rig_loop_commands.rs and tests/zenoh_mcap.rs. Run it with --ignored."]
 fn commands_in_invalid_states_are_refused_and_rogue_frames_never_move_the_state() {
     for attempt in 1..=ATTEMPTS {
         if commands_attempt(attempt == ATTEMPTS) {
