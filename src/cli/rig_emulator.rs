@@ -20,7 +20,7 @@ use roller_hil::config::rig::read_file;
 use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
 use roller_hil::can::Frame;
 use roller_hil::io::bus::RxItem;
-use roller_hil::rig::controller::command_of;
+use roller_hil::rig::controller::{command_named, command_of};
 use roller_hil::rig::emulator::{Active, FaultAt, Outgoing, RigPlant, RigTx, Setpoint, SetpointAssembler, parse_fault};
 use roller_hil::rt::pacing::{OverrunPolicy, Pacer};
 use roller_hil::rt::{clock, setup};
@@ -55,13 +55,7 @@ pub struct EmulatorArgs {
 
 fn parse_command(s: &str) -> Result<(u8, f64)> {
     let (c, t) = s.split_once('@').with_context(|| format!("--command `{s}`: expected arm|start|stop|reset@T"))?;
-    let code = match c {
-        "arm" => 1,
-        "start" => 2,
-        "stop" => 3,
-        "reset" => 4,
-        _ => anyhow::bail!("--command `{s}`: `{c}` is not one of arm, start, stop, reset"),
-    };
+    let code = command_named(c).with_context(|| format!("--command `{s}`: `{c}` is not one of arm, start, stop, reset"))?;
     let at: f64 = t.parse().ok().filter(|x: &f64| x.is_finite() && *x >= 0.0).with_context(|| format!("--command `{s}`: `{t}` is not a time in seconds"))?;
     Ok((code, at))
 }

@@ -532,22 +532,34 @@ fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_
     if window_s < 2.0 {
         return eprintln!("compare report skipped: only {window_s:.1} s at full gain (needs 2 s)");
     }
-    use roller_hil::analysis::record as ra;
-    let opt = ra::AnalyzeOptions {
-        skip_s: 0.0,
-        duration_s: None,
-        segment_s: (window_s / 2.0).clamp(1.0, 10.0),
-        weighting_overrides: Vec::new(),
-        kinematics: ra::Kinematics::Pairs,
-        sensors: Geometry::new(params).floor_sensors(),
-        // The ride band: above 20 Hz the sensor noise floor is all a rig shows.
-        peaks: roller_hil::analysis::peaks::PeakOptions { f_max_hz: 20.0, ..Default::default() },
-        mtvv_tau_s: 1.0,
-    };
+    // The ride band: above 20 Hz the sensor noise floor is all a rig shows.
+    let peaks = roller_hil::analysis::peaks::PeakOptions { f_max_hz: 20.0, ..Default::default() };
+    let opt = end_of_run_options(params, 0.0, (window_s / 2.0).clamp(1.0, 10.0), peaks);
     let tol = roller_hil::analysis::compare::Tolerances::default();
     match super::analyze::compare_and_report(&meas, "rig (measured)", &sim, "model (simulated)", &opt, &tol, None, dir) {
         Ok(c) => eprintln!("compare report ({}): {}", if c.pass() { "PASS" } else { "FAIL" }, dir.join("index.html").display()),
         Err(e) => eprintln!("compare report not written: {e:#}"),
+    }
+}
+
+/// Analysis settings of the end-of-run summaries: pair kinematics on the
+/// rig's floor sensors, default weightings, MTVV over 1 s.
+fn end_of_run_options(
+    params: &roller_hil::model::Params,
+    skip_s: f64,
+    segment_s: f64,
+    peaks: roller_hil::analysis::peaks::PeakOptions,
+) -> roller_hil::analysis::record::AnalyzeOptions {
+    use roller_hil::analysis::record as ra;
+    ra::AnalyzeOptions {
+        skip_s,
+        duration_s: None,
+        segment_s,
+        weighting_overrides: Vec::new(),
+        kinematics: ra::Kinematics::Pairs,
+        sensors: Geometry::new(params).floor_sensors(),
+        peaks,
+        mtvv_tau_s: 1.0,
     }
 }
 
@@ -564,16 +576,7 @@ fn iso_summary(csv: &std::path::Path, params: &roller_hil::model::Params, durati
         Err(e) => return eprintln!("ISO summary skipped: {e}"),
     };
     let skip = (duration_s / 4.0).min(5.0);
-    let opt = ra::AnalyzeOptions {
-        skip_s: skip,
-        duration_s: None,
-        segment_s: ((duration_s - skip) / 2.0).clamp(0.5, 10.0),
-        weighting_overrides: Vec::new(),
-        kinematics: ra::Kinematics::Pairs,
-        sensors: Geometry::new(params).floor_sensors(),
-        peaks: roller_hil::analysis::peaks::PeakOptions::default(),
-        mtvv_tau_s: 1.0,
-    };
+    let opt = end_of_run_options(params, skip, ((duration_s - skip) / 2.0).clamp(0.5, 10.0), Default::default());
     let an = match ra::analyze(&rec, &opt) {
         Ok(a) => a,
         Err(e) => return eprintln!("ISO summary skipped: {e}"),

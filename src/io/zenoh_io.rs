@@ -153,13 +153,7 @@ pub fn parse_command(parameter: Option<&str>, payload: Option<&[u8]>) -> Result<
         }
         (None, None) => return Err("no command: use ?cmd=arm|start|stop|reset or a payload".into()),
     };
-    match name.to_ascii_lowercase().as_str() {
-        "arm" => Ok(1),
-        "start" => Ok(2),
-        "stop" => Ok(3),
-        "reset" => Ok(4),
-        other => Err(format!("unknown command `{other}`: expected arm, start, stop or reset")),
-    }
+    crate::rig::controller::command_named(&name).ok_or_else(|| format!("unknown command `{}`: expected arm, start, stop or reset", name.to_ascii_lowercase()))
 }
 
 /// How long a command query waits for the loop's answer.

@@ -77,6 +77,17 @@ pub fn command_of(code: u8) -> Option<RigCommand> {
     }
 }
 
+/// Wire code of a command by name (`arm`, `start`, `stop`, `reset`, any case).
+pub fn command_named(name: &str) -> Option<u8> {
+    match name.trim().to_ascii_lowercase().as_str() {
+        "arm" => Some(1),
+        "start" => Some(2),
+        "stop" => Some(3),
+        "reset" => Some(4),
+        _ => None,
+    }
+}
+
 /// Wire code of a state (`BRIDGE_STATUS.RigCtlState`).
 pub fn state_code(s: RigState) -> u8 {
     match s {
