@@ -31,12 +31,12 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let counters = Arc::new(BusCounters::default());
-    let tx = Arc::new(roller_hil::io::bus::TxQueue::new(8192));
+    let (tx, tx_rx) = roller_hil::io::bus::tx_ring(8192);
     let (_rx_producer, rx) = rtrb::RingBuffer::new(64);
     let stop_io = Arc::new(AtomicBool::new(false));
     let bus: Arc<dyn bus::Bus> = Arc::new(NullBus);
     let txt = {
-        let (b, q, c, s) = (Arc::clone(&bus), Arc::clone(&tx), Arc::clone(&counters), Arc::clone(&stop_io));
+        let (b, q, c, s) = (Arc::clone(&bus), tx_rx, Arc::clone(&counters), Arc::clone(&stop_io));
         std::thread::spawn(move || bus::tx_thread(b, q, None, c, s))
     };
     let mut io = QueueIo::new(enc, &db, tx, rx, Arc::clone(&counters), kin(), 50);
@@ -44,7 +44,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
         let stop = AtomicBool::new(false);
-        (runloop::run(&mut sim, &cfg, &mut io, &[], None, &stop), notes)
+        (runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop), notes)
     })
     .join()
     .unwrap();

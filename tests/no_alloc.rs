@@ -50,7 +50,6 @@ mod loop_thread {
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
 
-    use crossbeam::queue::ArrayQueue;
     use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
     use roller_hil::can::outputs::OutputEncoder;
     use roller_hil::io::bridge::QueueIo;
@@ -69,7 +68,7 @@ mod loop_thread {
             names.extend((1..=4).map(|n| format!("RIG_SETPOINT_{n}")));
         }
         let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
-        let tx = Arc::new(roller_hil::io::bus::TxQueue::new(64));
+        let (tx, _tx_rx) = roller_hil::io::bus::tx_ring(64);
         let (mut rx, rx_cons) = rtrb::RingBuffer::new(64);
         let mut io = QueueIo::new(enc, &db, tx, rx_cons, Arc::new(BusCounters::default()), super::kin(), 50);
         let feeding = Arc::new(AtomicBool::new(with_rig));
@@ -106,8 +105,8 @@ mod loop_thread {
                 }
             }));
         }
-        let records = ArrayQueue::new(16);
-        let statuses = ArrayQueue::new(4);
+        let (records, _records_rx) = rtrb::RingBuffer::new(16);
+        let (mut statuses, _statuses_rx) = rtrb::RingBuffer::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
         let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::CatchUp, max_ticks: Some(ticks), status_every_ticks: 100, start_delay_ns: 0, fast: false };
         let stop = AtomicBool::new(false);
@@ -116,7 +115,7 @@ mod loop_thread {
             let feeding = feeding2;
             let before = ON_THIS_THREAD.with(Cell::get);
             // Queues fill up and overflow: the drop path must not allocate either.
-            let r = runloop::run(&mut sim, &cfg, &mut io, &[&records], Some(&statuses), &stop);
+            let r = runloop::run(&mut sim, &cfg, &mut io, &mut [records], Some(&mut statuses), &stop);
             let after = ON_THIS_THREAD.with(Cell::get);
             assert_eq!(r.ticks, ticks);
             feeding.store(false, std::sync::atomic::Ordering::Relaxed);

@@ -15,7 +15,7 @@ use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::InputDecoder;
 use roller_hil::can::outputs::OutputEncoder;
 use roller_hil::io::bridge::QueueIo;
-use roller_hil::io::bus::{BusCounters, TxQueue};
+use roller_hil::io::bus::{BusCounters, tx_ring};
 use roller_hil::rt::pacing::OverrunPolicy;
 use roller_hil::rt::runloop::{self, LoopConfig};
 
@@ -24,16 +24,16 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
     let db = Database::parse("d", EMBEDDED_DBC).unwrap();
     let names: Vec<String> = ["RIG_SETPOINT_1", "RIG_SETPOINT_2", "RIG_SETPOINT_3", "RIG_SETPOINT_4", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
-    let tx = Arc::new(TxQueue::new(4096));
+    let (tx, mut txq) = tx_ring(4096);
     let (rx, rx_cons) = rtrb::RingBuffer::new(1024);
     let (params, _) = common::preset("travel");
     let geo = roller_hil::model::dynamics::Geometry::new(&params);
     let kin = roller_hil::analysis::kinematics::FloorKinematics::new(geo.floor_sensors()).unwrap();
     let rig = roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
     let link = roller_hil::rig::link::RigLink::new(&db, &rig, &geo.floor_sensors(), 1e-3, false).unwrap();
-    let mut io = QueueIo::new(enc, &db, Arc::clone(&tx), rx_cons, Arc::new(BusCounters::default()), kin, 50).with_rig(link);
+    let mut io = QueueIo::new(enc, &db, tx, rx_cons, Arc::new(BusCounters::default()), kin, 50).with_rig(link);
     let on = Arc::new(AtomicBool::new(true));
-    let (txq, mut rxq, on2, db2) = (Arc::clone(&tx), rx, Arc::clone(&on), db.clone());
+    let (mut rxq, on2, db2) = (rx, Arc::clone(&on), db.clone());
     let feeder = std::thread::spawn(move || {
         let mut dec = InputDecoder::new(db2.clone());
         let sp = db2.message("RIG_SETPOINT_1").unwrap().clone();
@@ -84,7 +84,7 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
     let mut sim = common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 20.0);
     let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(7000), status_every_ticks: 1000, start_delay_ns: 0, fast: false };
     let stop = AtomicBool::new(false);
-    let r = runloop::run(&mut sim, &cfg, &mut io, &[], None, &stop);
+    let r = runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop);
     on.store(false, Ordering::Relaxed);
     feeder.join().unwrap();
     let g = roller_hil::rt::runloop::TickIo::rig(&io).unwrap();

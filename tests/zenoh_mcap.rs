@@ -260,14 +260,14 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         let p = port(offset);
         let s = ZenohSettings { mode: "peer".into(), listen: vec![format!("tcp/127.0.0.1:{p}")], connect: vec![], rig_id: "ip".into(), binary, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
         let session = zenoh_io::open(&s).unwrap();
-        let ticks = Arc::new(ArrayQueue::new(2048));
+        let (mut ticks, ticks_rx) = rtrb::RingBuffer::new(2048);
         let statuses = Arc::new(ArrayQueue::new(8));
-        let ingest = Arc::new(ArrayQueue::new(8));
+        let (ingest, _ingest_rx) = rtrb::RingBuffer::new(8);
         let stop = Arc::new(AtomicBool::new(false));
         let sub_session = client(p);
         let sub = sub_session.declare_subscriber("roller/ip/cab/floor/3/accel").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
         std::thread::sleep(Duration::from_millis(300));
-        let (t, st, ig, c, sp) = (Arc::clone(&ticks), Arc::clone(&statuses), Arc::clone(&ingest), Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
+        let (t, st, ig, c, sp) = (ticks_rx, Arc::clone(&statuses), ingest, Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
         let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp, None));
         for tick in 0..1000u64 {
             let mut r = roller_hil::rt::runloop::TickRecord {

@@ -124,8 +124,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop_loop)).context("installing the SIGTERM handler")?;
     let stop_io = Arc::new(AtomicBool::new(false));
     let counters = Arc::new(BusCounters::default());
-    let records: Arc<ArrayQueue<TickRecord>> = Arc::new(ArrayQueue::new(16_384));
-    let statuses: Arc<ArrayQueue<StatusRecord>> = Arc::new(ArrayQueue::new(256));
+    // The loop's rings: records and statuses to the recorder (and records to
+    // zenoh), each a wait-free SPSC ring with the loop as its producer.
+    let (records_tx, mut rq) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+    let (mut statuses_tx, mut sq) = rtrb::RingBuffer::<StatusRecord>::new(256);
 
     // Transport and codec.
     let mut threads = Vec::new();
@@ -139,11 +141,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     };
     let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
     let encoder = OutputEncoder::new(&db, &send, 1000.0 / launch.rate_hz)?;
-    let tx: Arc<bus::TxQueue> = Arc::new(bus::TxQueue::new(8_192));
+    let (tx, tx_rx) = bus::tx_ring(8_192);
     let (rx_producer, rx_consumer) = rtrb::RingBuffer::<Decoded>::new(1_024);
     let kin = FloorKinematics::new(Geometry::new(&params).floor_sensors()).context("floor sensor layout of the rig")?;
     let sends_setpoints = encoder.sends_setpoints();
-    let mut qio = QueueIo::new(encoder, &db, Arc::clone(&tx), rx_consumer, Arc::clone(&counters), kin, 50);
+    let mut qio = QueueIo::new(encoder, &db, tx, rx_consumer, Arc::clone(&counters), kin, 50);
     let shaker = match &launch.shaker {
         Some(s) => Some(match &s.file {
             Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
@@ -174,7 +176,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(can) = &launch.can {
         let bus = open_bus(&can.interface)?;
         bus_name = bus.name().to_string();
-        let (b, q, l, c, s) = (Arc::clone(&bus), Arc::clone(&tx), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
+        let (b, q, l, c, s) = (Arc::clone(&bus), tx_rx, want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         // The wire period is only as steady as the TX thread: with a
         // real-time loop it runs real-time too, just below the loop.
         let tx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 5).max(1)), mlockall: false, cpu: None };
@@ -203,24 +205,26 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
 
     // Zenoh, on its own thread, fed by its own queues.
-    let zticks: Arc<ArrayQueue<TickRecord>> = Arc::new(ArrayQueue::new(16_384));
+    let mut zticks_tx = None;
     let zstatus: Arc<ArrayQueue<StatusRecord>> = Arc::new(ArrayQueue::new(256));
     let zcounters = Arc::new(ZenohCounters::default());
     let zdocs: Arc<ArrayQueue<(&'static str, String)>> = Arc::new(ArrayQueue::new(64));
     let mut zenoh_handle = None;
     if let Some(z) = &launch.zenoh {
         let session = zenoh_io::open(z)?;
-        let ingest: Arc<ArrayQueue<MeasuredSample>> = Arc::new(ArrayQueue::new(1_024));
-        qio = qio.with_zenoh_ingest(Arc::clone(&ingest));
+        let (ingest, ingest_rx) = rtrb::RingBuffer::<MeasuredSample>::new(1_024);
+        qio = qio.with_zenoh_ingest(ingest_rx);
         let rz = if shaker.is_some() {
-            let commands: Arc<ArrayQueue<ZenohCommand>> = Arc::new(ArrayQueue::new(64));
-            let acks: Arc<ArrayQueue<AckOut>> = Arc::new(ArrayQueue::new(64));
-            qio = qio.with_zenoh_commands(Arc::clone(&commands), Arc::clone(&acks));
+            let (commands, commands_rx) = rtrb::RingBuffer::<ZenohCommand>::new(64);
+            let (acks_tx, acks) = rtrb::RingBuffer::<AckOut>::new(64);
+            qio = qio.with_zenoh_commands(commands_rx, acks_tx);
             Some(RigZenoh { commands, acks, docs: Arc::clone(&zdocs) })
         } else {
             None
         };
-        let (z, t, st, c, s) = (z.clone(), Arc::clone(&zticks), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
+        let (zt, t) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        zticks_tx = Some(zt);
+        let (z, st, c, s) = (z.clone(), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
         zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s, rz))?);
     }
     if let Some(p) = &a.inputs {
@@ -262,7 +266,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let decimals = csvout::time_decimals(scenario.dt_tick_s);
     let iface = bus_name.clone();
     let forward_status = launch.zenoh.is_some().then(|| Arc::clone(&zstatus));
-    let (rq, sq, lq, stop, quiet) = (Arc::clone(&records), Arc::clone(&statuses), Arc::clone(&log), Arc::clone(&stop_io), a.quiet);
+    let (lq, stop, quiet) = (Arc::clone(&log), Arc::clone(&stop_io), a.quiet);
     let bar = (!a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| {
         let b = indicatif::ProgressBar::new(ticks);
         b.set_style(
@@ -280,7 +284,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let mut lines = 0u64;
         loop {
             let mut any = false;
-            while let Some(r) = rq.pop() {
+            while let Ok(r) = rq.pop() {
                 any = true;
                 if let Some(l) = live.as_mut()
                     && let Some(doc) = l.push(&r)
@@ -313,7 +317,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     m.can(&item)?;
                 }
             }
-            while let Some(s) = sq.pop() {
+            while let Ok(s) = sq.pop() {
                 any = true;
                 if let Some(b) = &bar {
                     b.set_position(s.ticks);
@@ -371,8 +375,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         fast: a.fast,
     };
     let rt = launch.rt;
-    let (rq, zq, sq, st) = (Arc::clone(&records), Arc::clone(&zticks), Arc::clone(&statuses), Arc::clone(&stop_loop));
-    let with_zenoh = launch.zenoh.is_some();
+    let st = Arc::clone(&stop_loop);
     eprintln!(
         "run {}: {} / {} at {} Hz ({} substeps), {duration_s} s, bus {bus_name}, overrun policy {:?}",
         launch.file.display(),
@@ -384,8 +387,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     );
     let looper = std::thread::Builder::new().name("rt-loop".into()).spawn(move || {
         let notes = setup::apply(&rt);
-        let queues: Vec<&ArrayQueue<TickRecord>> = if with_zenoh { vec![&*rq, &*zq] } else { vec![&*rq] };
-        let report = runloop::run(&mut sim, &cfg, io.as_mut(), &queues, Some(&sq), &st);
+        let mut rings: Vec<rtrb::Producer<TickRecord>> = std::iter::once(records_tx).chain(zticks_tx).collect();
+        let report = runloop::run(&mut sim, &cfg, io.as_mut(), &mut rings, Some(&mut statuses_tx), &st);
         (report, notes, io.rig())
     })?;
     let (report, notes, rig_last) = looper.join().map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;

@@ -6,9 +6,7 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-use crossbeam::queue::ArrayQueue;
-
-use super::bus::{BusCounters, TxQueue};
+use super::bus::{BusCounters, TxSender};
 use super::zenoh_io::MeasuredSample;
 use crate::analysis::kinematics::FloorKinematics;
 use crate::can::Frame;
@@ -27,6 +25,13 @@ pub struct ZenohCommand {
     pub seq: u8,
 }
 
+/// Queues a frame for the TX thread; a full ring is counted, not waited on.
+fn push_counted(tx: &mut TxSender, c: &BusCounters, f: Frame) {
+    if tx.push(f).is_err() {
+        c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 /// Where a measured floor sensor's value sits in a received CAN message.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct SensorSlot {
@@ -37,13 +42,13 @@ struct SensorSlot {
 
 pub struct QueueIo {
     encoder: OutputEncoder,
-    tx: Arc<TxQueue>,
+    tx: TxSender,
     /// Accepted frames from the RX thread. A wait-free SPSC ring, not an
     /// ArrayQueue: on one CPU the loop spun forever in `ArrayQueue::pop`
     /// waiting for a lower-priority RX thread preempted in the middle of
     /// its push (priority inversion, seen in the UML guest).
     rx: rtrb::Consumer<Decoded>,
-    zenoh_in: Option<Arc<ArrayQueue<MeasuredSample>>>,
+    zenoh_in: Option<rtrb::Consumer<MeasuredSample>>,
     counters: Arc<BusCounters>,
     /// Newest accepted frame of each database message.
     pub latest: Vec<Option<Decoded>>,
@@ -59,7 +64,7 @@ pub struct QueueIo {
     scheduled: Vec<(u64, usize, f64)>,
     next_scheduled: usize,
     rig: Option<RigLink>,
-    zenoh_commands: Option<(Arc<ArrayQueue<ZenohCommand>>, Arc<ArrayQueue<AckOut>>)>,
+    zenoh_commands: Option<(rtrb::Consumer<ZenohCommand>, rtrb::Producer<AckOut>)>,
     /// Interface-down and bus-off events seen so far (a rise faults the rig).
     down_events: u64,
 }
@@ -68,7 +73,7 @@ impl QueueIo {
     pub fn new(
         encoder: OutputEncoder,
         db: &Database,
-        tx: Arc<TxQueue>,
+        tx: TxSender,
         rx: rtrb::Consumer<Decoded>,
         counters: Arc<BusCounters>,
         kin: FloorKinematics,
@@ -122,15 +127,9 @@ impl QueueIo {
     }
 
     /// Rig commands from zenoh, answered on `acks`.
-    pub fn with_zenoh_commands(mut self, commands: Arc<ArrayQueue<ZenohCommand>>, acks: Arc<ArrayQueue<AckOut>>) -> Self {
+    pub fn with_zenoh_commands(mut self, commands: rtrb::Consumer<ZenohCommand>, acks: rtrb::Producer<AckOut>) -> Self {
         self.zenoh_commands = Some((commands, acks));
         self
-    }
-
-    fn push_tx(&self, f: &Frame) {
-        if self.tx.push(*f).is_err() {
-            self.counters.tx_queue_full.fetch_add(1, Ordering::Relaxed);
-        }
     }
 
     /// The status the encoder sees: the loop's, with the rig's side added.
@@ -149,7 +148,7 @@ impl QueueIo {
     }
 
     /// Also takes measured samples from zenoh.
-    pub fn with_zenoh_ingest(mut self, q: Arc<ArrayQueue<MeasuredSample>>) -> Self {
+    pub fn with_zenoh_ingest(mut self, q: rtrb::Consumer<MeasuredSample>) -> Self {
         self.zenoh_in = Some(q);
         self
     }
@@ -209,17 +208,18 @@ impl TickIo for QueueIo {
             if let Some(l) = self.rig.as_mut()
                 && let Some(ack) = l.on_frame(&d)
             {
-                let f = l.ack_frame(&ack);
-                self.push_tx(&f);
+                push_counted(&mut self.tx, &self.counters, l.ack_frame(&ack));
             }
         }
-        if let (Some(l), Some((cmds, acks))) = (self.rig.as_mut(), &self.zenoh_commands) {
-            while let Some(c) = cmds.pop() {
-                let _ = acks.force_push(l.ctl.command(c.code, c.seq, CommandSource::Zenoh));
+        if let (Some(l), Some((cmds, acks))) = (self.rig.as_mut(), self.zenoh_commands.as_mut()) {
+            while let Ok(c) = cmds.pop() {
+                // Full only if the queries stopped collecting their
+                // answers; such a query has timed out already.
+                let _ = acks.push(l.ctl.command(c.code, c.seq, CommandSource::Zenoh));
             }
         }
-        if let Some(q) = &self.zenoh_in {
-            while let Some(s) = q.pop() {
+        if let Some(q) = self.zenoh_in.as_mut() {
+            while let Ok(s) = q.pop() {
                 self.value[s.sensor] = s.value_m_s2;
                 self.last_seen[s.sensor] = Some(tick);
                 self.arrived[s.sensor] = true;
@@ -246,23 +246,15 @@ impl TickIo for QueueIo {
             l.ctl.step(&out.rf_mount_disp_m, &h);
         }
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&self.tx, &self.counters);
-        self.encoder.encode_tick(out.tick, out, status, |f| {
-            if tx.push(*f).is_err() {
-                c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
-            }
-        });
+        let (tx, c) = (&mut self.tx, &self.counters);
+        self.encoder.encode_tick(out.tick, out, status, |f| push_counted(tx, c, *f));
         self.tx.notify();
     }
 
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&self.tx, &self.counters);
-        self.encoder.encode_status(out, status, |f| {
-            if tx.push(*f).is_err() {
-                c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
-            }
-        });
+        let (tx, c) = (&mut self.tx, &self.counters);
+        self.encoder.encode_status(out, status, |f| push_counted(tx, c, *f));
         self.tx.notify();
     }
 
@@ -300,7 +292,7 @@ mod tests {
         let (rx, rx_cons) = rtrb::RingBuffer::new(64);
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
-        let io = QueueIo::new(enc, &db, Arc::new(TxQueue::new(64)), rx_cons, Arc::new(BusCounters::default()), kin, 5);
+        let io = QueueIo::new(enc, &db, crate::io::bus::tx_ring(64).0, rx_cons, Arc::new(BusCounters::default()), kin, 5);
         (io, rx, db)
     }
 

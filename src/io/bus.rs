@@ -157,19 +157,34 @@ impl BusCounters {
     }
 }
 
-/// The bounded TX queue between producers (the loop, a replay, the rig
-/// emulator) and the TX thread. Producers `notify` after pushing a tick's
-/// frames: the TX thread sleeps until then instead of polling, which costs
-/// a system call per tick instead of five (it matters in the UML guest,
-/// where every system call is trapped). `notify` never blocks.
-pub struct TxQueue {
-    queue: ArrayQueue<Frame>,
-    consumer: std::sync::OnceLock<std::thread::Thread>,
+/// The producer end of the bounded TX ring between one producer (the loop,
+/// a replay, the rig emulator) and the TX thread: a wait-free SPSC ring, so
+/// the loop never spins on the TX thread. Producers `notify` after pushing
+/// a tick's frames: the TX thread sleeps until then instead of polling,
+/// which costs a system call per tick instead of five (it matters in the
+/// UML guest, where every system call is trapped).
+pub struct TxSender {
+    ring: rtrb::Producer<Frame>,
+    consumer: Arc<std::sync::OnceLock<std::thread::Thread>>,
 }
 
-impl TxQueue {
-    pub fn new(capacity: usize) -> Self {
-        Self { queue: ArrayQueue::new(capacity), consumer: std::sync::OnceLock::new() }
+/// The TX thread's end of the ring.
+pub struct TxReceiver {
+    ring: rtrb::Consumer<Frame>,
+    consumer: Arc<std::sync::OnceLock<std::thread::Thread>>,
+}
+
+/// A TX ring of `capacity` frames.
+pub fn tx_ring(capacity: usize) -> (TxSender, TxReceiver) {
+    let (p, c) = rtrb::RingBuffer::new(capacity);
+    let consumer = Arc::new(std::sync::OnceLock::new());
+    (TxSender { ring: p, consumer: Arc::clone(&consumer) }, TxReceiver { ring: c, consumer })
+}
+
+impl TxSender {
+    /// Queues a frame; a full ring hands it back. Wait-free.
+    pub fn push(&mut self, f: Frame) -> Result<(), Frame> {
+        self.ring.push(f).map_err(|rtrb::PushError::Full(f)| f)
     }
 
     /// Wakes the TX thread (a futex wake only if it is asleep). Real-time safe.
@@ -180,10 +195,10 @@ impl TxQueue {
     }
 }
 
-impl std::ops::Deref for TxQueue {
-    type Target = ArrayQueue<Frame>;
-    fn deref(&self) -> &ArrayQueue<Frame> {
-        &self.queue
+impl TxReceiver {
+    /// The oldest queued frame.
+    pub fn pop(&mut self) -> Option<Frame> {
+        self.ring.pop().ok()
     }
 }
 
@@ -204,7 +219,7 @@ const TX_RETRY_BUDGET: Duration = Duration::from_millis(5);
 const TX_BATCH: usize = 32;
 
 /// TX thread body: drains `queue` onto `bus` until `stop` and the queue is empty.
-pub fn tx_thread(bus: Arc<dyn Bus>, queue: Arc<TxQueue>, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
+pub fn tx_thread(bus: Arc<dyn Bus>, mut queue: TxReceiver, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
     let mut batch = [Frame::new(0, false, false, &[]); TX_BATCH];
     let mut n = 0;
     let mut started = std::time::Instant::now();

@@ -110,6 +110,8 @@ pub struct ZenohCounters {
     pub published: AtomicU64,
     pub publish_errors: AtomicU64,
     pub ingested: AtomicU64,
+    /// Samples dropped because the loop's ingest ring was full.
+    pub ingest_full: AtomicU64,
     pub bad_payloads: AtomicU64,
     pub queries: AtomicU64,
 }
@@ -118,7 +120,7 @@ impl ZenohCounters {
     pub fn to_json(&self) -> serde_json::Value {
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
         serde_json::json!({"published": l(&self.published), "publish_errors": l(&self.publish_errors), "ingested": l(&self.ingested),
-            "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries)})
+            "ingest_full": l(&self.ingest_full), "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries)})
     }
 }
 
@@ -131,10 +133,12 @@ pub fn status_json(s: &StatusRecord) -> String {
 }
 
 /// The rig's zenoh side: commands to the loop and their answers back, and
-/// documents other threads publish (the live comparison).
+/// documents other threads publish (the live comparison). The loop's ends
+/// are wait-free rings; zenoh's callbacks may run on several threads, so
+/// its ends sit behind mutexes (on the I/O side, where waiting is fine).
 pub struct RigZenoh {
-    pub commands: Arc<ArrayQueue<ZenohCommand>>,
-    pub acks: Arc<ArrayQueue<AckOut>>,
+    pub commands: rtrb::Producer<ZenohCommand>,
+    pub acks: rtrb::Consumer<AckOut>,
     /// `(key suffix, JSON)` to publish under `roller/<rig-id>/`.
     pub docs: Arc<ArrayQueue<(&'static str, String)>>,
 }
@@ -164,9 +168,9 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 pub fn run(
     session: zenoh::Session,
     s: ZenohSettings,
-    ticks: Arc<ArrayQueue<TickRecord>>,
+    mut ticks: rtrb::Consumer<TickRecord>,
     statuses: Arc<ArrayQueue<StatusRecord>>,
-    ingest: Arc<ArrayQueue<MeasuredSample>>,
+    ingest: rtrb::Producer<MeasuredSample>,
     c: Arc<ZenohCounters>,
     stop: Arc<AtomicBool>,
     rig: Option<RigZenoh>,
@@ -215,7 +219,7 @@ pub fn run(
         })
         .wait()
         .map_err(e)?;
-    let (iq, c3) = (Arc::clone(&ingest), Arc::clone(&c));
+    let (iq, c3) = (Mutex::new(ingest), Arc::clone(&c));
     let _sub = session
         .declare_subscriber(format!("{p}/measured/floor/*/accel"))
         .callback(move |sample| {
@@ -225,7 +229,10 @@ pub fn run(
             match (sensor, decode_scalar(&bytes)) {
                 (Some(n), Ok((seq, t_s, value_m_s2))) => {
                     c3.ingested.fetch_add(1, Ordering::Relaxed);
-                    let _ = iq.force_push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 });
+                    let full = iq.lock().map(|mut q| q.push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 }).is_err()).unwrap_or(true);
+                    if full {
+                        c3.ingest_full.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
                 (_, res) => {
                     // Counted; the first few are named so a broken sender is easy to find.
@@ -241,11 +248,15 @@ pub fn run(
 
     let mut rig_pubs = None;
     let mut _rig_queryable = None;
-    if let Some(rz) = &rig {
+    let mut docs = None;
+    if let Some(rz) = rig {
+        docs = Some(rz.docs);
         let json_pub = |k: &str| session.declare_publisher(format!("{p}/{k}")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e);
         rig_pubs = Some((json_pub("rig/state")?, json_pub("rig/ack")?, json_pub("compare/live")?));
-        let (cmds, acks) = (Arc::clone(&rz.commands), Arc::clone(&rz.acks));
-        let mailbox: Arc<Mutex<Vec<AckOut>>> = Arc::new(Mutex::new(Vec::new()));
+        let cmds = Mutex::new(rz.commands);
+        // The answers and those taken for other queries, which wait here
+        // for their own.
+        let mailbox: Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)> = Mutex::new((rz.acks, Vec::new()));
         let next_seq = Arc::new(std::sync::atomic::AtomicU8::new(1));
         let c4 = Arc::clone(&c);
         _rig_queryable = Some(
@@ -262,16 +273,16 @@ pub fn run(
                         }
                     };
                     let seq = next_seq.fetch_add(1, Ordering::Relaxed);
-                    if cmds.push(ZenohCommand { code, seq }).is_err() {
+                    let queued = cmds.lock().map(|mut q| q.push(ZenohCommand { code, seq }).is_ok()).unwrap_or(false);
+                    if !queued {
                         let _ = q.reply_err(r#"{"error":"command queue full"}"#).wait();
                         return;
                     }
-                    // Answers may arrive for another query first: they wait
-                    // in the mailbox for their own.
                     let deadline = std::time::Instant::now() + COMMAND_TIMEOUT;
                     let answer = loop {
-                        if let Ok(mut m) = mailbox.lock() {
-                            while let Some(a) = acks.pop() {
+                        if let Ok(mut g) = mailbox.lock() {
+                            let (acks, m) = &mut *g;
+                            while let Ok(a) = acks.pop() {
                                 m.push(a);
                             }
                             if let Some(k) = m.iter().position(|a| a.seq == seq) {
@@ -301,15 +312,15 @@ pub fn run(
     let mut buf = String::with_capacity(128);
     loop {
         let mut any = false;
-        if let (Some(rz), Some((_, _, live_pub))) = (&rig, &rig_pubs) {
-            while let Some((key, doc)) = rz.docs.pop() {
+        if let (Some(docs), Some((_, _, live_pub))) = (&docs, &rig_pubs) {
+            while let Some((key, doc)) = docs.pop() {
                 any = true;
                 if key == "compare/live" {
                     let _ = live_pub.put(doc).wait();
                 }
             }
         }
-        while let Some(r) = ticks.pop() {
+        while let Ok(r) = ticks.pop() {
             any = true;
             if let (Some(g), Some((state_pub, ack_pub, _))) = (&r.rig, &rig_pubs) {
                 let key = (g.state, g.cause);

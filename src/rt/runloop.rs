@@ -1,14 +1,15 @@
 //! The fixed-rate loop: each tick reads inputs, steps the model, writes
 //! outputs and pushes one fixed-size record, on absolute deadlines.
 //!
-//! The loop sees only a [`TickIo`] and bounded lock-free queues. After
-//! start-up it allocates nothing, takes no lock and never blocks except in
-//! its own `clock_nanosleep` until the next deadline; a full queue is
-//! counted as a drop.
+//! The loop sees only a [`TickIo`] and bounded wait-free SPSC rings
+//! (`rtrb`). After start-up it allocates nothing, takes no lock and never
+//! blocks except in its own `clock_nanosleep` until the next deadline; a
+//! full ring is counted as a drop. Rings, not MPMC queues: an MPMC push or
+//! pop can spin on a slot another thread is halfway through, and on one
+//! CPU a lower-priority thread preempted there never finishes (a priority
+//! inversion that wedged the loop once, in the UML guest).
 
 use std::sync::atomic::{AtomicBool, Ordering};
-
-use crossbeam::queue::ArrayQueue;
 
 use super::clock;
 use super::pacing::{OverrunPolicy, Pace, Pacer};
@@ -153,8 +154,8 @@ pub fn run(
     sim: &mut Simulator,
     cfg: &LoopConfig,
     io: &mut dyn TickIo,
-    records: &[&ArrayQueue<TickRecord>],
-    statuses: Option<&ArrayQueue<StatusRecord>>,
+    records: &mut [rtrb::Producer<TickRecord>],
+    mut statuses: Option<&mut rtrb::Producer<StatusRecord>>,
     stop: &AtomicBool,
 ) -> LoopReport {
     let mut lateness = Histogram::new(5_000);
@@ -231,14 +232,14 @@ pub fn run(
             state: status.state,
             rig: io.rig(),
         };
-        for q in records {
+        for q in records.iter_mut() {
             if q.push(rec).is_err() {
                 dropped += 1;
             }
         }
         ticks += 1;
         if ticks % every == 0
-            && let Some(q) = statuses
+            && let Some(q) = statuses.as_deref_mut()
             && q
                 .push(StatusRecord {
                     t_s: (end - start_ns) as f64 * 1e-9,
