@@ -1,6 +1,6 @@
 //! CAN: the DBC codec and E2E protection (pure), the fixed-size frame, the
-//! candump log format (pure), and the SocketCAN transport (feature
-//! `socketcan`).
+//! candump log format and the frame tunnel layout (pure), and the SocketCAN
+//! transport (feature `socketcan`).
 
 pub mod candump;
 pub mod dbc;
@@ -8,6 +8,7 @@ pub mod e2e;
 pub mod frame;
 pub mod inputs;
 pub mod outputs;
+pub mod tunnel;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_io;
 

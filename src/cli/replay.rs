@@ -78,7 +78,6 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     let events = replay::window(load(&a)?, a.from, a.to);
     anyhow::ensure!(!events.is_empty(), "{}: nothing to replay in the window", a.file.display());
     let span_s = events.last().map(|e| e.t_s).unwrap_or(0.0);
-    let bus = a.transport.can_interface.as_deref().map(super::open_bus).transpose()?;
     let zenoh = if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
         None
     } else {
@@ -86,6 +85,8 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
         Some(roller_hil::io::zenoh_io::open(&s)?)
     };
     let prefix = format!("roller/{}", a.rig_id);
+    // `--can-interface zenoh:<bus>` puts the CAN events on the zenoh bus.
+    let bus = a.transport.can_interface.as_deref().map(|i| super::open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str())))).transpose()?;
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;

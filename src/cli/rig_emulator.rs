@@ -1,5 +1,6 @@
 //! `roller-hil rig-emulator LAUNCH.toml`: a separate process playing the
-//! shaker rig on the launch file's CAN interface. The plant and the frames
+//! shaker rig on the launch file's CAN interface (SocketCAN, or CAN over
+//! zenoh). The plant and the frames
 //! are `rig::emulator`; this file wires them to the bus threads and a pacer.
 
 use std::collections::VecDeque;
@@ -42,9 +43,17 @@ pub struct EmulatorArgs {
     /// Send a rig command: arm|start|stop|reset@T (repeatable).
     #[arg(long = "command")]
     pub commands: Vec<String>,
-    /// CAN interface (overrides `[can] interface`).
+    /// CAN interface (overrides `[can] interface`); `zenoh` or
+    /// `zenoh:<bus>` is CAN over zenoh.
     #[arg(long)]
     pub can_interface: Option<String>,
+    /// Zenoh endpoint to connect to for CAN over zenoh (repeatable; default:
+    /// where the launch file's `[zenoh]` listens, plus its connect endpoints).
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+    /// Zenoh endpoint to listen on for CAN over zenoh (repeatable; default none).
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
     /// Write what the emulator saw (bridge states, acks, counters) as JSON here.
     #[arg(long)]
     pub status: Option<PathBuf>,
@@ -113,7 +122,18 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop)).context("installing the SIGINT handler")?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop)).context("installing the SIGTERM handler")?;
-    let bus = open_bus(&iface)?;
+    // Over zenoh the emulator is the bridge's peer: it connects to where the
+    // bridge listens (retrying until it is up, so either may start first).
+    let zenoh = match (&launch.zenoh, roller_hil::io::zenoh_bus::bus_name(&iface)) {
+        (Some(z), Some(_)) => {
+            let mut z = z.clone();
+            z.connect = if a.zenoh_connect.is_empty() { z.listen.iter().chain(&z.connect).cloned().collect() } else { a.zenoh_connect.clone() };
+            z.listen = a.zenoh_listen.clone();
+            Some((roller_hil::io::zenoh_io::open(&z)?, roller_hil::io::zenoh_io::prefix(&z)))
+        }
+        _ => None,
+    };
+    let bus = open_bus(&iface, zenoh.as_ref().map(|(s, p)| (s, p.as_str())))?;
     // One thread, non-blocking I/O: a receive and a send system call per
     // tick and no thread hand-offs (in the UML test guest a context switch
     // costs more than the whole plant step).

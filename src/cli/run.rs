@@ -173,8 +173,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             if auto { ", auto start" } else { "" }
         );
     }
+    // One zenoh session serves the publisher thread and a CAN-over-zenoh bus.
+    let zsession = match &launch.zenoh {
+        Some(z) => Some((zenoh_io::open(z)?, zenoh_io::prefix(z))),
+        None => None,
+    };
     if let Some(can) = &launch.can {
-        let bus = open_bus(&can.interface)?;
+        let bus = open_bus(&can.interface, zsession.as_ref().map(|(s, p)| (s, p.as_str())))?;
         bus_name = bus.name().to_string();
         let (b, q, l, c, s) = (Arc::clone(&bus), tx_rx, want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         // The wire period is only as steady as the TX thread: with a
@@ -210,8 +215,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let zcounters = Arc::new(ZenohCounters::default());
     let zdocs: Arc<ArrayQueue<(&'static str, String)>> = Arc::new(ArrayQueue::new(64));
     let mut zenoh_handle = None;
-    if let Some(z) = &launch.zenoh {
-        let session = zenoh_io::open(z)?;
+    if let (Some(z), Some((session, _))) = (&launch.zenoh, zsession) {
         let (ingest, ingest_rx) = rtrb::RingBuffer::<MeasuredSample>::new(1_024);
         qio = qio.with_zenoh_ingest(ingest_rx);
         let rz = if shaker.is_some() {

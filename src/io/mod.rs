@@ -5,4 +5,5 @@
 pub mod bridge;
 pub mod bus;
 pub mod mcap_rec;
+pub mod zenoh_bus;
 pub mod zenoh_io;

@@ -1,0 +1,482 @@
+//! The shaker rig with two real processes, shared by the SocketCAN
+//! (`vcan_rig.rs`, in the UML guest) and the CAN-over-zenoh
+//! (`zenoh_rig.rs`, on any host) tests: the bridge (`run`) and the rig
+//! emulator (`rig-emulator`) on one link, judged by an independent capture
+//! of the wire (candump on vcan; on zenoh, a subscriber in this process
+//! that writes the tunnelled frames as candump lines). Included with
+//! `#[path]` next to `mod common`.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+use roller_hil::can::candump;
+use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
+use roller_hil::can::{Frame, tunnel};
+use roller_hil::config::shaker::parse_shaker;
+use zenoh::Wait;
+
+use super::common;
+
+/// The link between the bridge and the emulator.
+#[derive(Clone, Copy)]
+pub enum Link {
+    /// A SocketCAN interface.
+    Vcan(&'static str),
+    /// CAN over zenoh (`zenoh:can0`, rig id `t`): the bridge listens on
+    /// this loopback port, the emulator and the capture connect to it.
+    Zenoh(u16),
+}
+
+const ZENOH_KEY: &str = "roller/t/can/can0";
+
+impl Link {
+    fn launch_sections(&self) -> String {
+        match self {
+            Link::Vcan(i) => format!("[can]\ninterface = \"{i}\"\n"),
+            Link::Zenoh(p) => format!("[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{p}\"]\nrig_id = \"t\"\n[can]\ninterface = \"zenoh:can0\"\n"),
+        }
+    }
+
+    fn session(port: u16) -> zenoh::Session {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        c.insert_json5("listen/endpoints", "[]").unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+        zenoh::open(c).wait().unwrap()
+    }
+
+    /// Starts the independent capture of the bridge's status, acks and
+    /// setpoints (candump -L lines in `out`).
+    pub fn capture(&self, out: &Path) -> Capturer {
+        match *self {
+            Link::Vcan(iface) => {
+                // Not real-time: on the guest's one CPU a real-time capture
+                // of 4 kHz starved the two 1 kHz peers (55 ms stalls); an
+                // ordinary one reads from its 8 MiB buffer in the idle time,
+                // and `-d` reports any loss.
+                let f = std::fs::File::create(out).unwrap();
+                let c = Command::new("candump")
+                    .args(["-L", "-d", "-r", "8388608", &format!("{iface},100:7FE,120:7FC")])
+                    .stdout(f)
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .expect("candump (can-utils) runs");
+                std::thread::sleep(Duration::from_millis(300));
+                Capturer::Candump(c)
+            }
+            Link::Zenoh(port) => {
+                let (on, on2, out) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)), out.to_path_buf());
+                let (run, seen) = (Arc::clone(&on), Arc::clone(&on2));
+                let h = std::thread::spawn(move || {
+                    let s = Self::session(port);
+                    let sub = s.declare_subscriber(ZENOH_KEY).with(zenoh::handlers::FifoChannel::new(1 << 16)).wait().unwrap();
+                    let mut text = String::new();
+                    while run.load(Ordering::Relaxed) {
+                        while let Ok(Some(sample)) = sub.try_recv() {
+                            let d = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).unwrap();
+                            let _ = tunnel::decode(&sample.payload().to_bytes(), |r| {
+                                if let tunnel::Record::Frame(f) = r
+                                    && ((0x100..=0x101).contains(&f.id) || (0x120..=0x123).contains(&f.id))
+                                {
+                                    seen.store(true, Ordering::Relaxed);
+                                    candump::format_line(&mut text, d.as_secs(), d.subsec_micros(), "zenoh:can0", &f, 0);
+                                }
+                            });
+                        }
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    std::fs::write(&out, text).unwrap();
+                    let _ = s.close().wait();
+                });
+                Capturer::Zenoh { on, seen: on2, handle: h }
+            }
+        }
+    }
+
+    /// A foreign node that can put raw frames on the link.
+    pub fn injector(&self) -> Injector {
+        match *self {
+            Link::Vcan(iface) => Injector::Cansend(iface),
+            Link::Zenoh(port) => Injector::Zenoh(Self::session(port)),
+        }
+    }
+}
+
+pub enum Injector {
+    Cansend(&'static str),
+    Zenoh(zenoh::Session),
+}
+
+impl Injector {
+    pub fn send(&self, frames: &[Frame]) {
+        match self {
+            Injector::Cansend(iface) => {
+                for f in frames {
+                    let hex: String = f.payload().iter().map(|b| format!("{b:02X}")).collect();
+                    let line = if f.extended { format!("{:08X}#{hex}", f.id) } else { format!("{:03X}#{hex}", f.id) };
+                    assert!(Command::new("cansend").args([*iface, line.as_str()]).status().unwrap().success(), "cansend {line}");
+                }
+            }
+            Injector::Zenoh(s) => {
+                for f in frames {
+                    let mut b = Vec::new();
+                    tunnel::begin(&mut b);
+                    tunnel::push_frame(&mut b, f);
+                    s.put(ZENOH_KEY, b).wait().unwrap();
+                }
+            }
+        }
+    }
+}
+
+pub enum Capturer {
+    Candump(Child),
+    Zenoh { on: Arc<AtomicBool>, seen: Arc<AtomicBool>, handle: std::thread::JoinHandle<()> },
+}
+
+impl Capturer {
+    /// Waits for the bridge's first BRIDGE_STATUS on the link.
+    fn wait_for_bridge(&self, link: &Link) {
+        match (self, link) {
+            (Capturer::Candump(_), Link::Vcan(iface)) => {
+                let s = Command::new("timeout").args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")]).stdout(Stdio::null()).status().unwrap();
+                assert!(s.success(), "the bridge never came up on {iface}");
+            }
+            (Capturer::Zenoh { seen, .. }, _) => {
+                let t0 = Instant::now();
+                while !seen.load(Ordering::Relaxed) {
+                    assert!(t0.elapsed() < Duration::from_secs(20), "the bridge never came up on zenoh");
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+            _ => unreachable!(),
+        }
+    }
+
+    fn stop(self) {
+        std::thread::sleep(Duration::from_millis(200));
+        match self {
+            Capturer::Candump(mut c) => {
+                let _ = Command::new("kill").args(["-INT", &c.id().to_string()]).status();
+                let _ = c.wait();
+            }
+            Capturer::Zenoh { on, handle, .. } => {
+                on.store(false, Ordering::Relaxed);
+                handle.join().unwrap();
+            }
+        }
+    }
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A rig launch file on `link`: setpoints and status only, no recorders
+/// (the guest's single CPU is the budget), the status JSON kept.
+fn write_launch(link: &Link, dir: &Path, duration: f64, auto_start: bool) -> PathBuf {
+    let p = dir.join("rig.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 1\nduration = {duration}\n\
+             [loop]\nrate_hz = 1000\noverrun_policy = \"skip\"\nsched_fifo_priority = 80\nmlockall = true\n\
+             {}dbc = \"{}\"\nsend = [\"RIG_SETPOINT_1\", \"RIG_SETPOINT_2\", \"RIG_SETPOINT_3\", \"RIG_SETPOINT_4\", \"BRIDGE_STATUS\"]\n\
+             [shaker_rig]\nfile = \"{}\"\nauto_start = {auto_start}\nreport = \"report\"\n\
+             [outputs]\nstatus = \"status.json\"\n",
+            link.launch_sections(),
+            root().join("dbc/roller_hil.dbc").display(),
+            root().join("tests/data/shaker-vm.toml").display()
+        ),
+    )
+    .unwrap();
+    p
+}
+
+/// A peer process under `timeout -s KILL`: a peer that wedges (the guest
+/// has hung under this load) is killed, so the attempt ends, is reported,
+/// and is retaken instead of hanging the suite.
+fn bounded(limit_s: f64) -> Command {
+    let mut c = Command::new("timeout");
+    c.args(["-s", "KILL", &format!("{limit_s}")]).arg(env!("CARGO_BIN_EXE_roller-hil"));
+    c
+}
+
+fn bridge(launch: &Path) -> Child {
+    bounded(40.0).args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
+    let mut args = vec!["rig-emulator".to_string(), "-q".into(), launch.display().to_string(), "--duration".into(), duration.to_string()];
+    args.push("--status".into());
+    args.push(dir.join("emulator.json").display().to_string());
+    args.extend(extra.iter().map(|s| s.to_string()));
+    bounded(duration + 10.0).args(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
+}
+
+fn finish(c: Child, what: &str) -> std::process::Output {
+    let o = c.wait_with_output().unwrap();
+    eprintln!("--- {what} ({}):\n{}", o.status, String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+fn stop_peer(c: Child, what: &str) {
+    let _ = Command::new("kill").args(["-TERM", &c.id().to_string()]).status();
+    finish(c, what);
+}
+
+/// What the capture shows, decoded with the DBC.
+struct Capture {
+    /// `(t_s, RigCtlState, RigFaultCause)` of each BRIDGE_STATUS.
+    status: Vec<(f64, u8, u8)>,
+    /// `(t_s, SetpointTick, actuator, disp, vel, accel)`.
+    setpoints: Vec<(f64, u8, usize, f64, f64, f64)>,
+    acks: Vec<(f64, u8, u8, u8)>,
+}
+
+fn read_capture(path: &Path) -> Capture {
+    let db = Database::parse("dbc", EMBEDDED_DBC).unwrap();
+    // Acks count only with a valid CRC (the rogue frame the commands test
+    // puts on the ack ID has none).
+    let text: String = std::fs::read_to_string(path).unwrap().lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
+    let entries = candump::parse("capture", &text).unwrap();
+    let mut c = Capture { status: Vec::new(), setpoints: Vec::new(), acks: Vec::new() };
+    let mut v = vec![0.0; 32];
+    for e in &entries {
+        let Some((_, m)) = db.by_id(e.frame.id, e.frame.extended) else { continue };
+        m.decode(e.frame.payload(), &mut v);
+        let s = |n: &str| v[m.signal_index(n).unwrap()];
+        match m.name.as_str() {
+            "BRIDGE_STATUS" => c.status.push((e.t_s(), s("RigCtlState") as u8, s("RigFaultCause") as u8)),
+            "RIG_COMMAND_ACK" => {
+                let p = e.frame.payload();
+                if roller_hil::can::e2e::frame_crc(e.frame.id, e.frame.extended, p) == p[0] {
+                    c.acks.push((e.t_s(), s("AckCommand") as u8, s("AckResult") as u8, s("AckState") as u8));
+                }
+            }
+            name if name.starts_with("RIG_SETPOINT_") => {
+                let n: usize = name["RIG_SETPOINT_".len()..].parse().unwrap();
+                c.setpoints.push((e.t_s(), s("SetpointTick") as u8, n - 1, s(&format!("RigDisp{n}")), s(&format!("RigVel{n}")), s(&format!("RigAccel{n}"))));
+            }
+            _ => {}
+        }
+    }
+    c
+}
+
+/// The UML guest's single CPU stalls now and then for 100 ms and more (the
+/// harness's timing test sees the same), and a shared host can too; the
+/// rig watchdog rightly calls a rig that silent lost. A run spoiled that
+/// way (a heartbeat or feedback fault before anything was injected) is
+/// retaken, at most three times, and says so.
+const ATTEMPTS: usize = 4;
+
+fn spoiled_by_a_stall(cause: Option<&str>) -> bool {
+    matches!(cause, Some("STALE_FEEDBACK" | "HEARTBEAT_LOST"))
+}
+
+fn killed(o: &std::process::Output) -> bool {
+    o.status.code().is_none_or(|c| c == 124 || c == 137)
+}
+
+/// Bridge + emulator for 10 s, the emulator started first: the emulator's
+/// floors, seat and the derived pitch and roll match the simulated ones
+/// (weighted RMS within 10 %), and the compare report is written.
+pub fn closed_loop(link: Link, name: &str) {
+    for attempt in 1..=ATTEMPTS {
+        let dir = common::tmpdir(&format!("{name}-{attempt}"));
+        let launch = write_launch(&link, &dir, 10.0, true);
+        // The emulator first: the bridge must pick it up whenever it starts.
+        let emu = emulator(&launch, &dir, 30.0, &[]);
+        std::thread::sleep(Duration::from_millis(500));
+        let o = finish(bridge(&launch), "bridge");
+        stop_peer(emu, "emulator");
+        if killed(&o) && attempt < ATTEMPTS {
+            continue;
+        }
+        let st = json(&dir.join("status.json"));
+        let rig = &st["rig"];
+        if rig["state"] == "FAULT" && spoiled_by_a_stall(rig["cause"].as_str()) && attempt < ATTEMPTS {
+            eprintln!("attempt {attempt}: spoiled by a stall ({}), retaken", rig["cause"]);
+            continue;
+        }
+        assert!(o.status.success(), "the bridge ends cleanly after its fade-out");
+        assert_eq!(rig["state"], "IDLE", "faded out and back to IDLE: {rig}");
+        let mut states: Vec<&str> = rig["history"].as_array().unwrap().iter().map(|h| h["state"].as_str().unwrap()).collect();
+        // IDLE first when the first heartbeat came after the first tick
+        // (a zenoh peer connects within a retry period).
+        if states.first() == Some(&"IDLE") {
+            states.remove(0);
+        }
+        assert_eq!(states, ["RUNNING", "STOPPING", "IDLE"], "auto start, fade-out, idle");
+        let live = &rig["live"];
+        assert!(live["window_s"].as_f64().unwrap() > 6.0, "compared at full gain for most of the run: {live}");
+        for s in live["signals"].as_array().unwrap() {
+            let d = s["deviation_pct"].as_f64().unwrap();
+            eprintln!("CLOSED-LOOP {:<24} measured {:.4} simulated {:.4} ({d:+.2} %)", s["name"], s["measured_weighted_rms"], s["simulated_weighted_rms"]);
+            assert!(d.abs() < 10.0, "{}: weighted RMS off by {d:+.2} %", s["name"]);
+        }
+        assert!(dir.join("report/index.html").exists(), "the compare report is written at stop");
+        return;
+    }
+}
+
+/// Bridge first, emulator second with `flag` at 3.5 s of its time (the
+/// rig is then at full gain); the capture must show FAULT with `cause`
+/// and every setpoint at neutral within fault_ramp_s, inside every limit.
+pub fn fault_case(link: Link, name: &str, flag: &str, cause: u8) {
+    for attempt in 1..=ATTEMPTS {
+        if fault_attempt(link, name, flag, cause, attempt == ATTEMPTS) {
+            return;
+        }
+        eprintln!("{name}: attempt {attempt} spoiled by a stall (a fault before the injection), retaken");
+    }
+}
+
+/// One attempt; `false` when a stall faulted the rig before the injection.
+fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> bool {
+    let rig = parse_shaker("r", &std::fs::read_to_string(root().join("tests/data/shaker-vm.toml")).unwrap()).unwrap();
+    let dir = common::tmpdir(&format!("rig-fault-{name}"));
+    let launch = write_launch(&link, &dir, 7.0, true);
+    let cap = dir.join("capture.log");
+    let dump = link.capture(&cap);
+    let run = bridge(&launch);
+    dump.wait_for_bridge(&link);
+    let emu = emulator(&launch, &dir, 12.0, &["--fault", &format!("{flag}@3.5")]);
+    let o = finish(run, "bridge");
+    stop_peer(emu, "emulator");
+    dump.stop();
+    let c = read_capture(&cap);
+    let running = c.status.iter().find(|s| s.1 == 2);
+    let fault = c.status.iter().find(|s| s.1 == 4);
+    // Injected at 3.5 s of the emulator's time; the bridge runs from its
+    // first heartbeat (emulator time ≈ 0), so anything before +3 s is not it.
+    // A stall shows as a lost heartbeat or stale feedback; when that is
+    // not what was injected, the run says nothing about the flag.
+    let stall_cause = |c: u8| (c == 1 || c == 3) && c != cause;
+    let early = match (running, fault) {
+        (Some(r), Some(f)) => f.0 < r.0 + 3.0 || stall_cause(f.2),
+        _ => true,
+    };
+    if (early || killed(&o)) && !last {
+        return false;
+    }
+    assert_eq!(o.status.code(), Some(4), "{name}: a run that ends in FAULT exits with 4");
+    let running = running.unwrap_or_else(|| panic!("{name}: never RUNNING"));
+    let fault = fault.unwrap_or_else(|| panic!("{name}: no FAULT on the bus"));
+    assert!(fault.0 > running.0 + 2.0, "{name}: the fault came after the fade-in");
+    assert_eq!(fault.2, cause, "{name}: BRIDGE_STATUS.RigFaultCause");
+    // Limits, from what went on the wire.
+    for &(t, _, i, d, v, a) in &c.setpoints {
+        let l = rig.actuators[i].limits;
+        assert!(d.abs() <= l.stroke_m + 1e-5, "{name}: stroke {d} at {t}");
+        assert!(v.abs() <= l.max_velocity_m_s + 1e-3, "{name}: velocity {v} at {t}");
+        assert!(a.abs() <= l.max_accel_m_s2 + 0.02, "{name}: acceleration {a} at {t}");
+    }
+    // The displacement steps agree with the sent velocities (1 ms apart, by
+    // SetpointTick): the limited trajectory is consistent, not just clipped.
+    for i in 0..4 {
+        let sp: Vec<_> = c.setpoints.iter().filter(|s| s.2 == i).collect();
+        for w in sp.windows(2) {
+            if w[1].1 == w[0].1.wrapping_add(1) {
+                let dv = (w[1].3 - w[0].3) / 1e-3 - w[1].4;
+                assert!(dv.abs() < 0.012, "{name}: actuator {}: Δd/dt − v = {dv} at {}", i + 1, w[1].0);
+            }
+        }
+    }
+    // Neutral: every actuator's last nonzero setpoint after the fault.
+    let last_moving = c.setpoints.iter().filter(|s| s.0 >= fault.0 && s.3.abs() > 0.0).map(|s| s.0).fold(fault.0, f64::max);
+    let to_neutral = last_moving - fault.0;
+    eprintln!("FAULT-TO-NEUTRAL {name}: {to_neutral:.3} s (cause {cause})");
+    assert!(to_neutral <= rig.fault_ramp_s, "{name}: neutral after {to_neutral:.3} s > fault_ramp_s {}", rig.fault_ramp_s);
+    let moving_before = c.setpoints.iter().filter(|s| s.0 < fault.0 && s.0 > fault.0 - 0.5).map(|s| s.3.abs()).fold(0.0, f64::max);
+    assert!(moving_before > 1e-3, "{name}: the rig was moving before the fault ({moving_before} m)");
+    let st = json(&dir.join("status.json"));
+    assert!(st["rig"]["fault_to_neutral_s"].as_f64().unwrap() <= rig.fault_ramp_s);
+    true
+}
+
+/// The emulator sends start (refused in IDLE), arm, reset (refused in
+/// ARMED), start, arm (refused in RUNNING) and stop; before the genuine
+/// ARM, five rogue ARMs (a foreign ID, a bad CRC, too short, an extended
+/// copy, one on the bridge's own ack ID) must not move the state.
+pub fn commands(link: Link) {
+    for attempt in 1..=ATTEMPTS {
+        if commands_attempt(link, attempt == ATTEMPTS) {
+            return;
+        }
+        eprintln!("commands: attempt {attempt} spoiled by a stall (rig FAULT), retaken");
+    }
+}
+
+fn commands_attempt(link: Link, last: bool) -> bool {
+    let dir = common::tmpdir("rig-commands");
+    let launch = write_launch(&link, &dir, 8.0, false);
+    let cap = dir.join("capture.log");
+    let dump = link.capture(&cap);
+    let run = bridge(&launch);
+    dump.wait_for_bridge(&link);
+    let injector = link.injector();
+    let cmds = ["start@1.0", "arm@1.5", "reset@2.0", "start@2.5", "arm@3.0", "stop@4.5"];
+    let mut args = Vec::new();
+    for c in cmds {
+        args.push("--command");
+        args.push(c);
+    }
+    let emu = emulator(&launch, &dir, 12.0, &args);
+    // Rogue frames while IDLE with a valid heartbeat (a real ARM would be
+    // accepted now).
+    std::thread::sleep(Duration::from_millis(700));
+    let db = Database::parse("dbc", EMBEDDED_DBC).unwrap();
+    let m = db.message("RIG_COMMAND").unwrap();
+    let arm = |counter: u8| {
+        let mut v = vec![0.0; m.signals.len()];
+        v[m.signal_index("Command").unwrap()] = 1.0;
+        v[m.signal_index("CommandSeq").unwrap()] = 99.0;
+        m.encode(&v, counter).0
+    };
+    let foreign = Frame { id: 0x142, ..arm(9) };
+    let mut bad_crc = arm(10);
+    bad_crc.data[0] ^= 0x5A;
+    let mut short = arm(11);
+    short.len = 3;
+    let extended = Frame { extended: true, ..arm(12) };
+    let on_ack_id = Frame { id: 0x101, ..arm(13) };
+    injector.send(&[foreign, bad_crc, short, extended, on_ack_id]);
+    drop(injector);
+    let o = finish(run, "bridge");
+    stop_peer(emu, "emulator");
+    dump.stop();
+    let c = read_capture(&cap);
+    if killed(&o) && !last {
+        return false;
+    }
+    let st = json(&dir.join("status.json"));
+    if (c.status.iter().any(|s| s.1 == 4) || st["rig"]["state"] == "FAULT") && !last {
+        return false;
+    }
+    assert!(o.status.success());
+    // Only the emulator's six real commands were answered, in order.
+    let got: Vec<(u8, u8, u8)> = c.acks.iter().map(|a| (a.1, a.2, a.3)).collect();
+    assert_eq!(
+        got,
+        [(2, 1, 0), (1, 0, 1), (4, 1, 1), (2, 0, 2), (1, 1, 2), (3, 0, 3)],
+        "(command, result, state): start refused in IDLE, arm ok, reset refused in ARMED, start ok, arm refused in RUNNING, stop ok"
+    );
+    let first_move = c.status.iter().find(|s| s.1 != 0).map(|s| s.0).unwrap();
+    let arm_ack = c.acks[1].0;
+    assert!(first_move >= arm_ack - 0.005, "nothing moved the state before the genuine ARM");
+    let emu_st = json(&dir.join("emulator.json"));
+    assert_eq!(emu_st["acks"].as_array().unwrap().len(), 6, "the emulator saw the same six acks");
+    assert!(st["bus"]["rx_rejected"].as_u64().unwrap() >= 5, "the five rogue frames were counted: {}", st["bus"]);
+    true
+}

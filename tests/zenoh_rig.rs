@@ -1,0 +1,47 @@
+//! The shaker rig over CAN over zenoh, on any host: the same two-process
+//! tests as on vcan (tests/common/rig_peers.rs), the bridge listening on a
+//! loopback port and the rig emulator connecting to it, the frames (DBC
+//! layout, counters, CRCs) tunnelled on `roller/t/can/can0`; a zenoh
+//! subscriber in this process is the independent capture. One test at a
+//! time: two 1 kHz processes each.
+
+mod common;
+#[path = "common/rig_peers.rs"]
+mod rig_peers;
+
+use std::sync::Mutex;
+
+use rig_peers::Link;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// A loopback port per test (and per test process).
+fn link(offset: u16) -> Link {
+    Link::Zenoh(30_000 + (std::process::id() % 3_000) as u16 * 10 + offset)
+}
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[test]
+fn closed_loop_over_zenoh_reproduces_the_simulated_cab_within_ten_percent() {
+    let _g = serial();
+    rig_peers::closed_loop(link(0), "zenoh-closed-loop");
+}
+
+#[test]
+fn commands_over_zenoh_in_invalid_states_are_refused_and_rogue_frames_never_move_the_state() {
+    let _g = serial();
+    rig_peers::commands(link(1));
+}
+
+#[test]
+fn faults_over_zenoh_lead_to_fault_and_neutral_within_the_ramp() {
+    let _g = serial();
+    for (k, (flag, cause)) in
+        [("heartbeat-stop", 1), ("crc-corrupt", 2), ("counter-freeze", 2), ("drop", 3), ("delay-200", 3), ("nan", 4), ("out-of-range", 5), ("bus-off", 8)].into_iter().enumerate()
+    {
+        rig_peers::fault_case(link(2 + k as u16), &format!("zenoh-{flag}"), flag, cause);
+    }
+}
