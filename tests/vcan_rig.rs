@@ -61,7 +61,7 @@ fn fault_bus_off() {
 }
 
 #[test]
-#[ignore = "in the UML guest its 4 s of state changes are cut by a stale-feedback stall in most attempts (the fault tests need 1 s). The same two-process test runs on every host over CAN over zenoh (tests/zenoh_rig.rs). Run it with --ignored."]
+
 fn commands_in_invalid_states_are_refused_and_rogue_frames_never_move_the_state() {
     rig_peers::commands(LINK);
 }

@@ -36,6 +36,10 @@ pub struct SignalComparison {
     pub rms_pass: bool,
     /// Measured peaks, each with its nearest simulated peak.
     pub peaks: Vec<PeakMatch>,
+    /// The matched-peak tolerance applied: `peak_frequency_hz`, or one bin
+    /// of the coarser of the two PSDs when that is wider (a peak is located
+    /// to a bin, so a tighter tolerance would fail a one-bin difference).
+    pub peak_tolerance_hz: f64,
     pub peaks_pass: bool,
 }
 
@@ -79,8 +83,10 @@ pub fn compare(measured: &RecordAnalysis, simulated: &RecordAnalysis, tol: &Tole
             f64::INFINITY
         };
         let matches = peaks::match_peaks(&m.peaks, &s.peaks, tol.peak_search_radius_hz);
+        let bin = |f: &[f64]| if f.len() > 1 { f[1] - f[0] } else { 0.0 };
+        let peak_tolerance_hz = tol.peak_frequency_hz.max(bin(&m.psd.f)).max(bin(&s.psd.f));
         let peaks_pass = matches.iter().all(|pm| match pm.df_hz() {
-            Some(df) => df.abs() <= tol.peak_frequency_hz + 1e-12,
+            Some(df) => df.abs() <= peak_tolerance_hz + 1e-9,
             None => !tol.unmatched_peaks_fail,
         });
         signals.push(SignalComparison {
@@ -91,8 +97,54 @@ pub fn compare(measured: &RecordAnalysis, simulated: &RecordAnalysis, tol: &Tole
             deviation_pct,
             rms_pass: deviation_pct.abs() <= tol.weighted_rms_pct,
             peaks: matches,
+            peak_tolerance_hz,
             peaks_pass,
         });
     }
     Comparison { signals, missing_in_simulated: missing }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::metrics::SpectralPoint;
+    use crate::analysis::peaks::Peak;
+    use crate::analysis::psd::Psd;
+    use crate::analysis::record::{SignalAnalysis, Source};
+
+    /// One signal whose only peak is at `f_hz`, on a PSD with `bin_hz` bins.
+    fn analysis(f_hz: f64, bin_hz: f64) -> RecordAnalysis {
+        let f: Vec<f64> = (0..100).map(|k| k as f64 * bin_hz).collect();
+        let signal = SignalAnalysis {
+            name: "seat".into(),
+            weighting: Weighting::Wk,
+            source: Source::Column,
+            weighted_rms: 1.0,
+            vdv: 1.0,
+            mtvv: 1.0,
+            crest_factor: 3.0,
+            rms: 1.0,
+            band_max: None,
+            peaks: vec![Peak { at: SpectralPoint { f_hz, psd: 1.0 }, prominence_db: 10.0 }],
+            psd: Psd { value: vec![0.0; f.len()], f, segments: 4 },
+            fit_residual_rms: None,
+        };
+        RecordAnalysis { fs_hz: 1000.0, window_s: (0.0, 10.0), signals: vec![signal] }
+    }
+
+    #[test]
+    fn a_one_bin_peak_difference_passes_a_tolerance_tighter_than_the_bin() {
+        // Regression: the rig report failed 16.82 against 16.49 Hz with
+        // 0.33 Hz bins and a 0.2 Hz tolerance, on a closed loop within 0.3 %.
+        let tol = Tolerances::default();
+        let bin = 1.0 / 3.0;
+        let one_bin = compare(&analysis(16.0 + bin, bin), &analysis(16.0, bin), &tol, None);
+        assert!((one_bin.signals[0].peak_tolerance_hz - bin).abs() < 1e-12);
+        assert!(one_bin.pass(), "{:?}", one_bin.signals[0]);
+        let two_bins = compare(&analysis(16.0 + 2.0 * bin, bin), &analysis(16.0, bin), &tol, None);
+        assert!(!two_bins.pass());
+        // With fine bins the configured tolerance rules.
+        let fine = compare(&analysis(16.3, 0.05), &analysis(16.0, 0.05), &tol, None);
+        assert!((fine.signals[0].peak_tolerance_hz - 0.2).abs() < 1e-12 && !fine.pass());
+    }
 }

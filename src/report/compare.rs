@@ -56,7 +56,7 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
     let _ = writeln!(md, "- simulated: `{}` (window {:.2}–{:.2} s)", r.simulated_name, r.simulated.window_s.0, r.simulated.window_s.1);
     let _ = writeln!(
         md,
-        "- tolerances: weighted RMS within {} %, matched peak frequency within {} Hz (search radius {} Hz)\n",
+        "- tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one PSD bin, whichever is wider (search radius {} Hz)\n",
         r.tolerances.weighted_rms_pct, r.tolerances.peak_frequency_hz, r.tolerances.peak_search_radius_hz
     );
     let _ = writeln!(md, "## Weighted RMS\n\n| signal | weighting | measured | simulated | deviation | result |\n|---|---|---|---|---|---|");
@@ -92,7 +92,7 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
         for pm in &s.peaks {
             let (sim_f, err, ok) = match (pm.other, pm.df_hz()) {
                 (Some(o), Some(df)) => {
-                    let ok = df.abs() <= r.tolerances.peak_frequency_hz + 1e-12;
+                    let ok = df.abs() <= s.peak_tolerance_hz + 1e-9;
                     (format!("{:.2}", o.at.f_hz), format!("{df:+.2}"), if ok { "pass" } else { "FAIL" })
                 }
                 _ => ("–".to_string(), "unmatched".to_string(), if r.tolerances.unmatched_peaks_fail { "FAIL" } else { "note" }),
@@ -146,6 +146,7 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
             "simulated_weighted_rms": s.simulated_weighted_rms,
             "deviation_pct": s.deviation_pct,
             "rms_pass": s.rms_pass,
+            "peak_tolerance_hz": s.peak_tolerance_hz,
             "peaks_pass": s.peaks_pass,
             "pass": s.pass(),
             "peaks": s.peaks.iter().map(|pm| json!({
@@ -170,7 +171,7 @@ table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;paddi
 td:first-child{{text-align:left}}tr.bad td{{background:#fde2e2}}figure{{margin:1.5em 0}}svg{{max-width:100%;height:auto}}\
 </style></head><body><h1>Validation report</h1><p class=\"verdict\">{verdict}</p>\
 <p>measured <code>{}</code> ({:.2}–{:.2} s) against simulated <code>{}</code> ({:.2}–{:.2} s).<br>\
-Tolerances: weighted RMS within {} %, matched peak frequency within {} Hz.</p>\
+Tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one PSD bin, whichever is wider.</p>\
 <h2>Weighted RMS</h2><table><tr><th>signal</th><th>weighting</th><th>measured</th><th>simulated</th><th>deviation</th><th>result</th></tr>{rows_html}</table>\
 <h2>Resonance peaks</h2><table><tr><th>signal</th><th>measured f [Hz]</th><th>simulated f [Hz]</th><th>error [Hz]</th><th>result</th></tr>{peaks_html}</table>\
 <h2>PSD overlays</h2><p>Unweighted PSDs; the shaded band is the paper's 0.79–2.6 Hz.</p>{figures_html}</body></html>\n",

@@ -278,16 +278,21 @@ pub struct EmulatorDbError {
     pub message: String,
 }
 
+/// One message the rig sends, with the places of its signals looked up
+/// once (the emulator's tick sets them by index, not by name).
 struct Out {
     msg: MessageDef,
     values: Vec<f64>,
     counter: u8,
+    slots: Vec<Option<usize>>,
 }
 
 impl Out {
-    fn set(&mut self, name: &str, v: f64) {
-        if let Some(k) = self.msg.signal_index(name) {
-            self.values[k] = v;
+    /// Sets the `k`-th of the signals named at construction; a signal the
+    /// database lacks is skipped.
+    fn set(&mut self, k: usize, v: f64) {
+        if let Some(i) = self.slots[k] {
+            self.values[i] = v;
         }
     }
 }
@@ -320,16 +325,23 @@ pub struct RigTx {
 
 impl RigTx {
     pub fn new(db: &Database, rig: &ShakerRig, dt_s: f64) -> Result<Self, EmulatorDbError> {
-        let out = |name: &str| -> Result<Out, EmulatorDbError> {
+        let out = |name: &str, signals: &[String]| -> Result<Out, EmulatorDbError> {
             let msg = db.message(name).ok_or_else(|| EmulatorDbError { file: db.origin.clone(), message: name.into() })?.clone();
-            Ok(Out { values: vec![0.0; msg.signals.len()], msg, counter: 0 })
+            let slots = signals.iter().map(|s| msg.signal_index(s)).collect();
+            Ok(Out { values: vec![0.0; msg.signals.len()], msg, counter: 0, slots })
         };
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         Ok(Self {
-            heartbeat: out("RIG_HEARTBEAT")?,
-            feedback: (1..=4).map(|i| out(&format!("RIG_FEEDBACK_{i}"))).collect::<Result<_, _>>()?,
-            floor: [out("RIG_FLOOR_ACCEL_A")?, out("RIG_FLOOR_ACCEL_B")?],
-            seat: out("RIG_SEAT_ACCEL")?,
-            command: out("RIG_COMMAND")?,
+            heartbeat: out("RIG_HEARTBEAT", &names(&["RigState", "RigUptime"]))?,
+            feedback: (1..=4)
+                .map(|i| out(&format!("RIG_FEEDBACK_{i}"), &[format!("RigMeasDisp{i}"), format!("RigForce{i}"), format!("RigStatus{i}")]))
+                .collect::<Result<_, _>>()?,
+            floor: [
+                out("RIG_FLOOR_ACCEL_A", &names(&["RigFloor1Accel", "RigFloor2Accel", "RigEchoTick"]))?,
+                out("RIG_FLOOR_ACCEL_B", &names(&["RigFloor3Accel", "RigFloor4Accel", "RigEchoTick"]))?,
+            ],
+            seat: out("RIG_SEAT_ACCEL", &names(&["RigSeatAccel", "RigEchoTick"]))?,
+            command: out("RIG_COMMAND", &names(&["Command", "CommandSeq"]))?,
             command_seq: 0,
             hb_every: ((rig.emulator.heartbeat_period_s / dt_s).round() as u64).max(1),
             fb_every: ((rig.emulator.feedback_period_s / dt_s).round() as u64).max(1),
@@ -367,8 +379,8 @@ impl RigTx {
         if tick >= self.next_hb && !a.heartbeat_stop {
             self.next_hb = tick + self.hb_every;
             let h = &mut self.heartbeat;
-            h.set("RigState", if m.driven { 2.0 } else { 0.0 });
-            h.set("RigUptime", ((tick as f64 * dt_s) as u64 % 65_536) as f64);
+            h.set(0, if m.driven { 2.0 } else { 0.0 });
+            h.set(1, ((tick as f64 * dt_s) as u64 % 65_536) as f64);
             Self::emit(h, a, now_tick, &mut sink);
         }
         if a.drop {
@@ -380,20 +392,20 @@ impl RigTx {
             self.next_fb = tick + self.fb_every;
             for (i, o) in self.feedback.iter_mut().enumerate() {
                 let (d, f) = if a.out_of_range { (2.0 * self.stroke_m[i], 1.5 * self.max_force_n[i]) } else { (m.disp_m[i], m.force_n[i]) };
-                o.set(&format!("RigMeasDisp{}", i + 1), meas(d));
-                o.set(&format!("RigForce{}", i + 1), f);
-                o.set(&format!("RigStatus{}", i + 1), 0.0);
+                o.set(0, meas(d));
+                o.set(1, f);
+                o.set(2, 0.0);
                 Self::emit(o, a, release, &mut sink);
             }
         }
         for (j, o) in self.floor.iter_mut().enumerate() {
-            o.set(&format!("RigFloor{}Accel", 2 * j + 1), meas(m.floor_accel_m_s2[2 * j]));
-            o.set(&format!("RigFloor{}Accel", 2 * j + 2), meas(m.floor_accel_m_s2[2 * j + 1]));
-            o.set("RigEchoTick", f64::from(m.echo_tick));
+            o.set(0, meas(m.floor_accel_m_s2[2 * j]));
+            o.set(1, meas(m.floor_accel_m_s2[2 * j + 1]));
+            o.set(2, f64::from(m.echo_tick));
             Self::emit(o, a, release, &mut sink);
         }
-        self.seat.set("RigSeatAccel", meas(m.seat_accel_m_s2));
-        self.seat.set("RigEchoTick", f64::from(m.echo_tick));
+        self.seat.set(0, meas(m.seat_accel_m_s2));
+        self.seat.set(1, f64::from(m.echo_tick));
         Self::emit(&mut self.seat, a, release, &mut sink);
     }
 
@@ -401,8 +413,8 @@ impl RigTx {
     pub fn command(&mut self, code: u8) -> (Frame, u8) {
         self.command_seq = self.command_seq.wrapping_add(1);
         let seq = self.command_seq;
-        self.command.set("Command", f64::from(code));
-        self.command.set("CommandSeq", f64::from(seq));
+        self.command.set(0, f64::from(code));
+        self.command.set(1, f64::from(seq));
         let (f, _) = self.command.msg.encode(&self.command.values, self.command.counter);
         self.command.counter = (self.command.counter + 1) & 0x0F;
         (f, seq)

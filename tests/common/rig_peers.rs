@@ -158,10 +158,20 @@ impl Capturer {
         }
     }
 
-    fn stop(self) {
+    /// Ends the capture once it has read everything: candump, an ordinary
+    /// process in the guest, can be seconds behind the peers, and an
+    /// interrupt would lose what still sits in its socket buffer.
+    fn stop(self, out: &Path) {
         std::thread::sleep(Duration::from_millis(200));
         match self {
             Capturer::Candump(mut c) => {
+                let (mut size, mut quiet, t0) = (0, 0, Instant::now());
+                while quiet < 5 && t0.elapsed() < Duration::from_secs(20) {
+                    std::thread::sleep(Duration::from_millis(100));
+                    let now = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+                    quiet = if now == size { quiet + 1 } else { 0 };
+                    size = now;
+                }
                 let _ = Command::new("kill").args(["-INT", &c.id().to_string()]).status();
                 let _ = c.wait();
             }
@@ -241,15 +251,20 @@ struct Capture {
     /// `(t_s, SetpointTick, actuator, disp, vel, accel)`.
     setpoints: Vec<(f64, u8, usize, f64, f64, f64)>,
     acks: Vec<(f64, u8, u8, u8)>,
+    /// Frames candump reports it lost (`-d`): the capture is then incomplete.
+    dropped: u64,
 }
 
 fn read_capture(path: &Path) -> Capture {
     let db = Database::parse("dbc", EMBEDDED_DBC).unwrap();
     // Acks count only with a valid CRC (the rogue frame the commands test
     // puts on the ack ID has none).
-    let text: String = std::fs::read_to_string(path).unwrap().lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
+    let all = std::fs::read_to_string(path).unwrap();
+    // `DROPCOUNT: dropped N CAN frames on 'vcan3' socket (total drops M)`
+    let dropped = all.lines().filter(|l| l.starts_with("DROPCOUNT")).filter_map(|l| l.split_whitespace().nth(2)?.parse::<u64>().ok()).sum();
+    let text: String = all.lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
     let entries = candump::parse("capture", &text).unwrap();
-    let mut c = Capture { status: Vec::new(), setpoints: Vec::new(), acks: Vec::new() };
+    let mut c = Capture { status: Vec::new(), setpoints: Vec::new(), acks: Vec::new(), dropped };
     let mut v = vec![0.0; 32];
     for e in &entries {
         let Some((_, m)) = db.by_id(e.frame.id, e.frame.extended) else { continue };
@@ -354,7 +369,7 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     let emu = emulator(&launch, &dir, 12.0, &["--fault", &format!("{flag}@3.5")]);
     let o = finish(run, "bridge");
     stop_peer(emu, "emulator");
-    dump.stop();
+    dump.stop(&cap);
     let c = read_capture(&cap);
     let running = c.status.iter().find(|s| s.1 == 2);
     let fault = c.status.iter().find(|s| s.1 == 4);
@@ -369,6 +384,9 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     };
     if (early || killed(&o)) && !last {
         return false;
+    }
+    if c.dropped > 0 {
+        eprintln!("{name}: the capture lost {} frames", c.dropped);
     }
     assert_eq!(o.status.code(), Some(4), "{name}: a run that ends in FAULT exits with 4");
     let running = running.unwrap_or_else(|| panic!("{name}: never RUNNING"));
@@ -410,11 +428,14 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
 /// ARM, five rogue ARMs (a foreign ID, a bad CRC, too short, an extended
 /// copy, one on the bridge's own ack ID) must not move the state.
 pub fn commands(link: Link) {
-    for attempt in 1..=ATTEMPTS {
-        if commands_attempt(link, attempt == ATTEMPTS) {
+    // Twice the exposure of a fault test (ARMED at 1.5 s to IDLE at 6.5 s),
+    // so more attempts for the same odds.
+    const COMMAND_ATTEMPTS: usize = 2 * ATTEMPTS;
+    for attempt in 1..=COMMAND_ATTEMPTS {
+        if commands_attempt(link, attempt == COMMAND_ATTEMPTS) {
             return;
         }
-        eprintln!("commands: attempt {attempt} spoiled by a stall (rig FAULT), retaken");
+        eprintln!("commands: attempt {attempt} inconclusive (a stall faulted the rig, or the capture lost frames), retaken");
     }
 }
 
@@ -455,9 +476,10 @@ fn commands_attempt(link: Link, last: bool) -> bool {
     drop(injector);
     let o = finish(run, "bridge");
     stop_peer(emu, "emulator");
-    dump.stop();
+    dump.stop(&cap);
     let c = read_capture(&cap);
-    if killed(&o) && !last {
+    if (killed(&o) || c.dropped > 0) && !last {
+        eprintln!("commands: peers killed ({}) or capture lost {} frames: inconclusive", killed(&o), c.dropped);
         return false;
     }
     let st = json(&dir.join("status.json"));
