@@ -1,5 +1,7 @@
 //! Transport benchmark: zenoh publish-to-receive latency on loopback at
-//! 1 kHz (p50/p99), MCAP recorder throughput, and replay timing error over a
+//! 1 kHz (p50/p99), the same for CAN over zenoh (a tick's four setpoint
+//! frames as one batch, sent and received through `ZenohBus` as the TX and
+//! RX threads do), MCAP recorder throughput, and replay timing error over a
 //! long log. Writes `bench/results/transport.json`.
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
@@ -62,6 +64,48 @@ fn zenoh_latency(seconds: u64) -> serde_json::Value {
     r
 }
 
+fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
+    use roller_hil::can::Frame;
+    use roller_hil::io::bus::{Bus, RxItem};
+    use roller_hil::io::zenoh_bus::ZenohBus;
+    let port = 27_449;
+    let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
+    let a = ZenohBus::open(&sa, "roller/bench", "can0").unwrap();
+    let b = ZenohBus::open(&sb, "roller/bench", "can0").unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let n = seconds * 1000;
+    let rx = std::thread::spawn(move || {
+        // The batch's last frame carries the send time: latency of a whole set.
+        let mut hist = Histogram::new(20_000);
+        let (mut items, mut frames) = ([RxItem::Error { bus_off: false }; 32], 0u64);
+        let until = Instant::now() + Duration::from_secs(seconds + 2);
+        while frames < 4 * n && Instant::now() < until {
+            let k = b.recv_batch(Duration::from_millis(50), &mut items).unwrap();
+            for it in &items[..k] {
+                if let RxItem::Frame(f) = it {
+                    frames += 1;
+                    if f.id == 0x123 {
+                        let sent = u64::from_le_bytes(f.data[..8].try_into().unwrap());
+                        hist.record(clock::now_ns().saturating_sub(sent));
+                    }
+                }
+            }
+        }
+        (hist, frames)
+    });
+    let start = clock::now_ns() + 10_000_000;
+    for k in 0..n {
+        clock::sleep_until(start + k * 1_000_000);
+        let t = clock::now_ns().to_le_bytes();
+        let set: [Frame; 4] = std::array::from_fn(|i| Frame::new(0x120 + i as u32, false, false, &t));
+        a.send_batch(&set).1.unwrap();
+    }
+    let (h, frames) = rx.join().unwrap();
+    let r = serde_json::json!({"sets": h.count(), "sent_sets": n, "frames_received": frames, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99), "max_us": h.max_us()});
+    println!("CAN over zenoh, 4-frame sets at 1 kHz: {r}");
+    r
+}
+
 fn recorder_throughput() -> serde_json::Value {
     let path = std::env::temp_dir().join("roller-hil-bench.mcap");
     let mut rec = Recorder::create(&path, &[("launch.toml", b"x", "text/plain")]).unwrap();
@@ -114,8 +158,12 @@ fn main() {
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let rec = recorder_throughput();
     let z = zenoh_latency(seconds.min(20));
+    let cz = can_over_zenoh_latency(seconds.min(20));
+    let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
+    println!("CAN over zenoh p50 / raw zenoh p50, same run: {ratio:.2}");
     let rp = replay_timing(seconds);
-    let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "recorder": rec, "replay": rp});
+    let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "can_over_zenoh_latency": cz,
+        "can_over_zenoh_vs_raw_p50_ratio": ratio, "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
     let _ = std::fs::create_dir_all(&dir);
     std::fs::write(dir.join("transport.json"), format!("{doc:#}\n")).unwrap();

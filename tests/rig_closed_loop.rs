@@ -14,6 +14,14 @@ use roller_hil::rig::state::RigState;
 /// Runs `seconds` of closed loop with a feedback path delayed by
 /// `delay_ticks`; returns (deviation % per live signal, final controller).
 fn closed_loop(mount: MountKind, seconds: f64) -> (Vec<(&'static str, f64)>, RigController) {
+    closed_loop_with_stall(mount, seconds, None)
+}
+
+/// As `closed_loop`, with the bridge stalled for `stall.1` ticks from tick
+/// `stall.0`: the model and the controller stand still, the rig free-runs
+/// on the last setpoints (as the emulator does when setpoints stop).
+fn closed_loop_with_stall(mount: MountKind, seconds: f64, stall: Option<(u64, u64)>) -> (Vec<(&'static str, f64)>, RigController) {
+
     let rig = parse_shaker("rig/shaker-4post.toml", EMBEDDED_SHAKER).unwrap();
     let (params, _) = common::preset("travel");
     let mut sim = common::sim("travel", mount, 1, seconds + 1.0);
@@ -25,6 +33,13 @@ fn closed_loop(mount: MountKind, seconds: f64) -> (Vec<(&'static str, f64)>, Rig
     let mut last = plant.step();
     let ticks = (seconds / dt) as u64;
     for tick in 0..ticks {
+        if let Some((from, n)) = stall
+            && tick == from
+        {
+            for _ in 0..n {
+                last = plant.step();
+            }
+        }
         ctl.begin_tick(tick);
         // The rig's previous measurement arrives (one tick of bus latency).
         if tick % 20 == 0 {
@@ -68,4 +83,19 @@ fn the_emulated_rig_reproduces_the_simulated_cab_within_ten_percent() {
             assert!(d.abs() < 10.0, "{mount:?} {name}: weighted RMS off by {d:+.2} %");
         }
     }
+}
+
+/// Why the two-process closed-loop tests retake a run with a stall: one
+/// 67 ms gap in the setpoints (the bridge stalled on a shared host) holds
+/// the rig, and the cab, on mounts damped at about 1 % of critical (paper
+/// Table 3), rings for seconds. The floors then measure far over the model
+/// although nothing is wrong with either; the seat, behind its own
+/// suspension, barely notices.
+#[test]
+fn a_setpoint_gap_makes_the_lightly_damped_cab_ring_for_seconds() {
+    let (dev, _) = closed_loop_with_stall(MountKind::Rubber, 10.0, Some((5000, 67)));
+    let of = |n: &str| dev.iter().find(|d| d.0 == n).unwrap().1;
+    eprintln!("{dev:?}");
+    assert!(of("floor1_accel_m_s2") > 30.0, "floors ring: {dev:?}");
+    assert!(of("seat_accel_m_s2").abs() < 5.0, "the seat hardly: {dev:?}");
 }

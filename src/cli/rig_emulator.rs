@@ -22,7 +22,7 @@ use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
 use roller_hil::can::Frame;
 use roller_hil::io::bus::RxItem;
 use roller_hil::rig::controller::{command_named, command_of};
-use roller_hil::rig::emulator::{Active, FaultAt, Outgoing, RigPlant, RigTx, Setpoint, SetpointAssembler, parse_fault};
+use roller_hil::rig::emulator::{Active, FaultAt, Outgoing, RigPlant, RigTx, ServoClock, Setpoint, SetpointAssembler, parse_fault};
 use roller_hil::rt::pacing::{OverrunPolicy, Pacer};
 use roller_hil::rt::{clock, setup};
 
@@ -68,9 +68,6 @@ fn parse_command(s: &str) -> Result<(u8, f64)> {
     let at: f64 = t.parse().ok().filter(|x: &f64| x.is_finite() && *x >= 0.0).with_context(|| format!("--command `{s}`: `{t}` is not a time in seconds"))?;
     Ok((code, at))
 }
-
-/// Setpoint sets processed per tick at most after a stall.
-const MAX_CATCH_UP: usize = 3;
 
 /// Indices of one setpoint message's signals.
 struct SetpointSlots {
@@ -168,10 +165,10 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let mut lateness = roller_hil::rt::stats::Histogram::new(5_000);
     let mut compute = roller_hil::rt::stats::Histogram::new(5_000);
     let mut stalls = Vec::new();
-    let mut setpoints_skipped = 0u64;
+    let mut servo = ServoClock::default();
     let mut last_setpoint_ns: Option<u64> = None;
     let mut tick = 0u64;
-    let (mut steps, mut last_step_tick) = (0u64, 0u64);
+    let mut steps = 0u64;
     let mut assembler = SetpointAssembler::default();
     let mut last_m = roller_hil::rig::emulator::Measurement::default();
     while !stop.load(Ordering::Relaxed) && max_ticks.is_none_or(|m| tick < m) {
@@ -246,22 +243,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
             injected.push(json!({"t_s": t_s, "active": format!("{active:?}")}));
             last_active = active;
         }
-        // One plant step per complete setpoint set; with none for a few
-        // ticks (no bridge, or the bridge stopped), the servo free-runs on
-        // its own clock holding the last setpoint.
-        // A rig follows the newest setpoints: after a stall it does not
-        // replay a backlog (that would leave it behind the bridge for good);
-        // it keeps the last few, which its servo smooths.
-        while assembler.len() > MAX_CATCH_UP {
-            assembler.pop();
-            setpoints_skipped += 1;
-        }
-        let mut stepped = false;
-        loop {
-            let set = assembler.pop();
-            if set.is_none() && (stepped || tick.saturating_sub(last_step_tick) < 3) {
-                break;
-            }
+        let stepped = servo.tick(tick, &mut assembler, |set| {
             if let Some(set) = set {
                 for (i, s) in set.into_iter().enumerate() {
                     plant.on_setpoint(i, s);
@@ -269,9 +251,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
             }
             last_m = plant.step();
             steps += 1;
-            stepped = true;
-            last_step_tick = tick;
-        }
+        });
         if stepped {
             rtx.frames(tick, &last_m, &active, dt_s, |o| {
                 if o.bus_off {
@@ -354,7 +334,9 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
         let doc = json!({
             "ticks": tick,
             "plant_steps": steps,
-            "setpoint_sets_skipped": setpoints_skipped,
+            "setpoint_sets_skipped": servo.sets_skipped,
+            "held_steps": servo.held_steps,
+            "longest_hold_steps": servo.longest_hold_steps,
             "setpoints_received": plant.setpoints_received,
             "frames_sent": frames_out,
             "tx_backlog_full": queue_full,

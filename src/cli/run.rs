@@ -483,7 +483,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     "fault_tick": m.and_then(|m| m.fault_tick),
                     "fault_to_neutral_s": m.and_then(|m| m.fault_to_neutral_s()),
                     "history": m.map(|m| m.changes.iter().map(|c| json!({"tick": c.tick, "state": c.state.name(), "cause": c.cause.map(|x| x.name())})).collect::<Vec<_>>()),
-                    "live": m.map(|m| m.summary().to_json(report.ticks as f64 * scenario.dt_tick_s)),
+                    "live": m.map(|m| m.to_json(report.ticks as f64 * scenario.dt_tick_s)),
                 })
             }),
             "rt_setup": notes.iter().map(|(ok, n)| json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
@@ -532,6 +532,12 @@ fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_
         eprintln!("live comparison over {:.1} s at full gain (measured vs simulated weighted RMS):", live.window_s);
         for s in &live.signals {
             eprintln!("  {:<24} {} {:.4} vs {:.4} ({:+.2} %)", s.name, s.weighting.name(), s.measured_weighted_rms, s.simulated_weighted_rms, s.deviation_pct);
+        }
+        if m.gaps.count > 0 {
+            eprintln!(
+                "  warning: the setpoint stream had {} gap(s) while running (longest {:.0} ms): the rig held through them and the lightly damped cab rang afterwards, so the comparison includes that disturbance",
+                m.gaps.count, m.gaps.longest_ms
+            );
         }
     }
     let (Some(dir), Some((meas, sim))) = (report_dir, m.records()) else { return };

@@ -126,6 +126,59 @@ impl SetpointAssembler {
     }
 }
 
+/// Complete sets kept at most after a stall: a rig follows the newest
+/// setpoints and does not replay a backlog (that would leave it behind the
+/// bridge for good); its servo smooths the few it keeps.
+pub const MAX_CATCH_UP: usize = 3;
+
+/// Ticks without a set after which the servo free-runs on its own clock.
+pub const FREE_RUN_AFTER_TICKS: u64 = 3;
+
+/// When the emulated servo steps: once per complete setpoint set (its
+/// clock follows the stream), and once per tick holding the last setpoint
+/// when the stream has been silent for [`FREE_RUN_AFTER_TICKS`] (no bridge,
+/// the bridge stalled, or the bridge ended). Counts the holds between two
+/// sets: a rig that held through a gap disturbs the cab.
+#[derive(Debug, Clone, Default)]
+pub struct ServoClock {
+    last_set_tick: Option<u64>,
+    pending: u64,
+    /// Sets dropped to keep only the newest [`MAX_CATCH_UP`].
+    pub sets_skipped: u64,
+    /// Steps held between two sets, in total and the longest run.
+    pub held_steps: u64,
+    pub longest_hold_steps: u64,
+}
+
+impl ServoClock {
+    /// The plant steps of tick `tick`: `step(Some(set))` per waiting set,
+    /// or `step(None)` once when free-running. Returns whether it stepped.
+    pub fn tick(&mut self, tick: u64, sets: &mut SetpointAssembler, mut step: impl FnMut(Option<[Setpoint; 4]>)) -> bool {
+        while sets.len() > MAX_CATCH_UP {
+            sets.pop();
+            self.sets_skipped += 1;
+        }
+        let mut stepped = false;
+        while let Some(set) = sets.pop() {
+            self.last_set_tick = Some(tick);
+            self.held_steps += self.pending;
+            self.longest_hold_steps = self.longest_hold_steps.max(self.pending);
+            self.pending = 0;
+            step(Some(set));
+            stepped = true;
+        }
+        let silent = self.last_set_tick.is_none_or(|t| tick.saturating_sub(t) >= FREE_RUN_AFTER_TICKS);
+        if !stepped && silent {
+            if self.last_set_tick.is_some() {
+                self.pending += 1;
+            }
+            step(None);
+            stepped = true;
+        }
+        stepped
+    }
+}
+
 /// What the rig measures at one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Measurement {
@@ -424,6 +477,44 @@ impl RigTx {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn set(assembler: &mut SetpointAssembler, tick8: u8) {
+        for i in 0..4 {
+            assembler.push(i, Setpoint { disp_m: 0.0, vel_m_s: 0.0, accel_m_s2: 0.0, tick8 });
+        }
+    }
+
+    #[test]
+    fn the_servo_free_runs_every_tick_through_a_gap_and_counts_the_hold() {
+        // Regression: free-running stepped every third tick only, so a
+        // 67 ms gap held for 22 steps instead of 65.
+        let (mut clock, mut a) = (ServoClock::default(), SetpointAssembler::default());
+        let mut steps = Vec::new();
+        for tick in 0..200u64 {
+            if !(50..117).contains(&tick) {
+                set(&mut a, tick as u8);
+            }
+            clock.tick(tick, &mut a, |s| steps.push((tick, s.is_some())));
+        }
+        // Ticks 50 and 51 wait for the stream; from the third silent tick on
+        // it steps every tick.
+        assert_eq!(steps.len(), 198);
+        let held: Vec<u64> = steps.iter().filter(|s| !s.1).map(|s| s.0).collect();
+        assert_eq!(held, (52..117).collect::<Vec<_>>(), "free-running from the third silent tick, every tick");
+        assert_eq!((clock.held_steps, clock.longest_hold_steps), (65, 65));
+        // After the last set the holds are not a gap in the stream.
+        for tick in 200..300 {
+            clock.tick(tick, &mut a, |_| {});
+        }
+        assert_eq!(clock.held_steps, 65);
+        // A backlog is cut to the newest few.
+        for k in 0..10 {
+            set(&mut a, k);
+        }
+        let mut n = 0;
+        clock.tick(300, &mut a, |_| n += 1);
+        assert_eq!((n, clock.sets_skipped), (MAX_CATCH_UP, 10 - MAX_CATCH_UP as u64));
+    }
     use crate::can::dbc::EMBEDDED_DBC;
     use crate::can::inputs::InputDecoder;
     use crate::can::e2e::Reject;

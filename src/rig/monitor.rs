@@ -32,7 +32,24 @@ pub struct RigMonitor {
     pub fault_tick: Option<u64>,
     pub neutral_after_fault_tick: Option<u64>,
     pub last: Option<RigTick>,
+    /// Gaps in the loop's schedule while the rig ran (see [`Gaps`]).
+    pub gaps: Gaps,
+    prev_wake_ns: Option<u64>,
 }
+
+/// Gaps in the setpoint stream while the rig ran: ticks that woke more than
+/// [`GAP_NS`] after the tick before. The rig holds its last setpoint
+/// through a gap and the cab rings afterwards for seconds (the paper's
+/// rubber mounts are damped at about 1 % of critical), so a comparison
+/// window with a gap measures that disturbance too, truthfully.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Gaps {
+    pub count: u64,
+    pub longest_ms: f64,
+}
+
+/// A tick this late after the one before is a gap (10 periods at 1 kHz).
+pub const GAP_NS: u64 = 10_000_000;
 
 impl RigMonitor {
     pub fn new(fs_hz: f64) -> Self {
@@ -46,6 +63,8 @@ impl RigMonitor {
             fault_tick: None,
             neutral_after_fault_tick: None,
             last: None,
+            gaps: Gaps::default(),
+            prev_wake_ns: None,
         }
     }
 
@@ -62,6 +81,14 @@ impl RigMonitor {
             self.neutral_after_fault_tick = Some(g.tick);
         }
         self.last = Some(g);
+        let prev = self.prev_wake_ns.replace(r.wake_ns);
+        if let Some(p) = prev
+            && g.state == RigState::Running
+            && r.wake_ns.saturating_sub(p) > GAP_NS
+        {
+            self.gaps.count += 1;
+            self.gaps.longest_ms = self.gaps.longest_ms.max(r.wake_ns.saturating_sub(p) as f64 * 1e-6);
+        }
         // Compare only at full gain: during the fades the rig is driven by a
         // scaled copy of the model, on purpose.
         let m = &r.measured;
@@ -82,13 +109,20 @@ impl RigMonitor {
         self.since_publish += 1;
         if self.since_publish as f64 >= self.fs_hz {
             self.since_publish = 0;
-            return Some(self.summary().to_json(o.t_s).to_string());
+            return Some(self.to_json(o.t_s).to_string());
         }
         None
     }
 
     pub fn summary(&self) -> LiveSummary {
         self.live.summary()
+    }
+
+    /// The live comparison document, with the gaps seen while running.
+    pub fn to_json(&self, t_s: f64) -> serde_json::Value {
+        let mut doc = self.summary().to_json(t_s);
+        doc["setpoint_gaps"] = serde_json::json!({"count": self.gaps.count, "longest_ms": self.gaps.longest_ms});
+        doc
     }
 
     /// The compared window as two records (measured, simulated) on one
@@ -110,5 +144,43 @@ impl RigMonitor {
     /// FAULT to every setpoint at neutral, s.
     pub fn fault_to_neutral_s(&self) -> Option<f64> {
         Some((self.neutral_after_fault_tick? - self.fault_tick?) as f64 / self.fs_hz)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(tick: u64, wake_ns: u64, state: RigState) -> TickRecord {
+        TickRecord {
+            outputs: Default::default(),
+            measured: Default::default(),
+            wake_ns,
+            lateness_ns: 0,
+            compute_ns: 0,
+            state: Default::default(),
+            rig: Some(RigTick { tick, state, ..RigTick::default() }),
+        }
+    }
+
+    #[test]
+    fn gaps_in_the_schedule_while_running_are_counted_with_the_longest() {
+        let mut m = RigMonitor::new(1000.0);
+        let mut wake = 0u64;
+        for tick in 0..400 {
+            // A 67 ms stall while idle does not count; one of 67 ms and
+            // one of 12 ms while running do; 9 ms is no gap.
+            wake += match tick {
+                50 => 67_000_000,
+                200 => 67_000_000,
+                300 => 12_000_000,
+                350 => 9_000_000,
+                _ => 1_000_000,
+            };
+            m.push(&record(tick, wake, if tick < 100 { RigState::Idle } else { RigState::Running }));
+        }
+        assert_eq!(m.gaps.count, 2);
+        assert!((m.gaps.longest_ms - 67.0).abs() < 1e-9);
+        assert_eq!(m.to_json(0.4)["setpoint_gaps"]["count"], 2);
     }
 }

@@ -324,6 +324,16 @@ pub fn closed_loop(link: Link, name: &str) {
             eprintln!("attempt {attempt}: spoiled by a stall ({}), retaken", rig["cause"]);
             continue;
         }
+        // A gap in the setpoint stream holds the rig, and the lightly
+        // damped cab (ζ ≈ 1 %) rings for seconds: the comparison then
+        // measures the gap (tests/rig_closed_loop.rs shows it). Seen on a
+        // shared host: one 67 ms stall of the bridge put the floors 40–70 %
+        // over the model. A stall of the whole guest holds nobody.
+        let hold = json(&dir.join("emulator.json"))["longest_hold_steps"].as_u64().unwrap_or(0);
+        if hold > 10 && attempt < ATTEMPTS {
+            eprintln!("attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks; bridge gaps {}), retaken", rig["live"]["setpoint_gaps"]);
+            continue;
+        }
         assert!(o.status.success(), "the bridge ends cleanly after its fade-out");
         assert_eq!(rig["state"], "IDLE", "faded out and back to IDLE: {rig}");
         let mut states: Vec<&str> = rig["history"].as_array().unwrap().iter().map(|h| h["state"].as_str().unwrap()).collect();

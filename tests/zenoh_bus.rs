@@ -1,0 +1,79 @@
+//! CAN over zenoh as a bus: two nodes on loopback see each other's frames
+//! in order and never their own, error reports arrive as bus-off, and a
+//! malformed sample is counted with the frames before its bad record kept.
+
+use std::time::{Duration, Instant};
+
+use roller_hil::can::{Frame, tunnel};
+use roller_hil::io::bus::{Bus, RxItem};
+use roller_hil::io::zenoh_bus::ZenohBus;
+use zenoh::Wait;
+
+fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let eps = |p: Option<u16>| p.map(|p| format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap_or("[]".into());
+    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
+    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+/// Everything `bus` receives within `for_s`.
+fn drain(bus: &ZenohBus, for_s: f64) -> Vec<RxItem> {
+    let mut got = Vec::new();
+    let mut items = [RxItem::Error { bus_off: false }; 32];
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < for_s {
+        let n = bus.recv_batch(Duration::from_millis(20), &mut items).unwrap();
+        got.extend_from_slice(&items[..n]);
+    }
+    got
+}
+
+#[test]
+fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
+    let port = 40_000 + (std::process::id() % 5_000) as u16 * 2;
+    let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
+    let a = ZenohBus::open(&sa, "roller/bt", "can0").unwrap();
+    let b = ZenohBus::open(&sb, "roller/bt", "can0").unwrap();
+    let other = ZenohBus::open(&sb, "roller/bt", "can1").unwrap();
+    assert_eq!(a.name(), "zenoh:can0");
+    std::thread::sleep(Duration::from_millis(500));
+
+    let frames: Vec<Frame> = (0..200u32).map(|k| Frame::new(0x120 + k % 4, false, false, &k.to_le_bytes())).collect();
+    for chunk in frames.chunks(5) {
+        assert_eq!(a.send_batch(chunk).0, chunk.len());
+    }
+    a.send(&Frame::new(0x1ABC_DEF0, true, false, &[1, 2, 3])).unwrap();
+    a.send_bus_off().unwrap();
+    b.send(&Frame::new(0x140, false, false, &[7; 8])).unwrap();
+
+    let at_b = drain(&b, 0.5);
+    let mut want: Vec<RxItem> = frames.iter().map(|f| RxItem::Frame(*f)).collect();
+    want.push(RxItem::Frame(Frame::new(0x1ABC_DEF0, true, false, &[1, 2, 3])));
+    want.push(RxItem::Error { bus_off: true });
+    assert_eq!(at_b, want, "b receives a's frames, in order, and the bus-off report; not its own");
+    assert_eq!(drain(&a, 0.3), [RxItem::Frame(Frame::new(0x140, false, false, &[7; 8]))], "a receives only b's frame");
+    assert!(drain(&other, 0.1).is_empty(), "another bus name is another bus");
+
+    // A sample with two good frames, then a record with a bad length.
+    let mut bytes = Vec::new();
+    tunnel::begin(&mut bytes);
+    tunnel::push_frame(&mut bytes, &Frame::new(0x130, false, false, &[1; 8]));
+    tunnel::push_frame(&mut bytes, &Frame::new(0x131, false, false, &[2; 8]));
+    bytes.extend_from_slice(&[0, 0x32, 0x01, 0, 0, 0, 9]);
+    sa.put("roller/bt/can/can0", bytes).wait().unwrap();
+    sa.put("roller/bt/can/can0", b"garbage".to_vec()).wait().unwrap();
+    let got = drain(&b, 0.3);
+    assert_eq!(got, [RxItem::Frame(Frame::new(0x130, false, false, &[1; 8])), RxItem::Frame(Frame::new(0x131, false, false, &[2; 8]))]);
+    assert_eq!(b.bad_payloads(), 2);
+    assert_eq!(b.overflowed(), 0);
+
+    // Nothing pending: a receive waits for its timeout and returns nothing.
+    let mut one = [RxItem::Error { bus_off: false }; 4];
+    let t0 = Instant::now();
+    assert_eq!(b.recv_batch(Duration::from_millis(50), &mut one).unwrap(), 0);
+    assert!(t0.elapsed() >= Duration::from_millis(45));
+    assert_eq!(b.recv_batch(Duration::ZERO, &mut one).unwrap(), 0);
+}
