@@ -1,6 +1,7 @@
 //! CAN over zenoh as a bus: two nodes on loopback see each other's frames
-//! in order and never their own, error reports arrive as bus-off, and a
-//! malformed sample is counted with the frames before its bad record kept.
+//! in order and never their own, error reports arrive as bus-off, a
+//! malformed sample is counted with the frames before its bad record kept,
+//! and `replay --can-interface zenoh:<bus>` puts a candump log on it.
 
 use std::time::{Duration, Instant};
 
@@ -76,4 +77,41 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     assert_eq!(b.recv_batch(Duration::from_millis(50), &mut one).unwrap(), 0);
     assert!(t0.elapsed() >= Duration::from_millis(45));
     assert_eq!(b.recv_batch(Duration::ZERO, &mut one).unwrap(), 0);
+}
+
+#[test]
+fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
+    let port = 40_001 + (std::process::id() % 5_000) as u16 * 2;
+    let s = session(Some(port), None);
+    let bus = ZenohBus::open(&s, "roller/rp", "can0").unwrap();
+    let dir = std::env::temp_dir().join(format!("roller-hil-test-{}-zreplay", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("two.log");
+    let text: String = (0..2000u64).map(|k| format!("({}.{:06}) can0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k)).collect();
+    std::fs::write(&log, text).unwrap();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_roller-hil"))
+        .args(["replay", log.to_str().unwrap(), "--can-interface", "zenoh:can0", "--zenoh-connect", &format!("tcp/127.0.0.1:{port}"), "--rig-id", "rp", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let got = drain(&bus, 3.0);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["can_sent"], 2000);
+    let err = summary["duration_error_s"].as_f64().unwrap();
+    assert!(err.abs() < 0.05, "2 s of frames took {err:+.3} s too long or short");
+    // The session may connect after the first few frames left; from the
+    // first one received, every frame arrives, in order, with its payload.
+    let seq: Vec<u64> = got
+        .iter()
+        .map(|i| match i {
+            RxItem::Frame(f) if f.id == 0x110 => u64::from_be_bytes(f.data[..8].try_into().unwrap()),
+            other => panic!("unexpected {other:?}"),
+        })
+        .collect();
+    assert!(seq.len() >= 1500, "only {} of 2000 frames arrived", seq.len());
+    let first = seq[0];
+    assert_eq!(seq, (first..2000).collect::<Vec<_>>());
 }
