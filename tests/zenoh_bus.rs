@@ -71,11 +71,14 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     assert_eq!(b.bad_payloads(), 2);
     assert_eq!(b.overflowed(), 0);
 
-    // Nothing pending: a receive waits for its timeout and returns nothing.
+    // Nothing pending: a receive returns nothing, after sleeping on the
+    // condition variable for its timeout (a lower bound, which noise cannot
+    // break: returning at once would make the RX thread spin).
     let mut one = [RxItem::Error { bus_off: false }; 4];
     let t0 = Instant::now();
     assert_eq!(b.recv_batch(Duration::from_millis(50), &mut one).unwrap(), 0);
-    assert!(t0.elapsed() >= Duration::from_millis(45));
+    let waited = t0.elapsed();
+    assert!(waited >= Duration::from_millis(45), "returned after {waited:?}");
     assert_eq!(b.recv_batch(Duration::ZERO, &mut one).unwrap(), 0);
 }
 

@@ -148,9 +148,12 @@ impl Capturer {
                 assert!(s.success(), "the bridge never came up on {iface}");
             }
             (Capturer::Zenoh { seen, .. }, _) => {
-                let t0 = Instant::now();
+                // A liveness bound, not a speed target (as `timeout 20 candump` above).
+                let deadline = Instant::now() + Duration::from_secs(20);
                 while !seen.load(Ordering::Relaxed) {
-                    assert!(t0.elapsed() < Duration::from_secs(20), "the bridge never came up on zenoh");
+                    if Instant::now() > deadline {
+                        panic!("the bridge never came up on zenoh within 20 s");
+                    }
                     std::thread::sleep(Duration::from_millis(10));
                 }
             }
