@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{bin, tmpdir};
+use common::{bin, tmpdir, topic_payloads};
 use zenoh::Wait;
 
 fn port(offset: u16) -> u16 {
@@ -163,16 +163,6 @@ fn an_independent_reader_opens_the_recording() {
     let counts: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(counts["/seat/accel"], 1000);
     assert_eq!(counts["/cab/floor/4/accel"], 1000);
-}
-
-fn topic_payloads(path: &Path) -> BTreeMap<String, Vec<Vec<u8>>> {
-    let bytes = std::fs::read(path).unwrap();
-    let mut out: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        out.entry(m.channel.topic.clone()).or_default().push(m.data.to_vec());
-    }
-    out
 }
 
 #[test]

@@ -17,7 +17,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// A loopback port per test (and per test process).
 fn link(offset: u16) -> Link {
-    Link::Zenoh(30_000 + (std::process::id() % 3_000) as u16 * 10 + offset)
+    Link::Zenoh(30_000 + (std::process::id() % 1_500) as u16 * 20 + offset)
 }
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -44,4 +44,10 @@ fn faults_over_zenoh_lead_to_fault_and_neutral_within_the_ramp() {
     {
         rig_peers::fault_case(link(2 + k as u16), &format!("zenoh-{flag}"), flag, cause);
     }
+}
+
+#[test]
+fn replaying_a_recorded_rig_session_reproduces_every_setpoint_and_state() {
+    let _g = serial();
+    rig_peers::replay_reproduces_the_session(link(10), "crc-corrupt");
 }

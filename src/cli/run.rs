@@ -232,10 +232,30 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s, rz))?);
     }
     if let Some(p) = &a.inputs {
-        let inputs = roller_hil::io::mcap_rec::read_ingest(p)?;
-        eprintln!("replaying {} recorded input samples from {}", inputs.len(), p.display());
-        qio = qio.with_scheduled_inputs(inputs);
+        match roller_hil::io::mcap_rec::read_replay(p, &db)? {
+            // Everything the loop consumed, with its slots and health: the
+            // session is reproduced exactly, rig included.
+            Some(r) => {
+                eprintln!("replaying {} recorded inputs over {} rig ticks from {}", r.inputs.len(), r.ticks.len(), p.display());
+                qio = qio.with_replay(r);
+            }
+            // An older recording: its measured samples only.
+            None => {
+                let inputs = roller_hil::io::mcap_rec::read_ingest(p)?;
+                eprintln!("replaying {} recorded input samples from {}", inputs.len(), p.display());
+                qio = qio.with_scheduled_inputs(inputs);
+            }
+        }
     }
+    // The loop's input log, for an exact replay of this recording.
+    let mut input_log = None;
+    if launch.mcap.is_some() {
+        let (tx, rx) = rtrb::RingBuffer::<roller_hil::io::bridge::LoggedInput>::new(16_384);
+        qio = qio.with_input_log(tx);
+        input_log = Some(rx);
+    }
+    let message_names: Vec<String> = db.messages.iter().map(|m| m.name.clone()).collect();
+    let message_signals: Vec<usize> = db.messages.iter().map(|m| m.signals.len()).collect();
     let mut io: Box<dyn TickIo + Send> =
         if launch.can.is_some() || launch.zenoh.is_some() || a.inputs.is_some() { Box::new(qio) } else { Box::new(NoIo) };
 
@@ -309,6 +329,12 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     m.tick(&r)?;
                 }
             }
+            if let (Some(q), Some(m)) = (input_log.as_mut(), mcap.as_mut()) {
+                while let Ok(li) = q.pop() {
+                    any = true;
+                    m.input(&li, &message_names, &message_signals, li.tick as f64 / rate_hz)?;
+                }
+            }
             while let Some(item) = lq.pop() {
                 any = true;
                 if let Some(w) = candump_out.as_mut() {
@@ -348,7 +374,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 history.push(s);
             }
             if !any {
-                if stop.load(std::sync::atomic::Ordering::Relaxed) && rq.is_empty() && sq.is_empty() && lq.is_empty() {
+                if stop.load(std::sync::atomic::Ordering::Relaxed) && rq.is_empty() && sq.is_empty() && lq.is_empty() && input_log.as_ref().is_none_or(|q| q.is_empty()) {
                     if let Some(w) = csv.as_mut() {
                         w.flush()?;
                     }

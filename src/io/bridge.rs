@@ -25,6 +25,42 @@ pub struct ZenohCommand {
     pub seq: u8,
 }
 
+/// One input the loop consumed, at the tick it consumed it: what a replay
+/// needs to reproduce a session exactly (the loop's input log).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Input {
+    /// An accepted CAN frame, decoded.
+    Frame(Decoded),
+    /// A measured floor sample from zenoh.
+    Sample(MeasuredSample),
+    /// A rig command from zenoh.
+    Command(ZenohCommand),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoggedInput {
+    pub tick: u64,
+    pub input: Input,
+}
+
+/// A recorded session to reproduce: every input at its tick, and per tick
+/// the schedule slot and the loop health the rig controller saw (a replay
+/// runs without pacing, so it cannot have the original's slots or overruns).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Replay {
+    /// Ascending by tick, in consumption order within a tick.
+    pub inputs: Vec<LoggedInput>,
+    /// Indexed by tick.
+    pub ticks: Vec<(u64, LoopHealth)>,
+    next: usize,
+}
+
+impl Replay {
+    pub fn new(inputs: Vec<LoggedInput>, ticks: Vec<(u64, LoopHealth)>) -> Self {
+        Self { inputs, ticks, next: 0 }
+    }
+}
+
 /// Queues a frame for the TX thread; a full ring is counted, not waited on.
 fn push_counted(tx: &mut TxSender, c: &BusCounters, f: Frame) {
     if tx.push(f).is_err() {
@@ -67,6 +103,9 @@ pub struct QueueIo {
     zenoh_commands: Option<(rtrb::Consumer<ZenohCommand>, rtrb::Producer<AckOut>)>,
     /// Interface-down and bus-off events seen so far (a rise faults the rig).
     down_events: u64,
+    /// Every consumed input, to the recorder (`/loop/inputs`).
+    input_log: Option<rtrb::Producer<LoggedInput>>,
+    replay: Option<Replay>,
 }
 
 impl QueueIo {
@@ -116,6 +155,8 @@ impl QueueIo {
             rig: None,
             zenoh_commands: None,
             down_events: 0,
+            input_log: None,
+            replay: None,
         }
     }
 
@@ -145,6 +186,61 @@ impl QueueIo {
         inputs.sort_by_key(|e| e.0);
         self.scheduled = inputs;
         self
+    }
+
+    /// Logs every consumed input to `log` (for the recording).
+    pub fn with_input_log(mut self, log: rtrb::Producer<LoggedInput>) -> Self {
+        self.input_log = Some(log);
+        self
+    }
+
+    /// Reproduces a recorded session: its inputs at their ticks instead of
+    /// live ones, and its slots and loop health for the rig controller.
+    pub fn with_replay(mut self, r: Replay) -> Self {
+        self.replay = Some(r);
+        self
+    }
+
+    fn consume(&mut self, tick: u64, input: Input) {
+        match input {
+            Input::Frame(d) => {
+                for s in &self.slots {
+                    if s.message == d.message {
+                        self.value[s.sensor] = d.values[s.signal];
+                        self.last_seen[s.sensor] = Some(tick);
+                        self.arrived[s.sensor] = true;
+                    }
+                }
+                if let Some(slot) = self.latest.get_mut(d.message) {
+                    *slot = Some(d);
+                }
+                if let Some(l) = self.rig.as_mut()
+                    && let Some(ack) = l.on_frame(&d)
+                {
+                    push_counted(&mut self.tx, &self.counters, l.ack_frame(&ack));
+                }
+            }
+            Input::Sample(s) => {
+                self.value[s.sensor] = s.value_m_s2;
+                self.last_seen[s.sensor] = Some(tick);
+                self.arrived[s.sensor] = true;
+            }
+            Input::Command(c) => {
+                if let Some(l) = self.rig.as_mut() {
+                    let a = l.ctl.command(c.code, c.seq, CommandSource::Zenoh);
+                    // Full only if the queries stopped collecting their
+                    // answers; such a query has timed out already.
+                    if let Some((_, acks)) = self.zenoh_commands.as_mut() {
+                        let _ = acks.push(a);
+                    }
+                }
+            }
+        }
+        if let Some(log) = self.input_log.as_mut()
+            && log.push(LoggedInput { tick, input }).is_err()
+        {
+            self.counters.input_log_full.fetch_add(1, Ordering::Relaxed);
+        }
     }
 
     /// Also takes measured samples from zenoh.
@@ -182,6 +278,7 @@ impl TickIo for QueueIo {
     fn read(&mut self, tick: u64, slot: u64) {
         self.tick = tick;
         self.arrived = [false; 4];
+        let slot = self.replay.as_ref().and_then(|r| r.ticks.get(tick as usize)).map_or(slot, |t| t.0);
         if let Some(l) = self.rig.as_mut() {
             l.ctl.begin_tick(slot);
         }
@@ -194,35 +291,25 @@ impl TickIo for QueueIo {
             self.arrived[sensor] = true;
             self.next_scheduled += 1;
         }
-        while let Ok(d) = self.rx.pop() {
-            for s in &self.slots {
-                if s.message == d.message {
-                    self.value[s.sensor] = d.values[s.signal];
-                    self.last_seen[s.sensor] = Some(tick);
-                    self.arrived[s.sensor] = true;
+        if self.replay.is_some() {
+            loop {
+                let Some(r) = self.replay.as_mut() else { break };
+                let Some(&li) = r.inputs.get(r.next) else { break };
+                if li.tick > tick {
+                    break;
                 }
+                r.next += 1;
+                self.consume(tick, li.input);
             }
-            if let Some(slot) = self.latest.get_mut(d.message) {
-                *slot = Some(d);
+        } else {
+            while let Ok(d) = self.rx.pop() {
+                self.consume(tick, Input::Frame(d));
             }
-            if let Some(l) = self.rig.as_mut()
-                && let Some(ack) = l.on_frame(&d)
-            {
-                push_counted(&mut self.tx, &self.counters, l.ack_frame(&ack));
+            while let Some(c) = self.zenoh_commands.as_mut().and_then(|(cmds, _)| cmds.pop().ok()) {
+                self.consume(tick, Input::Command(c));
             }
-        }
-        if let (Some(l), Some((cmds, acks))) = (self.rig.as_mut(), self.zenoh_commands.as_mut()) {
-            while let Ok(c) = cmds.pop() {
-                // Full only if the queries stopped collecting their
-                // answers; such a query has timed out already.
-                let _ = acks.push(l.ctl.command(c.code, c.seq, CommandSource::Zenoh));
-            }
-        }
-        if let Some(q) = self.zenoh_in.as_mut() {
-            while let Ok(s) = q.pop() {
-                self.value[s.sensor] = s.value_m_s2;
-                self.last_seen[s.sensor] = Some(tick);
-                self.arrived[s.sensor] = true;
+            while let Some(s) = self.zenoh_in.as_mut().and_then(|q| q.pop().ok()) {
+                self.consume(tick, Input::Sample(s));
             }
         }
         if self.last_seen.iter().any(Option::is_some) {
@@ -234,7 +321,7 @@ impl TickIo for QueueIo {
         if let Some(l) = self.rig.as_mut() {
             let c = &self.counters;
             let down = c.tx_down.load(Ordering::Relaxed) + c.bus_off_events.load(Ordering::Relaxed);
-            let h = LoopHealth {
+            let live = LoopHealth {
                 model_faulted: status.model_faulted,
                 consecutive_overruns: status.consecutive_overruns,
                 overrun_stop: status.overrun_stop,
@@ -243,6 +330,7 @@ impl TickIo for QueueIo {
                 stop_requested: status.stopping,
             };
             self.down_events = down;
+            let h = self.replay.as_ref().and_then(|r| r.ticks.get(self.tick as usize)).map_or(live, |t| t.1);
             l.ctl.step(&out.rf_mount_disp_m, &h);
         }
         let status = &self.with_rig_status(status);

@@ -121,6 +121,9 @@ pub struct BusCounters {
     pub rx_queue_full: AtomicU64,
     /// Longest current run of rejected frames of one rig message (the rig watchdog reads it).
     pub rig_error_streak: AtomicU64,
+    /// Consumed inputs the loop could not log for the recording (its ring
+    /// was full): a replay of that recording is then not exact.
+    pub input_log_full: AtomicU64,
 }
 
 impl BusCounters {
@@ -152,7 +155,7 @@ impl BusCounters {
             "rx_wrong_length": l(&self.rx_wrong_length), "rx_unknown_id": l(&self.rx_unknown_id),
             "rx_lost_frames": l(&self.rx_lost_frames), "error_frames": l(&self.error_frames),
             "bus_off_events": l(&self.bus_off_events), "rx_errors": l(&self.rx_errors), "log_dropped": l(&self.log_dropped),
-            "rx_queue_full": l(&self.rx_queue_full),
+            "rx_queue_full": l(&self.rx_queue_full), "input_log_full": l(&self.input_log_full),
         })
     }
 }

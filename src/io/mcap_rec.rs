@@ -17,7 +17,10 @@ use std::time::SystemTime;
 use mcap::records::MessageHeader;
 use mcap::{Attachment, Compression, WriteOptions, Writer};
 
+use super::bridge::{Input, LoggedInput, Replay, ZenohCommand};
 use super::bus::LogItem;
+use super::zenoh_io::MeasuredSample;
+use crate::rig::controller::LoopHealth;
 use crate::model::TickOutputs;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
@@ -116,6 +119,86 @@ pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, RecordError> {
     Ok(out)
 }
 
+/// Every input the loop consumed, at its tick (a replay's source).
+pub const INPUTS_TOPIC: &str = "/loop/inputs";
+/// Per rig tick: the schedule slot and the loop health.
+pub const SCHEDULE_TOPIC: &str = "/loop/schedule";
+
+/// The loop's input log and schedule of a recording, for an exact replay;
+/// `None` for a recording made before the log existed (replay its
+/// `/ingest` samples instead).
+pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<Replay>, RecordError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
+    let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
+    let mut any = false;
+    for (k, m) in stream.enumerate() {
+        let m = m.map_err(|e| RecordError { path: name.clone(), message: format!("message {k}: {e}") })?;
+        let topic = m.channel.topic.as_str();
+        if topic != INPUTS_TOPIC && topic != SCHEDULE_TOPIC {
+            continue;
+        }
+        let bad = |why: String| RecordError { path: name.clone(), message: format!("message {k} on {topic}: {why}") };
+        let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| bad(e.to_string()))?;
+        let tick = v["tick"].as_u64().ok_or_else(|| bad("no tick".into()))?;
+        let u = |key: &str| v[key].as_u64().ok_or_else(|| bad(format!("no {key}")));
+        if topic == SCHEDULE_TOPIC {
+            let b = |key: &str| v[key].as_bool().ok_or_else(|| bad(format!("no {key}")));
+            let h = LoopHealth {
+                model_faulted: b("model_faulted")?,
+                consecutive_overruns: u("consecutive_overruns")? as u32,
+                overrun_stop: b("overrun_stop")?,
+                interface_down: b("interface_down")?,
+                rig_error_streak: u("rig_error_streak")? as u32,
+                stop_requested: b("stop_requested")?,
+            };
+            let k = tick as usize;
+            if ticks.len() <= k {
+                ticks.resize(k + 1, (u64::MAX, LoopHealth::default()));
+            }
+            ticks[k] = (u("slot")?, h);
+            continue;
+        }
+        any = true;
+        let input = if let Some(frame) = v["frame"].as_str() {
+            let idx = db.index_of(frame).ok_or_else(|| bad(format!("message {frame} is not in {}", db.origin)))?;
+            let mut values = [0.0; crate::can::inputs::MAX_SIGNALS];
+            let list = v["values"].as_array().ok_or_else(|| bad("no values".into()))?;
+            if list.len() > values.len() {
+                return Err(bad("too many values".into()));
+            }
+            for (slot, x) in values.iter_mut().zip(list) {
+                // NaN ("signal not available") is recorded as null.
+                *slot = if x.is_null() { f64::NAN } else { x.as_f64().ok_or_else(|| bad("a value is not a number".into()))? };
+            }
+            Input::Frame(crate::can::inputs::Decoded { message: idx, values, counter: u("counter")? as u8 })
+        } else if v.get("sensor").is_some() {
+            let sensor = u("sensor")? as usize;
+            if !(1..=4).contains(&sensor) {
+                return Err(bad(format!("sensor {sensor} is not 1..4")));
+            }
+            let f = |key: &str| if v[key].is_null() { Ok(f64::NAN) } else { v[key].as_f64().ok_or_else(|| bad(format!("no {key}"))) };
+            Input::Sample(MeasuredSample { sensor: sensor - 1, seq: u("seq")?, t_s: f("t_s")?, value_m_s2: f("value")? })
+        } else {
+            Input::Command(ZenohCommand { code: u("command")? as u8, seq: u("seq")? as u8 })
+        };
+        inputs.push(LoggedInput { tick, input });
+    }
+    if !any && ticks.is_empty() {
+        return Ok(None);
+    }
+    // A tick without a schedule record keeps its own number as its slot.
+    for (j, t) in ticks.iter_mut().enumerate() {
+        if t.0 == u64::MAX {
+            t.0 = j as u64;
+        }
+    }
+    // Stable: consumption order within a tick stays.
+    inputs.sort_by_key(|i| i.tick);
+    Ok(Some(Replay::new(inputs, ticks)))
+}
+
 /// The scalar outputs, in [`SCALAR_TOPICS`] order.
 pub fn scalars(o: &TickOutputs) -> [f64; 7] {
     let f = o.floor_accel_m_s2;
@@ -209,6 +292,8 @@ pub struct Recorder {
     rig_ch: u16,
     rig_events_ch: u16,
     live_ch: u16,
+    inputs_ch: u16,
+    schedule_ch: u16,
     last_rig: Option<(crate::rig::state::RigState, Option<crate::rig::state::FaultCause>)>,
     seq: u32,
     clock: WallClock,
@@ -260,12 +345,14 @@ impl Recorder {
         let rig_ch = w.add_channel(rig, "/rig/state", "json", &meta).map_err(|e| err(&e))?;
         let rig_events_ch = w.add_channel(doc, "/rig/events", "json", &meta).map_err(|e| err(&e))?;
         let live_ch = w.add_channel(doc, "/compare/live", "json", &meta).map_err(|e| err(&e))?;
+        let inputs_ch = w.add_channel(doc, INPUTS_TOPIC, "json", &meta).map_err(|e| err(&e))?;
+        let schedule_ch = w.add_channel(doc, SCHEDULE_TOPIC, "json", &meta).map_err(|e| err(&e))?;
         let t = now_ns();
         for (n, bytes, media) in attachments {
             w.attach(&Attachment { log_time: t, create_time: t, name: n.to_string(), media_type: media.to_string(), data: std::borrow::Cow::Borrowed(bytes) })
                 .map_err(|e| err(&e))?;
         }
-        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, rig_ch, rig_events_ch, live_ch, last_rig: None, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
+        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, rig_ch, rig_events_ch, live_ch, inputs_ch, schedule_ch, last_rig: None, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
     }
 
     fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
@@ -309,6 +396,16 @@ impl Recorder {
         if let Some(g) = &r.rig {
             rig_json(&mut self.buf, g);
             self.put(self.rig_ch, now, pt)?;
+            // What a replay cannot recreate without pacing: the slot and the
+            // loop health the rig controller saw.
+            let h = &g.health;
+            self.buf.clear();
+            let _ = write!(
+                self.buf,
+                "{{\"tick\":{},\"slot\":{},\"model_faulted\":{},\"consecutive_overruns\":{},\"overrun_stop\":{},\"interface_down\":{},\"rig_error_streak\":{},\"stop_requested\":{}}}",
+                r.outputs.tick, g.tick, h.model_faulted, h.consecutive_overruns, h.overrun_stop, h.interface_down, h.rig_error_streak, h.stop_requested
+            );
+            self.put(self.schedule_ch, now, pt)?;
             // State changes and answered commands, as discrete events.
             if self.last_rig != Some((g.state, g.cause)) {
                 self.last_rig = Some((g.state, g.cause));
@@ -321,6 +418,21 @@ impl Recorder {
             }
         }
         Ok(())
+    }
+
+    /// Records one input the loop consumed (`names`: the database's
+    /// message names, `t_s`: the tick's model time).
+    pub fn input(&mut self, li: &LoggedInput, names: &[String], signals: &[usize], t_s: f64) -> Result<(), RecordError> {
+        self.buf = match li.input {
+            Input::Frame(d) => {
+                let n = signals.get(d.message).copied().unwrap_or(0).min(d.values.len());
+                let name = names.get(d.message).map_or("?", String::as_str);
+                serde_json::json!({"tick": li.tick, "frame": name, "counter": d.counter, "values": &d.values[..n]}).to_string()
+            }
+            Input::Sample(m) => serde_json::json!({"tick": li.tick, "sensor": m.sensor + 1, "seq": m.seq, "t_s": m.t_s, "value": m.value_m_s2}).to_string(),
+            Input::Command(c) => serde_json::json!({"tick": li.tick, "command": c.code, "seq": c.seq}).to_string(),
+        };
+        self.put(self.inputs_ch, now_ns(), (t_s * 1e9).round() as u64)
     }
 
     /// Records the live comparison document.
@@ -417,4 +529,44 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     }
     w.finish().map_err(|e| oerr(&e))?;
     Ok(Recovered { messages, attachments, stopped_by })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::dbc::{Database, EMBEDDED_DBC};
+    use crate::can::inputs::{Decoded, MAX_SIGNALS};
+
+    #[test]
+    fn the_input_log_round_trips_exactly_nan_included() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let names: Vec<String> = db.messages.iter().map(|m| m.name.clone()).collect();
+        let signals: Vec<usize> = db.messages.iter().map(|m| m.signals.len()).collect();
+        let k = db.index_of("RIG_FLOOR_ACCEL_A").unwrap();
+        let mut values = [0.0; MAX_SIGNALS];
+        values[..3].copy_from_slice(&[0.1 + 0.2, f64::NAN, -1e-300]);
+        let logged = [
+            LoggedInput { tick: 3, input: Input::Frame(Decoded { message: k, values, counter: 7 }) },
+            LoggedInput { tick: 3, input: Input::Sample(MeasuredSample { sensor: 2, seq: 9, t_s: 0.003, value_m_s2: std::f64::consts::PI }) },
+            LoggedInput { tick: 5, input: Input::Command(ZenohCommand { code: 2, seq: 4 }) },
+        ];
+        let path = std::env::temp_dir().join(format!("roller-hil-inputs-{}.mcap", std::process::id()));
+        let mut rec = Recorder::create(&path, &[]).unwrap();
+        for li in &logged {
+            rec.input(li, &names, &signals, li.tick as f64 * 1e-3).unwrap();
+        }
+        rec.finish().unwrap();
+        let r = read_replay(&path, &db).unwrap().expect("an input log");
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(r.inputs.len(), 3);
+        let Input::Frame(d) = r.inputs[0].input else { panic!("{:?}", r.inputs[0]) };
+        assert_eq!((d.message, d.counter, d.values[0].to_bits(), d.values[2].to_bits()), (k, 7, (0.1f64 + 0.2).to_bits(), (-1e-300f64).to_bits()));
+        assert!(d.values[1].is_nan(), "SNA stays NaN");
+        assert_eq!(&r.inputs[1..], &logged[1..]);
+        // A recording without a log replays its samples the old way.
+        let path = std::env::temp_dir().join(format!("roller-hil-noinputs-{}.mcap", std::process::id()));
+        Recorder::create(&path, &[]).unwrap().finish().unwrap();
+        assert_eq!(read_replay(&path, &db).unwrap(), None);
+        let _ = std::fs::remove_file(&path);
+    }
 }

@@ -177,6 +177,8 @@ pub struct RigTick {
     pub fault_feedback_ages: Option<(u64, u64)>,
     /// Commands answered at this tick.
     pub acks: [Option<AckOut>; 2],
+    /// What the loop reported about itself at this tick.
+    pub health: LoopHealth,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -409,6 +411,7 @@ impl RigController {
     /// One tick: `target_m` is the model's rear-frame motion under each
     /// mount, relative to static equilibrium. Real-time safe.
     pub fn step(&mut self, target_m: &[f64; 4], h: &LoopHealth) -> &RigTick {
+        self.out.health = *h;
         self.supervise(h);
         if self.auto_start && !self.auto_done && !h.stop_requested && self.machine.state == RigState::Idle && self.rig_ready() {
             self.command(command_code(RigCommand::Arm), 0, CommandSource::Bridge);

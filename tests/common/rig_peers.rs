@@ -193,6 +193,11 @@ fn root() -> PathBuf {
 /// A rig launch file on `link`: setpoints and status only, no recorders
 /// (the guest's single CPU is the budget), the status JSON kept.
 fn write_launch(link: &Link, dir: &Path, duration: f64, auto_start: bool) -> PathBuf {
+    write_launch_with(link, dir, duration, auto_start, "")
+}
+
+/// As `write_launch`, with more `[outputs]` lines.
+fn write_launch_with(link: &Link, dir: &Path, duration: f64, auto_start: bool, outputs: &str) -> PathBuf {
     let p = dir.join("rig.toml");
     std::fs::write(
         &p,
@@ -201,7 +206,7 @@ fn write_launch(link: &Link, dir: &Path, duration: f64, auto_start: bool) -> Pat
              [loop]\nrate_hz = 1000\noverrun_policy = \"skip\"\nsched_fifo_priority = 80\nmlockall = true\n\
              {}dbc = \"{}\"\nsend = [\"RIG_SETPOINT_1\", \"RIG_SETPOINT_2\", \"RIG_SETPOINT_3\", \"RIG_SETPOINT_4\", \"BRIDGE_STATUS\"]\n\
              [shaker_rig]\nfile = \"{}\"\nauto_start = {auto_start}\nreport = \"report\"\n\
-             [outputs]\nstatus = \"status.json\"\n",
+             [outputs]\nstatus = \"status.json\"\n{outputs}",
             link.launch_sections(),
             root().join("dbc/roller_hil.dbc").display(),
             root().join("tests/data/shaker-vm.toml").display()
@@ -514,4 +519,51 @@ fn commands_attempt(link: Link, last: bool) -> bool {
     assert_eq!(emu_st["acks"].as_array().unwrap().len(), 6, "the emulator saw the same six acks");
     assert!(st["bus"]["rx_rejected"].as_u64().unwrap() >= 5, "the five rogue frames were counted: {}", st["bus"]);
     true
+}
+
+/// A recorded rig session (the emulator faults it with `flag` at 2.5 s),
+/// replayed without a bus or pacing from its MCAP: the rig's state, every
+/// setpoint sent, the measured and derived channels and the input log are
+/// byte-identical. The replay takes the recording's slots and loop health,
+/// which only a paced run has.
+pub fn replay_reproduces_the_session(link: Link, flag: &str) {
+    for attempt in 1..=ATTEMPTS {
+        let dir = common::tmpdir(&format!("rig-replay-{attempt}"));
+        let launch = write_launch_with(&link, &dir, 4.0, true, "mcap = \"a.mcap\"\n");
+        let run = bridge(&launch);
+        let emu = emulator(&launch, &dir, 8.0, &["--fault", &format!("{flag}@2.5")]);
+        let o = finish(run, "bridge");
+        stop_peer(emu, "emulator");
+        let st = json(&dir.join("status.json"));
+        if (killed(&o) || spoiled_by_a_stall(st["rig"]["cause"].as_str())) && attempt < ATTEMPTS {
+            eprintln!("replay: attempt {attempt} spoiled by a stall, retaken");
+            continue;
+        }
+        assert_eq!(o.status.code(), Some(4), "the recorded session ends in FAULT");
+        let b = common::bin()
+            .args(["run", "-q", launch.to_str().unwrap(), "--can-interface", "null", "--fast"])
+            .arg("--inputs")
+            .arg(dir.join("a.mcap"))
+            .arg("--record")
+            .arg(dir.join("b.mcap"))
+            .output()
+            .unwrap();
+        assert_eq!(b.status.code(), Some(4), "the replay ends in FAULT too: {}", String::from_utf8_lossy(&b.stderr));
+        let (a, b) = (common::topic_payloads(&dir.join("a.mcap")), common::topic_payloads(&dir.join("b.mcap")));
+        let mut compared = 0;
+        for topic in a.keys().filter(|t| ["/rig/", "/loop/inputs", "/loop/schedule", "/seat", "/cab", "/measured", "/ingest", "/compare"].iter().any(|p| t.starts_with(p))) {
+            assert_eq!(a[topic].len(), b.get(topic).map_or(0, Vec::len), "{topic}: message count");
+            assert!(a[topic] == b[topic], "{topic}: payloads differ");
+            compared += a[topic].len();
+        }
+        // The setpoint frames as sent (BRIDGE_STATUS carries lateness, so it differs).
+        let setpoints = |m: &std::collections::BTreeMap<String, Vec<Vec<u8>>>| -> Vec<Vec<u8>> {
+            m["/can/tx"].iter().filter(|p| serde_json::from_slice::<serde_json::Value>(p).unwrap()["id"].as_u64().is_some_and(|id| (0x120..=0x123).contains(&id))).cloned().collect()
+        };
+        let (sa, sb) = (setpoints(&a), setpoints(&b));
+        assert!(sa.len() > 10_000 && sa == sb, "setpoint frames: {} recorded, {} replayed, equal {}", sa.len(), sb.len(), sa == sb);
+        assert!(a["/loop/inputs"].len() > 5_000, "the rig's frames were logged: {}", a["/loop/inputs"].len());
+        eprintln!("REPLAY {flag}: {compared} messages and {} setpoint frames identical", sa.len());
+        return;
+    }
 }
