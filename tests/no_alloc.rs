@@ -78,6 +78,10 @@ mod loop_thread {
             let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
             let mounts = roller_hil::model::dynamics::Geometry::new(&p).floor_sensors();
             io = io.with_rig(roller_hil::rig::link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
+            // With the input log of a recording session, which fills and overflows too.
+            // (Nobody reads it: pushes beyond 256 take the counted-drop path.)
+            let (log, _) = rtrb::RingBuffer::new(256);
+            io = io.with_input_log(log);
             // The rig's frames, decoded as the RX thread would hand them over,
             // and a command now and then (answered with an ack frame).
             let mut dec = roller_hil::can::inputs::InputDecoder::new(db.clone());

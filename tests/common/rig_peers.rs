@@ -193,11 +193,11 @@ fn root() -> PathBuf {
 /// A rig launch file on `link`: setpoints and status only, no recorders
 /// (the guest's single CPU is the budget), the status JSON kept.
 fn write_launch(link: &Link, dir: &Path, duration: f64, auto_start: bool) -> PathBuf {
-    write_launch_with(link, dir, duration, auto_start, "")
+    write_launch_with(link, dir, duration, auto_start, "", &root().join("tests/data/shaker-vm.toml"))
 }
 
-/// As `write_launch`, with more `[outputs]` lines.
-fn write_launch_with(link: &Link, dir: &Path, duration: f64, auto_start: bool, outputs: &str) -> PathBuf {
+/// As `write_launch`, with more `[outputs]` lines and another rig file.
+fn write_launch_with(link: &Link, dir: &Path, duration: f64, auto_start: bool, outputs: &str, rig: &Path) -> PathBuf {
     let p = dir.join("rig.toml");
     std::fs::write(
         &p,
@@ -209,7 +209,7 @@ fn write_launch_with(link: &Link, dir: &Path, duration: f64, auto_start: bool, o
              [outputs]\nstatus = \"status.json\"\n{outputs}",
             link.launch_sections(),
             root().join("dbc/roller_hil.dbc").display(),
-            root().join("tests/data/shaker-vm.toml").display()
+            rig.display()
         ),
     )
     .unwrap();
@@ -446,8 +446,8 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
 /// ARM, five rogue ARMs (a foreign ID, a bad CRC, too short, an extended
 /// copy, one on the bridge's own ack ID) must not move the state.
 pub fn commands(link: Link) {
-    // Twice the exposure of a fault test (ARMED at 1.5 s to IDLE at 6.5 s),
-    // so more attempts for the same odds.
+    // More exposure to guest stalls than a fault test (ARMED at 1.5 s to
+    // IDLE at 2.8 s), so more attempts for the same odds.
     const COMMAND_ATTEMPTS: usize = 2 * ATTEMPTS;
     for attempt in 1..=COMMAND_ATTEMPTS {
         if commands_attempt(link, attempt == COMMAND_ATTEMPTS) {
@@ -459,19 +459,25 @@ pub fn commands(link: Link) {
 
 fn commands_attempt(link: Link, last: bool) -> bool {
     let dir = common::tmpdir("rig-commands");
-    let launch = write_launch(&link, &dir, 8.0, false);
+    // The test rig with 0.5 s fades: the guest stalls often enough that a
+    // shorter exposure (ARMED at 1.5 s to IDLE at 2.8 s) matters.
+    let rig = dir.join("shaker.toml");
+    let text = std::fs::read_to_string(root().join("tests/data/shaker-vm.toml")).unwrap();
+    assert!(text.contains("fade_s = 2.0"));
+    std::fs::write(&rig, text.replace("fade_s = 2.0", "fade_s = 0.5")).unwrap();
+    let launch = write_launch_with(&link, &dir, 6.0, false, "", &rig);
     let cap = dir.join("capture.log");
     let dump = link.capture(&cap);
     let run = bridge(&launch);
     dump.wait_for_bridge(&link);
     let injector = link.injector();
-    let cmds = ["start@1.0", "arm@1.5", "reset@2.0", "start@2.5", "arm@3.0", "stop@4.5"];
+    let cmds = ["start@1.0", "arm@1.5", "reset@1.7", "start@1.9", "arm@2.1", "stop@2.3"];
     let mut args = Vec::new();
     for c in cmds {
         args.push("--command");
         args.push(c);
     }
-    let emu = emulator(&launch, &dir, 12.0, &args);
+    let emu = emulator(&launch, &dir, 9.0, &args);
     // Rogue frames while IDLE with a valid heartbeat (a real ARM would be
     // accepted now).
     std::thread::sleep(Duration::from_millis(700));
@@ -504,6 +510,21 @@ fn commands_attempt(link: Link, last: bool) -> bool {
     if (c.status.iter().any(|s| s.1 == 4) || st["rig"]["state"] == "FAULT") && !last {
         return false;
     }
+    // A stall long enough to make the heartbeat or feedback stale refuses
+    // the ARM as "rig not ready" (result 2), and the sequence no longer
+    // meets the states it was written for.
+    if c.acks.iter().any(|a| a.2 == 2) && !last {
+        eprintln!("commands: a command was refused as rig not ready (a stall): inconclusive");
+        return false;
+    }
+    // The guest's kernel drops a frame now and then under this load (the
+    // capture loses hundreds): a rogue frame the bridge never received
+    // says nothing. Over zenoh nothing is lost, and the count must hold.
+    let rejected = st["bus"]["rx_rejected"].as_u64().unwrap_or(0);
+    if rejected < 5 && matches!(link, Link::Vcan(_)) && !last {
+        eprintln!("commands: the bridge received only {rejected} of the 5 rogue frames: inconclusive");
+        return false;
+    }
     assert!(o.status.success());
     // Only the emulator's six real commands were answered, in order.
     let got: Vec<(u8, u8, u8)> = c.acks.iter().map(|a| (a.1, a.2, a.3)).collect();
@@ -529,7 +550,7 @@ fn commands_attempt(link: Link, last: bool) -> bool {
 pub fn replay_reproduces_the_session(link: Link, flag: &str) {
     for attempt in 1..=ATTEMPTS {
         let dir = common::tmpdir(&format!("rig-replay-{attempt}"));
-        let launch = write_launch_with(&link, &dir, 4.0, true, "mcap = \"a.mcap\"\n");
+        let launch = write_launch_with(&link, &dir, 4.0, true, "mcap = \"a.mcap\"\n", &root().join("tests/data/shaker-vm.toml"));
         let run = bridge(&launch);
         let emu = emulator(&launch, &dir, 8.0, &["--fault", &format!("{flag}@2.5")]);
         let o = finish(run, "bridge");
