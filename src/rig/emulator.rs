@@ -139,6 +139,12 @@ pub const FREE_RUN_AFTER_TICKS: u64 = 3;
 /// when the stream has been silent for [`FREE_RUN_AFTER_TICKS`] (no bridge,
 /// the bridge stalled, or the bridge ended). Counts the holds between two
 /// sets: a rig that held through a gap disturbs the cab.
+///
+/// Why stream-disciplined: an own-clock servo following the newest set,
+/// extrapolated with its velocity and acceleration, was tried. Under the
+/// bursty delivery of zenoh on a busy host it put the floors 10 % over the
+/// model, where this clock stays within 1.5 % (the cab's mounts are damped
+/// at about 1 % of critical, so every small reference error rings).
 #[derive(Debug, Clone, Default)]
 pub struct ServoClock {
     last_set_tick: Option<u64>,

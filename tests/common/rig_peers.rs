@@ -315,6 +315,9 @@ fn killed(o: &std::process::Output) -> bool {
 /// floors, seat and the derived pitch and roll match the simulated ones
 /// (weighted RMS within 10 %), and the compare report is written.
 pub fn closed_loop(link: Link, name: &str) {
+    // Ten seconds of a lightly damped cab that any hold or jump of the
+    // setpoint makes ring: more attempts than a fault test needs.
+    const ATTEMPTS: usize = 6;
     for attempt in 1..=ATTEMPTS {
         let dir = common::tmpdir(&format!("{name}-{attempt}"));
         let launch = write_launch(&link, &dir, 10.0, true);
@@ -337,9 +340,11 @@ pub fn closed_loop(link: Link, name: &str) {
         // measures the gap (tests/rig_closed_loop.rs shows it). Seen on a
         // shared host: one 67 ms stall of the bridge put the floors 40–70 %
         // over the model. A stall of the whole guest holds nobody.
-        let hold = json(&dir.join("emulator.json"))["longest_hold_steps"].as_u64().unwrap_or(0);
-        if hold > 10 && attempt < ATTEMPTS {
-            eprintln!("attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks; bridge gaps {}), retaken", rig["live"]["setpoint_gaps"]);
+        // Dropping late sets to catch up is a jump in the setpoint, as bad.
+        let emu = json(&dir.join("emulator.json"));
+        let (hold, dropped) = (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
+        if (hold > 10 || dropped > 10) && attempt < ATTEMPTS {
+            eprintln!("attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks and dropped {dropped} late sets; bridge gaps {}), retaken", rig["live"]["setpoint_gaps"]);
             continue;
         }
         assert!(o.status.success(), "the bridge ends cleanly after its fade-out");
