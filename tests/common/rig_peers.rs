@@ -470,7 +470,9 @@ fn commands_attempt(link: Link, last: bool) -> bool {
     let text = std::fs::read_to_string(root().join("tests/data/shaker-vm.toml")).unwrap();
     assert!(text.contains("fade_s = 2.0"));
     std::fs::write(&rig, text.replace("fade_s = 2.0", "fade_s = 0.5")).unwrap();
-    let launch = write_launch_with(&link, &dir, 6.0, false, "", &rig);
+    // Long enough for an emulator that takes seconds to start in a busy
+    // guest (one took 4 s, and the 6 s run ended mid-sequence).
+    let launch = write_launch_with(&link, &dir, 12.0, false, "", &rig);
     let cap = dir.join("capture.log");
     let dump = link.capture(&cap);
     let run = bridge(&launch);
