@@ -41,6 +41,18 @@ impl Link {
         }
     }
 
+    /// The peers' real-time settings. In the single-CPU UML guest they run
+    /// as ordinary processes: there SCHED_FIFO peers starve the kernel's
+    /// softirq thread, which then delivers frames in late bursts (setpoints
+    /// ~100 ms old, hundreds of late sets per run); on a real host they run
+    /// as a rig session would.
+    fn realtime(&self) -> &'static str {
+        match self {
+            Link::Vcan(_) => "",
+            Link::Zenoh(_) => "sched_fifo_priority = 80\nmlockall = true\n",
+        }
+    }
+
     fn session(port: u16) -> zenoh::Session {
         let mut c = zenoh::Config::default();
         c.insert_json5("mode", "\"peer\"").unwrap();
@@ -203,10 +215,11 @@ fn write_launch_with(link: &Link, dir: &Path, duration: f64, auto_start: bool, o
         &p,
         format!(
             "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 1\nduration = {duration}\n\
-             [loop]\nrate_hz = 1000\noverrun_policy = \"skip\"\nsched_fifo_priority = 80\nmlockall = true\n\
+             [loop]\nrate_hz = 1000\noverrun_policy = \"skip\"\n{}\
              {}dbc = \"{}\"\nsend = [\"RIG_SETPOINT_1\", \"RIG_SETPOINT_2\", \"RIG_SETPOINT_3\", \"RIG_SETPOINT_4\", \"BRIDGE_STATUS\"]\n\
              [shaker_rig]\nfile = \"{}\"\nauto_start = {auto_start}\nreport = \"report\"\n\
              [outputs]\nstatus = \"status.json\"\n{outputs}",
+            link.realtime(),
             link.launch_sections(),
             root().join("dbc/roller_hil.dbc").display(),
             rig.display()
