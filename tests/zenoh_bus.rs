@@ -3,22 +3,14 @@
 //! malformed sample is counted with the frames before its bad record kept,
 //! and `replay --can-interface zenoh:<bus>` puts a candump log on it.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use roller_hil::can::{Frame, tunnel};
 use roller_hil::io::bus::{Bus, RxItem};
 use roller_hil::io::zenoh_bus::ZenohBus;
 use zenoh::Wait;
-
-fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    let eps = |p: Option<u16>| p.map(|p| format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap_or("[]".into());
-    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
-    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
-    zenoh::open(c).wait().unwrap()
-}
 
 /// Everything `bus` receives within `for_s`.
 fn drain(bus: &ZenohBus, for_s: f64) -> Vec<RxItem> {
@@ -35,7 +27,7 @@ fn drain(bus: &ZenohBus, for_s: f64) -> Vec<RxItem> {
 #[test]
 fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     let port = 40_000 + (std::process::id() % 5_000) as u16 * 2;
-    let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
+    let (sa, sb) = (common::zenoh_peer(Some(port), None), common::zenoh_peer(None, Some(port)));
     let a = ZenohBus::open(&sa, "roller/bt", "can0").unwrap();
     let b = ZenohBus::open(&sb, "roller/bt", "can0").unwrap();
     let other = ZenohBus::open(&sb, "roller/bt", "can1").unwrap();
@@ -85,7 +77,7 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
 #[test]
 fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
     let port = 40_001 + (std::process::id() % 5_000) as u16 * 2;
-    let s = session(Some(port), None);
+    let s = common::zenoh_peer(Some(port), None);
     let bus = ZenohBus::open(&s, "roller/rp", "can0").unwrap();
     let dir = std::env::temp_dir().join(format!("roller-hil-test-{}-zreplay", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

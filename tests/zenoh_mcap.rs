@@ -29,11 +29,7 @@ fn launch(dir: &Path, port: u16, duration: f64) -> PathBuf {
 }
 
 fn client(port: u16) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
-    zenoh::open(c).wait().unwrap()
+    common::zenoh_peer(None, Some(port))
 }
 
 fn spawn(l: &Path) -> Child {

@@ -43,6 +43,10 @@ enum Cmd {
     /// Put a recording, candump log or measured CSV back onto CAN and/or zenoh, time-accurately.
     Replay(replay::ReplayArgs),
     /// Play the shaker rig: servo actuators carrying the cab, heartbeat and measured floor accelerations, with fault injection.
+    ///
+    /// Over CAN over zenoh (`--can-interface zenoh:<bus>`) it connects, unless
+    /// told otherwise, to where the launch file's `[zenoh]` listens plus its
+    /// connect endpoints, and listens nowhere.
     RigEmulator(rig_emulator::EmulatorArgs),
 }
 
@@ -68,7 +72,7 @@ impl From<MountArg> for MountKind {
 /// launch file, so a script can point a session anywhere.
 #[derive(Args, Clone, Debug, Default)]
 pub struct TransportArgs {
-    /// CAN interface (`null` discards frames; for `run` it overrides `[can] interface`).
+    /// CAN interface (`null` discards frames, `zenoh:<bus>` is CAN over zenoh; for `run` and `rig-emulator` it overrides `[can] interface`).
     #[arg(long)]
     pub can_interface: Option<String>,
     /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable).

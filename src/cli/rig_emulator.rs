@@ -43,17 +43,13 @@ pub struct EmulatorArgs {
     /// Send a rig command: arm|start|stop|reset@T (repeatable).
     #[arg(long = "command")]
     pub commands: Vec<String>,
-    /// CAN interface (overrides `[can] interface`); `zenoh` or
-    /// `zenoh:<bus>` is CAN over zenoh.
-    #[arg(long)]
-    pub can_interface: Option<String>,
-    /// Zenoh endpoint to connect to for CAN over zenoh (repeatable; default:
-    /// where the launch file's `[zenoh]` listens, plus its connect endpoints).
-    #[arg(long)]
-    pub zenoh_connect: Vec<String>,
-    /// Zenoh endpoint to listen on for CAN over zenoh (repeatable; default none).
-    #[arg(long)]
-    pub zenoh_listen: Vec<String>,
+    /// `--can-interface` overrides `[can] interface` (`zenoh` or
+    /// `zenoh:<bus>` is CAN over zenoh). Over zenoh the emulator connects,
+    /// by default, to where the launch file's `[zenoh]` listens plus its
+    /// connect endpoints, and listens nowhere; `--zenoh-connect` and
+    /// `--zenoh-listen` replace those.
+    #[command(flatten)]
+    pub transport: super::TransportArgs,
     /// Write what the emulator saw (bridge states, acks, counters) as JSON here.
     #[arg(long)]
     pub status: Option<PathBuf>,
@@ -82,7 +78,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let launch_text = read_file(&a.launch)?;
     let launch = parse_launch(&a.launch, &launch_text)?;
     let can = launch.can.as_ref().with_context(|| format!("{}: the rig emulator talks CAN; the launch file has no [can] section", a.launch.display()))?;
-    let iface = a.can_interface.clone().unwrap_or_else(|| can.interface.clone());
+    let iface = a.transport.can_interface.clone().unwrap_or_else(|| can.interface.clone());
     let db = match &can.dbc {
         Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
         None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
@@ -124,8 +120,8 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let zenoh = match (&launch.zenoh, roller_hil::io::zenoh_bus::bus_name(&iface)) {
         (Some(z), Some(_)) => {
             let mut z = z.clone();
-            z.connect = if a.zenoh_connect.is_empty() { z.listen.iter().chain(&z.connect).cloned().collect() } else { a.zenoh_connect.clone() };
-            z.listen = a.zenoh_listen.clone();
+            z.connect = if a.transport.zenoh_connect.is_empty() { z.listen.iter().chain(&z.connect).cloned().collect() } else { a.transport.zenoh_connect.clone() };
+            z.listen = a.transport.zenoh_listen.clone();
             Some((roller_hil::io::zenoh_io::open(&z)?, roller_hil::io::zenoh_io::prefix(&z)))
         }
         _ => None,

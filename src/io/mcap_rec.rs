@@ -100,22 +100,37 @@ pub const MEASURED_TOPICS: [&str; 6] = [
 /// replay feeds back to reproduce a run.
 pub const INGEST_TOPICS: [&str; 4] = ["/ingest/floor/1/accel", "/ingest/floor/2/accel", "/ingest/floor/3/accel", "/ingest/floor/4/accel"];
 
-/// Recorded ingest samples `(tick, sensor, value)` of a recording.
-pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, RecordError> {
+/// Calls `each(topic, json)` for every message on `topics`, in file order;
+/// an error names the file, the message and its topic.
+fn each_json(path: &Path, topics: &[&str], mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>) -> Result<(), RecordError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
-    let mut out = Vec::new();
+    let err = |message: String| RecordError { path: name.clone(), message };
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| err(e.to_string()))?;
     for (k, m) in stream.enumerate() {
-        let m = m.map_err(|e| RecordError { path: name.clone(), message: format!("message {k}: {e}") })?;
-        if let Some(sensor) = INGEST_TOPICS.iter().position(|t| *t == m.channel.topic) {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| RecordError { path: name.clone(), message: format!("message {k} on {}: {e}", m.channel.topic) })?;
-            match (v["seq"].as_u64(), v["value"].as_f64()) {
-                (Some(seq), Some(value)) => out.push((seq, sensor, value)),
-                _ => return Err(RecordError { path: name.clone(), message: format!("message {k} on {}: needs seq and value", m.channel.topic) }),
-            }
+        let m = m.map_err(|e| err(format!("message {k}: {e}")))?;
+        let topic = m.channel.topic.as_str();
+        if topics.contains(&topic) {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on {topic}: {e}")))?;
+            each(topic, &v).map_err(|why| err(format!("message {k} on {topic}: {why}")))?;
         }
     }
+    Ok(())
+}
+
+/// Recorded ingest samples `(tick, sensor, value)` of a recording.
+pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, RecordError> {
+    let mut out = Vec::new();
+    each_json(path, &INGEST_TOPICS, |topic, v| {
+        let sensor = INGEST_TOPICS.iter().position(|t| *t == topic).unwrap_or(0);
+        match (v["seq"].as_u64(), v["value"].as_f64()) {
+            (Some(seq), Some(value)) => {
+                out.push((seq, sensor, value));
+                Ok(())
+            }
+            _ => Err("needs seq and value".into()),
+        }
+    })?;
     Ok(out)
 }
 
@@ -124,75 +139,75 @@ pub const INPUTS_TOPIC: &str = "/loop/inputs";
 /// Per rig tick: the schedule slot and the loop health.
 pub const SCHEDULE_TOPIC: &str = "/loop/schedule";
 
+fn field_u64(v: &serde_json::Value, key: &str) -> Result<u64, String> {
+    v[key].as_u64().ok_or_else(|| format!("no {key}"))
+}
+
+/// A number, or NaN for null ("signal not available" is recorded as null).
+fn field_f64(v: &serde_json::Value, key: &str) -> Result<f64, String> {
+    if v[key].is_null() { Ok(f64::NAN) } else { v[key].as_f64().ok_or_else(|| format!("no {key}")) }
+}
+
+/// One `/loop/schedule` message: `(tick, slot, health)`.
+fn parse_schedule(v: &serde_json::Value) -> Result<(u64, u64, LoopHealth), String> {
+    let b = |key: &str| v[key].as_bool().ok_or_else(|| format!("no {key}"));
+    let h = LoopHealth {
+        model_faulted: b("model_faulted")?,
+        consecutive_overruns: field_u64(v, "consecutive_overruns")? as u32,
+        overrun_stop: b("overrun_stop")?,
+        interface_down: b("interface_down")?,
+        rig_error_streak: field_u64(v, "rig_error_streak")? as u32,
+        stop_requested: b("stop_requested")?,
+    };
+    Ok((field_u64(v, "tick")?, field_u64(v, "slot")?, h))
+}
+
+/// One `/loop/inputs` message.
+fn parse_input(v: &serde_json::Value, db: &crate::can::dbc::Database) -> Result<LoggedInput, String> {
+    let input = if let Some(frame) = v["frame"].as_str() {
+        let message = db.index_of(frame).ok_or_else(|| format!("message {frame} is not in {}", db.origin))?;
+        let mut values = [0.0; crate::can::inputs::MAX_SIGNALS];
+        let list = v["values"].as_array().ok_or("no values")?;
+        if list.len() > values.len() {
+            return Err("too many values".into());
+        }
+        for (slot, x) in values.iter_mut().zip(list) {
+            *slot = if x.is_null() { f64::NAN } else { x.as_f64().ok_or("a value is not a number")? };
+        }
+        Input::Frame(crate::can::inputs::Decoded { message, values, counter: field_u64(v, "counter")? as u8 })
+    } else if v.get("sensor").is_some() {
+        let sensor = field_u64(v, "sensor")? as usize;
+        if !(1..=4).contains(&sensor) {
+            return Err(format!("sensor {sensor} is not 1..4"));
+        }
+        Input::Sample(MeasuredSample { sensor: sensor - 1, seq: field_u64(v, "seq")?, t_s: field_f64(v, "t_s")?, value_m_s2: field_f64(v, "value")? })
+    } else {
+        Input::Command(ZenohCommand { code: field_u64(v, "command")? as u8, seq: field_u64(v, "seq")? as u8 })
+    };
+    Ok(LoggedInput { tick: field_u64(v, "tick")?, input })
+}
+
 /// The loop's input log and schedule of a recording, for an exact replay;
 /// `None` for a recording made before the log existed (replay its
 /// `/ingest` samples instead).
 pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<Replay>, RecordError> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError { path: name.clone(), message: e.to_string() })?;
     let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
-    let mut any = false;
-    for (k, m) in stream.enumerate() {
-        let m = m.map_err(|e| RecordError { path: name.clone(), message: format!("message {k}: {e}") })?;
-        let topic = m.channel.topic.as_str();
-        if topic != INPUTS_TOPIC && topic != SCHEDULE_TOPIC {
-            continue;
+    each_json(path, &[INPUTS_TOPIC, SCHEDULE_TOPIC], |topic, v| {
+        if topic == INPUTS_TOPIC {
+            inputs.push(parse_input(v, db)?);
+            return Ok(());
         }
-        let bad = |why: String| RecordError { path: name.clone(), message: format!("message {k} on {topic}: {why}") };
-        let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| bad(e.to_string()))?;
-        let tick = v["tick"].as_u64().ok_or_else(|| bad("no tick".into()))?;
-        let u = |key: &str| v[key].as_u64().ok_or_else(|| bad(format!("no {key}")));
-        if topic == SCHEDULE_TOPIC {
-            let b = |key: &str| v[key].as_bool().ok_or_else(|| bad(format!("no {key}")));
-            let h = LoopHealth {
-                model_faulted: b("model_faulted")?,
-                consecutive_overruns: u("consecutive_overruns")? as u32,
-                overrun_stop: b("overrun_stop")?,
-                interface_down: b("interface_down")?,
-                rig_error_streak: u("rig_error_streak")? as u32,
-                stop_requested: b("stop_requested")?,
-            };
-            let k = tick as usize;
-            if ticks.len() <= k {
-                ticks.resize(k + 1, (u64::MAX, LoopHealth::default()));
-            }
-            ticks[k] = (u("slot")?, h);
-            continue;
+        let (tick, slot, h) = parse_schedule(v)?;
+        let k = tick as usize;
+        if ticks.len() <= k {
+            // A tick without a schedule record keeps its own number as its slot.
+            ticks.extend((ticks.len()..=k).map(|j| (j as u64, LoopHealth::default())));
         }
-        any = true;
-        let input = if let Some(frame) = v["frame"].as_str() {
-            let idx = db.index_of(frame).ok_or_else(|| bad(format!("message {frame} is not in {}", db.origin)))?;
-            let mut values = [0.0; crate::can::inputs::MAX_SIGNALS];
-            let list = v["values"].as_array().ok_or_else(|| bad("no values".into()))?;
-            if list.len() > values.len() {
-                return Err(bad("too many values".into()));
-            }
-            for (slot, x) in values.iter_mut().zip(list) {
-                // NaN ("signal not available") is recorded as null.
-                *slot = if x.is_null() { f64::NAN } else { x.as_f64().ok_or_else(|| bad("a value is not a number".into()))? };
-            }
-            Input::Frame(crate::can::inputs::Decoded { message: idx, values, counter: u("counter")? as u8 })
-        } else if v.get("sensor").is_some() {
-            let sensor = u("sensor")? as usize;
-            if !(1..=4).contains(&sensor) {
-                return Err(bad(format!("sensor {sensor} is not 1..4")));
-            }
-            let f = |key: &str| if v[key].is_null() { Ok(f64::NAN) } else { v[key].as_f64().ok_or_else(|| bad(format!("no {key}"))) };
-            Input::Sample(MeasuredSample { sensor: sensor - 1, seq: u("seq")?, t_s: f("t_s")?, value_m_s2: f("value")? })
-        } else {
-            Input::Command(ZenohCommand { code: u("command")? as u8, seq: u("seq")? as u8 })
-        };
-        inputs.push(LoggedInput { tick, input });
-    }
-    if !any && ticks.is_empty() {
+        ticks[k] = (slot, h);
+        Ok(())
+    })?;
+    if inputs.is_empty() && ticks.is_empty() {
         return Ok(None);
-    }
-    // A tick without a schedule record keeps its own number as its slot.
-    for (j, t) in ticks.iter_mut().enumerate() {
-        if t.0 == u64::MAX {
-            t.0 = j as u64;
-        }
     }
     // Stable: consumption order within a tick stays.
     inputs.sort_by_key(|i| i.tick);

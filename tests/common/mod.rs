@@ -40,3 +40,16 @@ pub fn topic_payloads(path: &std::path::Path) -> std::collections::BTreeMap<Stri
     }
     out
 }
+
+/// A zenoh peer on loopback: multicast scouting off, listening on `listen`
+/// and connecting to `connect` (ports on 127.0.0.1), nothing else.
+pub fn zenoh_peer(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let eps = |p: Option<u16>| p.map(|p| format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap_or("[]".into());
+    c.insert_json5("listen/endpoints", &eps(listen)).unwrap();
+    c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
+    zenoh::open(c).wait().unwrap()
+}

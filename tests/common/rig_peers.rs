@@ -53,14 +53,6 @@ impl Link {
         }
     }
 
-    fn session(port: u16) -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        c.insert_json5("listen/endpoints", "[]").unwrap();
-        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
-        zenoh::open(c).wait().unwrap()
-    }
 
     /// Starts the independent capture of the bridge's status, acks and
     /// setpoints (candump -L lines in `out`).
@@ -85,7 +77,7 @@ impl Link {
                 let (on, on2, out) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)), out.to_path_buf());
                 let (run, seen) = (Arc::clone(&on), Arc::clone(&on2));
                 let h = std::thread::spawn(move || {
-                    let s = Self::session(port);
+                    let s = common::zenoh_peer(None, Some(port));
                     let sub = s.declare_subscriber(ZENOH_KEY).with(zenoh::handlers::FifoChannel::new(1 << 16)).wait().unwrap();
                     let mut text = String::new();
                     while run.load(Ordering::Relaxed) {
@@ -114,7 +106,7 @@ impl Link {
     pub fn injector(&self) -> Injector {
         match *self {
             Link::Vcan(iface) => Injector::Cansend(iface),
-            Link::Zenoh(port) => Injector::Zenoh(Self::session(port)),
+            Link::Zenoh(port) => Injector::Zenoh(common::zenoh_peer(None, Some(port))),
         }
     }
 }
