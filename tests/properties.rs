@@ -4,6 +4,7 @@ mod common;
 
 use proptest::prelude::*;
 use roller_hil::analysis::kinematics::{FloorKinematics, SensorXY};
+use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::config::rig;
 use roller_hil::model::Terrain;
 use roller_hil::model::bekker::{Gl12, drum_half_force, tyre_force};
@@ -11,6 +12,23 @@ use roller_hil::model::params::{BekkerSoil, Roll};
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// A finite value on any signal of the shipped DBC decodes finite: a
+    /// saturated sensor is not "signal not available" (CI fault: a clamp
+    /// onto the SNA code read as NaN).
+    #[test]
+    fn finite_values_never_decode_as_sna(pick in 0usize..10_000, v in prop_oneof![-1e9f64..1e9, -100.0f64..100.0]) {
+        let db = Database::parse("dbc", EMBEDDED_DBC).unwrap();
+        let m = &db.messages[pick % db.messages.len()];
+        prop_assume!(!m.signals.is_empty());
+        let k = (pick / db.messages.len()) % m.signals.len();
+        let mut vals = vec![0.0; m.signals.len()];
+        vals[k] = v;
+        let (f, _) = m.encode(&vals, 0);
+        let mut out = vec![0.0; m.signals.len()];
+        m.decode(f.payload(), &mut out);
+        prop_assert!(out[k].is_finite(), "{}.{} = {v} decoded as {}", m.name, m.signals[k].name, out[k]);
+    }
 
     /// Any text given as a terrain file yields a profile or an error, never a panic.
     #[test]

@@ -105,10 +105,19 @@ impl SignalDef {
         }
         let raw = ((v - self.offset) / self.factor).round();
         let (lo, hi) = self.raw_range();
-        if raw < lo as f64 || raw > hi as f64 {
-            return (raw.clamp(lo as f64, hi as f64) as i64, true);
+        let (raw, clamped) = if raw < lo as f64 || raw > hi as f64 { (raw.clamp(lo as f64, hi as f64) as i64, true) } else { (raw as i64, clamped) };
+        // A finite value must never leave as "signal not available": the
+        // SNA code usually sits at the end of the range that a saturated
+        // value clamps to (−32768 for a ±32.767 signal), and the receiver
+        // would count a saturated sensor as an invalid one.
+        match self.sna_raw {
+            Some(sna) if raw == sna => {
+                let toward_v = if v >= self.to_physical(sna) { sna + 1 } else { sna - 1 };
+                let step = if toward_v < lo || toward_v > hi { 2 * sna - toward_v } else { toward_v };
+                (step, true)
+            }
+            _ => (raw, clamped),
         }
-        (raw as i64, clamped)
     }
 
     pub fn to_physical(&self, raw: i64) -> f64 {
@@ -520,5 +529,29 @@ mod sna_tests {
         let s = db.message("SEAT_ACCEL").unwrap();
         let (_, c) = s.encode(&[0.0, 0.0, f64::NAN, 0.0], 0);
         assert_ne!(c, 0);
+    }
+
+    /// CI: a stalled emulator's cab saw −40 m/s² on a floor sensor, which
+    /// clamped to the range minimum, −32768, the SNA code: the bridge read a
+    /// saturated sensor as NaN and faulted FEEDBACK_INVALID instead of the
+    /// injected HEARTBEAT_LOST.
+    #[test]
+    fn a_saturated_value_never_encodes_as_sna() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let m = db.message("RIG_FLOOR_ACCEL_B").unwrap();
+        let k = m.signal_index("RigFloor4Accel").unwrap();
+        let mut out = vec![0.0; m.signals.len()];
+        for (sent, want) in [(-40.0, -32.767), (-32.768, -32.767), (-32.7681, -32.767), (f64::NEG_INFINITY, f64::NAN), (40.0, 32.767), (-32.766, -32.766)] {
+            let mut v = vec![0.0; m.signals.len()];
+            v[k] = sent;
+            let (f, clamped) = m.encode(&v, 0);
+            m.decode(f.payload(), &mut out);
+            if want.is_nan() {
+                assert!(out[k].is_nan(), "{sent}: non-finite is SNA");
+            } else {
+                assert!((out[k] - want).abs() < 1e-9, "{sent} decoded as {}", out[k]);
+                assert_eq!(clamped != 0, sent != want, "{sent}: flagged as clamped");
+            }
+        }
     }
 }
