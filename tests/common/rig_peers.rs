@@ -410,7 +410,20 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
         (Some(r), Some(f)) => f.0 < r.0 + 3.0 || stall_cause(f.2),
         _ => true,
     };
-    if (early || killed(&o)) && !last {
+    // A wrong cause is evidence only from a clean run. CI once had an
+    // emulator 185 ticks late (compute up to 20 ms) whose jerked cab
+    // saturated a floor sensor before the injection; that run says
+    // nothing about the flag.
+    // (No report: the emulator was killed, which is no evidence either.)
+    let emu = std::fs::read_to_string(dir.join("emulator.json")).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(serde_json::Value::Null);
+    let stalled = emu.is_null() || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty())
+        || emu["longest_hold_steps"].as_u64().unwrap_or(0) > 10
+        || emu["setpoint_sets_skipped"].as_u64().unwrap_or(0) > 10;
+    let wrong_cause_in_a_stall = fault.is_some_and(|f| f.2 != cause) && stalled;
+    if (early || wrong_cause_in_a_stall || killed(&o)) && !last {
+        if wrong_cause_in_a_stall {
+            eprintln!("{name}: cause {} in a stalled run ({}), inconclusive", fault.map_or(0, |f| f.2), emu["stalls_over_10ms"]);
+        }
         return false;
     }
     if c.dropped > 0 {
