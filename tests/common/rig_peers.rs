@@ -242,6 +242,11 @@ fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
     bounded(duration + 10.0).args(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
 }
 
+/// A peer's report, or null when it wrote none (killed at its bound).
+fn report_if_any(p: &Path) -> serde_json::Value {
+    std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(serde_json::Value::Null)
+}
+
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
@@ -415,7 +420,7 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     // saturated a floor sensor before the injection; that run says
     // nothing about the flag.
     // (No report: the emulator was killed, which is no evidence either.)
-    let emu = std::fs::read_to_string(dir.join("emulator.json")).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(serde_json::Value::Null);
+    let emu = report_if_any(&dir.join("emulator.json"));
     let stalled = emu.is_null() || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty())
         || emu["longest_hold_steps"].as_u64().unwrap_or(0) > 10
         || emu["setpoint_sets_skipped"].as_u64().unwrap_or(0) > 10;
@@ -456,12 +461,34 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     let last_moving = c.setpoints.iter().filter(|s| s.0 >= fault.0 && s.3.abs() > 0.0).map(|s| s.0).fold(fault.0, f64::max);
     let to_neutral = last_moving - fault.0;
     eprintln!("FAULT-TO-NEUTRAL {name}: {to_neutral:.3} s (cause {cause})");
+    let st = json(&dir.join("status.json"));
+    // The ramp is paced in loop ticks (a late loop never steps a setpoint
+    // further than the limits allow in one tick), so a loop that overran
+    // during the ramp stretched it on the wire: seen under a loaded host,
+    // 0.578 s. Such a run is retaken; the last attempt still asserts.
+    let ramp_overruns = overruns_between(&st, st["rig"]["fault_tick"].as_u64().unwrap_or(0), rig.fault_ramp_s);
+    if to_neutral > rig.fault_ramp_s && ramp_overruns > 0 && !last {
+        eprintln!("{name}: the loop overran {ramp_overruns} times during the ramp, which stretched it: inconclusive");
+        return false;
+    }
     assert!(to_neutral <= rig.fault_ramp_s, "{name}: neutral after {to_neutral:.3} s > fault_ramp_s {}", rig.fault_ramp_s);
     let moving_before = c.setpoints.iter().filter(|s| s.0 < fault.0 && s.0 > fault.0 - 0.5).map(|s| s.3.abs()).fold(0.0, f64::max);
     assert!(moving_before > 1e-3, "{name}: the rig was moving before the fault ({moving_before} m)");
-    let st = json(&dir.join("status.json"));
     assert!(st["rig"]["fault_to_neutral_s"].as_f64().unwrap() <= rig.fault_ramp_s);
     true
+}
+
+/// Loop overruns from the last status at or before `from_tick` to the
+/// first one `span_s` (plus a second's status period) later.
+fn overruns_between(st: &serde_json::Value, from_tick: u64, span_s: f64) -> u64 {
+    let rate = st["rate_hz"].as_f64().unwrap_or(1000.0);
+    let to_tick = from_tick + (span_s * rate) as u64;
+    let h: Vec<(u64, u64)> = st["status_history"].as_array().map_or(Vec::new(), |a| {
+        a.iter().map(|s| (s["ticks"].as_u64().unwrap_or(0), s["overruns"].as_u64().unwrap_or(0))).collect()
+    });
+    let before = h.iter().rev().find(|s| s.0 <= from_tick).map_or(0, |s| s.1);
+    let after = h.iter().find(|s| s.0 >= to_tick).or(h.last()).map_or(before, |s| s.1);
+    after.saturating_sub(before)
 }
 
 /// The emulator sends start (refused in IDLE), arm, reset (refused in
@@ -550,6 +577,13 @@ fn commands_attempt(link: Link, last: bool) -> bool {
         eprintln!("commands: the bridge received only {rejected} of the 5 rogue frames: inconclusive");
         return false;
     }
+    // An emulator that overran its bound under load was killed before
+    // writing its report.
+    let emu_st = report_if_any(&dir.join("emulator.json"));
+    if emu_st.is_null() && !last {
+        eprintln!("commands: the emulator wrote no report (killed at its bound): inconclusive");
+        return false;
+    }
     assert!(o.status.success());
     // Only the emulator's six real commands were answered, in order.
     let got: Vec<(u8, u8, u8)> = c.acks.iter().map(|a| (a.1, a.2, a.3)).collect();
@@ -561,7 +595,6 @@ fn commands_attempt(link: Link, last: bool) -> bool {
     let first_move = c.status.iter().find(|s| s.1 != 0).map(|s| s.0).unwrap();
     let arm_ack = c.acks[1].0;
     assert!(first_move >= arm_ack - 0.005, "nothing moved the state before the genuine ARM");
-    let emu_st = json(&dir.join("emulator.json"));
     assert_eq!(emu_st["acks"].as_array().unwrap().len(), 6, "the emulator saw the same six acks");
     assert!(st["bus"]["rx_rejected"].as_u64().unwrap() >= 5, "the five rogue frames were counted: {}", st["bus"]);
     true
