@@ -120,6 +120,21 @@ impl SignalDef {
         }
     }
 
+    /// The lowest and highest physical values a finite value encodes to.
+    /// A reading there is a saturated sensor, not a measurement.
+    pub fn full_scale(&self) -> (f64, f64) {
+        let a = self.to_physical(self.to_raw(f64::MIN).0);
+        let b = self.to_physical(self.to_raw(f64::MAX).0);
+        (a.min(b), a.max(b))
+    }
+
+    /// Whether a decoded value sits at [`SignalDef::full_scale`].
+    pub fn at_full_scale(&self, physical: f64) -> bool {
+        let (lo, hi) = self.full_scale();
+        let half = 0.5 * self.lsb();
+        physical <= lo + half || physical >= hi - half
+    }
+
     pub fn to_physical(&self, raw: i64) -> f64 {
         raw as f64 * self.factor + self.offset
     }
@@ -535,6 +550,18 @@ mod sna_tests {
     /// clamped to the range minimum, −32768, the SNA code: the bridge read a
     /// saturated sensor as NaN and faulted FEEDBACK_INVALID instead of the
     /// injected HEARTBEAT_LOST.
+    #[test]
+    fn full_scale_is_what_a_saturated_value_decodes_to() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let rig = &db.message("RIG_FLOOR_ACCEL_B").unwrap().signals[3];
+        assert_eq!(rig.name, "RigFloor4Accel");
+        let (lo, hi) = rig.full_scale();
+        assert!((lo + 32.767).abs() < 1e-9 && (hi - 32.767).abs() < 1e-9, "SNA end excluded: {lo} {hi}");
+        let meas = &db.message("MEAS_FLOOR_ACCEL_A").unwrap().signals[2];
+        assert!((meas.full_scale().0 + 32.768).abs() < 1e-9, "no SNA: the whole range");
+        assert!(rig.at_full_scale(-32.767) && rig.at_full_scale(32.767) && !rig.at_full_scale(32.766) && !rig.at_full_scale(0.0));
+    }
+
     #[test]
     fn a_saturated_value_never_encodes_as_sna() {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();

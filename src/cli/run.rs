@@ -469,6 +469,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if launch.can.is_some() {
         eprintln!("bus {bus_name}: {bus_json}");
     }
+    let clipped: Vec<String> = roller_hil::io::bus::FULL_SCALE_CHANNELS
+        .iter()
+        .zip(&counters.full_scale_samples)
+        .filter_map(|(n, a)| {
+            let k = a.load(std::sync::atomic::Ordering::Relaxed);
+            (k > 0).then(|| format!("{n} {k}"))
+        })
+        .collect();
+    if !clipped.is_empty() {
+        eprintln!("warning: measured samples at full scale (a saturated accelerometer: RMS and PSD there read low): {}", clipped.join(", "));
+    }
     if let Some(p) = &launch.status {
         let doc = json!({
             "state": report.state.name(),

@@ -76,6 +76,17 @@ struct SensorSlot {
     sensor: usize,
 }
 
+/// A measured signal watched for saturation: channel `k` of
+/// [`BusCounters::full_scale_samples`], and the signal's full scale.
+#[derive(Debug, Clone, Copy)]
+struct FullScaleWatch {
+    message: usize,
+    signal: usize,
+    channel: usize,
+    lo: f64,
+    hi: f64,
+}
+
 pub struct QueueIo {
     encoder: OutputEncoder,
     tx: TxSender,
@@ -89,6 +100,7 @@ pub struct QueueIo {
     /// Newest accepted frame of each database message.
     pub latest: Vec<Option<Decoded>>,
     slots: Vec<SensorSlot>,
+    full_scale: Vec<FullScaleWatch>,
     kin: FloorKinematics,
     stale_after_ticks: u64,
     last_seen: [Option<u64>; 4],
@@ -135,6 +147,18 @@ impl QueueIo {
                 }
             }
         }
+        // Half an LSB inside the ends: a decoded value is exactly on them.
+        let watch = |message: usize, signal: usize, channel: usize| {
+            let s = &db.messages[message].signals[signal];
+            let (lo, hi) = s.full_scale();
+            FullScaleWatch { message, signal, channel, lo: lo + 0.5 * s.lsb(), hi: hi - 0.5 * s.lsb() }
+        };
+        let mut full_scale: Vec<FullScaleWatch> = slots.iter().map(|s| watch(s.message, s.signal, s.sensor)).collect();
+        if let Some(k) = db.index_of("RIG_SEAT_ACCEL")
+            && let Some(j) = db.messages[k].signal_index("RigSeatAccel")
+        {
+            full_scale.push(watch(k, j, 4));
+        }
         Self {
             encoder,
             tx,
@@ -143,6 +167,7 @@ impl QueueIo {
             counters,
             latest: vec![None; db.messages.len()],
             slots,
+            full_scale,
             kin,
             stale_after_ticks,
             last_seen: [None; 4],
@@ -209,6 +234,14 @@ impl QueueIo {
                         self.value[s.sensor] = d.values[s.signal];
                         self.last_seen[s.sensor] = Some(tick);
                         self.arrived[s.sensor] = true;
+                    }
+                }
+                for w in &self.full_scale {
+                    if w.message == d.message
+                        && let Some(v) = d.values.get(w.signal)
+                        && (*v <= w.lo || *v >= w.hi)
+                    {
+                        self.counters.full_scale_samples[w.channel].fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 if let Some(slot) = self.latest.get_mut(d.message) {
@@ -391,6 +424,18 @@ mod tests {
             let (f, _) = m.encode(&vals, counter);
             rx.push(dec.accept(&f).unwrap()).unwrap();
         }
+    }
+
+    #[test]
+    fn saturated_floor_sensors_are_counted_per_channel() {
+        let (mut io, mut rx, db) = setup();
+        let counters = Arc::clone(&io.counters);
+        let mut dec = InputDecoder::new(db.clone());
+        floors(&db, &mut dec, 1, [-40.0, 1.0, 32.767, 32.766], &mut rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
+        io.read(10, 10);
+        let got: Vec<u64> = counters.full_scale_samples.iter().map(|a| a.load(Ordering::Relaxed)).collect();
+        assert_eq!(got, [1, 0, 1, 0, 0]);
+        assert_eq!(counters.to_json()["full_scale_samples"]["floor3"], 1);
     }
 
     #[test]

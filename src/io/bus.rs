@@ -124,7 +124,13 @@ pub struct BusCounters {
     /// Consumed inputs the loop could not log for the recording (its ring
     /// was full): a replay of that recording is then not exact.
     pub input_log_full: AtomicU64,
+    /// Measured samples at the signal's full scale, floors 1–4 then the
+    /// seat: a saturated accelerometer, so RMS and PSD there read low.
+    pub full_scale_samples: [AtomicU64; 5],
 }
+
+/// The channels of [`BusCounters::full_scale_samples`].
+pub const FULL_SCALE_CHANNELS: [&str; 5] = ["floor1", "floor2", "floor3", "floor4", "seat"];
 
 impl BusCounters {
     /// Errors that degrade the bridge state.
@@ -156,6 +162,7 @@ impl BusCounters {
             "rx_lost_frames": l(&self.rx_lost_frames), "error_frames": l(&self.error_frames),
             "bus_off_events": l(&self.bus_off_events), "rx_errors": l(&self.rx_errors), "log_dropped": l(&self.log_dropped),
             "rx_queue_full": l(&self.rx_queue_full), "input_log_full": l(&self.input_log_full),
+            "full_scale_samples": FULL_SCALE_CHANNELS.iter().zip(&self.full_scale_samples).map(|(n, a)| (n.to_string(), serde_json::json!(l(a)))).collect::<serde_json::Map<_, _>>(),
         })
     }
 }
