@@ -315,8 +315,9 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
         }
     }
     eprintln!(
-        "rig-emulator: {tick} ticks ({steps} plant steps), {} setpoints received, {frames_out} frames sent, overruns {} (skipped {}), lateness p50 {:.0} p99 {:.0} max {:.0} µs, compute p99 {:.0} max {:.0} µs, rx rejected {}",
+        "rig-emulator: {tick} ticks ({steps} plant steps), {} setpoints received ({} sets incomplete), {frames_out} frames sent, overruns {} (skipped {}), lateness p50 {:.0} p99 {:.0} max {:.0} µs, compute p99 {:.0} max {:.0} µs, rx rejected {}",
         plant.setpoints_received,
+        assembler.incomplete_sets,
         pacer.overruns,
         pacer.skipped_ticks,
         lateness.quantile_us(0.5),
@@ -331,6 +332,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
             "ticks": tick,
             "plant_steps": steps,
             "setpoint_sets_skipped": servo.sets_skipped,
+            "setpoint_sets_incomplete": assembler.incomplete_sets,
             "held_steps": servo.held_steps,
             "longest_hold_steps": servo.longest_hold_steps,
             "setpoints_received": plant.setpoints_received,

@@ -84,13 +84,32 @@ pub struct Setpoint {
 /// controller synchronised to its master, as EtherCAT drives are).
 #[derive(Debug, Clone)]
 pub struct SetpointAssembler {
-    slots: [[Option<Setpoint>; 4]; 256],
+    slots: [Slot; 256],
     ready: std::collections::VecDeque<[Setpoint; 4]>,
+    /// Setpoint frames pushed so far: the clock that ages a partial set.
+    frames: u64,
+    /// Sets abandoned with a frame missing (lost on the way): the rig
+    /// holds through each, one tick.
+    pub incomplete_sets: u64,
 }
+
+/// One `SetpointTick`'s frames, and when the first of them came.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    first_frame: u64,
+    set: [Option<Setpoint>; 4],
+}
+
+/// Setpoint frames after which a partial set is lost, not late: a set's
+/// four frames go out back to back, so 16 sets later the missing one is
+/// not coming. Without this, a partial set waited 256 ticks for the next
+/// use of its 8-bit tick and completed with those frames: after one lost
+/// frame, every 256 ms a set mixing 256 ms old setpoints jolted the cab.
+const STALE_AFTER_FRAMES: u64 = 64;
 
 impl Default for SetpointAssembler {
     fn default() -> Self {
-        Self { slots: [[None; 4]; 256], ready: std::collections::VecDeque::with_capacity(256) }
+        Self { slots: [Slot::default(); 256], ready: std::collections::VecDeque::with_capacity(256), frames: 0, incomplete_sets: 0 }
     }
 }
 
@@ -100,10 +119,21 @@ impl SetpointAssembler {
         if i >= 4 {
             return;
         }
+        self.frames += 1;
         let slot = &mut self.slots[s.tick8 as usize];
-        slot[i] = Some(s);
-        if let [Some(a), Some(b), Some(c), Some(d)] = *slot {
-            *slot = [None; 4];
+        let partial = slot.set.iter().any(Option::is_some);
+        // A partial set of an older use of this tick, or one that already
+        // has this actuator: that set lost a frame.
+        if partial && (self.frames - slot.first_frame > STALE_AFTER_FRAMES || slot.set[i].is_some()) {
+            slot.set = [None; 4];
+            self.incomplete_sets += 1;
+        }
+        if slot.set.iter().all(Option::is_none) {
+            slot.first_frame = self.frames;
+        }
+        slot.set[i] = Some(s);
+        if let [Some(a), Some(b), Some(c), Some(d)] = slot.set {
+            slot.set = [None; 4];
             if self.ready.len() == self.ready.capacity() {
                 self.ready.pop_front();
             }
@@ -542,6 +572,33 @@ mod tests {
         assert_eq!(a.pop().map(|x| x[0].tick8), Some(8));
         assert_eq!(a.pop().map(|x| x[3].tick8), Some(7));
         assert_eq!(a.pop(), None);
+    }
+
+    /// One lost frame used to leave its set partial until its 8-bit tick
+    /// came round again, 256 sets later, and complete it with those frames:
+    /// from then on every 256 ms a set mixed 256 ms old setpoints into the
+    /// cab's reference (a jolt at ~4 Hz; the zenoh closed loop once read
+    /// the floors 5–11 % over the model).
+    #[test]
+    fn a_lost_setpoint_frame_never_mixes_stale_setpoints_into_a_later_set() {
+        let mut a = SetpointAssembler::default();
+        let s = |t: u64| Setpoint { disp_m: t as f64, tick8: t as u8, ..Setpoint::default() };
+        let mut sets = Vec::new();
+        for t in 0..1000u64 {
+            for i in 0..4 {
+                if !(t == 10 && i == 1) {
+                    a.push(i, s(t));
+                }
+            }
+            while let Some(set) = a.pop() {
+                sets.push(set);
+            }
+        }
+        for set in &sets {
+            assert!(set.iter().all(|x| x.disp_m == set[0].disp_m), "a mixed set: {set:?}");
+        }
+        assert_eq!(sets.len(), 999, "only the set with the lost frame is missing");
+        assert_eq!(a.incomplete_sets, 1);
     }
 
     #[test]
