@@ -192,7 +192,11 @@ impl ServoClock {
     pub fn tick(&mut self, tick: u64, sets: &mut SetpointAssembler, mut step: impl FnMut(Option<[Setpoint; 4]>)) -> bool {
         while sets.len() > MAX_CATCH_UP {
             sets.pop();
-            self.sets_skipped += 1;
+            // A backlog found at the start (the bridge was already sending)
+            // is no stall.
+            if self.last_set_tick.is_some() {
+                self.sets_skipped += 1;
+            }
         }
         let mut stepped = false;
         while let Some(set) = sets.pop() {
@@ -550,6 +554,20 @@ mod tests {
         let mut n = 0;
         clock.tick(300, &mut a, |_| n += 1);
         assert_eq!((n, clock.sets_skipped), (MAX_CATCH_UP, 10 - MAX_CATCH_UP as u64));
+    }
+
+    /// Every zenoh closed-loop run used to report 8 or so late sets: the
+    /// backlog the bridge had sent before the emulator's first tick. That
+    /// is no stall, and it made the tests retake clean runs.
+    #[test]
+    fn a_backlog_found_at_the_start_is_not_counted_as_late_sets() {
+        let (mut clock, mut a) = (ServoClock::default(), SetpointAssembler::default());
+        for k in 0..10 {
+            set(&mut a, k);
+        }
+        let mut n = 0;
+        clock.tick(0, &mut a, |_| n += 1);
+        assert_eq!((n, clock.sets_skipped), (MAX_CATCH_UP, 0));
     }
     use crate::can::dbc::EMBEDDED_DBC;
     use crate::can::inputs::InputDecoder;
