@@ -128,13 +128,6 @@ impl SignalDef {
         (a.min(b), a.max(b))
     }
 
-    /// Whether a decoded value sits at [`SignalDef::full_scale`].
-    pub fn at_full_scale(&self, physical: f64) -> bool {
-        let (lo, hi) = self.full_scale();
-        let half = 0.5 * self.lsb();
-        physical <= lo + half || physical >= hi - half
-    }
-
     pub fn to_physical(&self, raw: i64) -> f64 {
         raw as f64 * self.factor + self.offset
     }
@@ -559,7 +552,6 @@ mod sna_tests {
         assert!((lo + 32.767).abs() < 1e-9 && (hi - 32.767).abs() < 1e-9, "SNA end excluded: {lo} {hi}");
         let meas = &db.message("MEAS_FLOOR_ACCEL_A").unwrap().signals[2];
         assert!((meas.full_scale().0 + 32.768).abs() < 1e-9, "no SNA: the whole range");
-        assert!(rig.at_full_scale(-32.767) && rig.at_full_scale(32.767) && !rig.at_full_scale(32.766) && !rig.at_full_scale(0.0));
     }
 
     #[test]

@@ -76,8 +76,9 @@ struct SensorSlot {
     sensor: usize,
 }
 
-/// A measured signal watched for saturation: channel `k` of
-/// [`BusCounters::full_scale_samples`], and the signal's full scale.
+/// A measured signal watched for saturation: its channel of
+/// [`BusCounters::full_scale_samples`], and thresholds half an LSB inside
+/// the signal's full scale (a decoded value sits exactly on it).
 #[derive(Debug, Clone, Copy)]
 struct FullScaleWatch {
     message: usize,
@@ -147,7 +148,6 @@ impl QueueIo {
                 }
             }
         }
-        // Half an LSB inside the ends: a decoded value is exactly on them.
         let watch = |message: usize, signal: usize, channel: usize| {
             let s = &db.messages[message].signals[signal];
             let (lo, hi) = s.full_scale();
