@@ -156,10 +156,17 @@ impl SetpointAssembler {
     }
 }
 
-/// Complete sets kept at most after a stall: a rig follows the newest
-/// setpoints and does not replay a backlog (that would leave it behind the
-/// bridge for good); its servo smooths the few it keeps.
-pub const MAX_CATCH_UP: usize = 3;
+/// Complete sets kept at most: a backlog older than this (a stall of the
+/// emulator or the bus of over 64 ms) is stale and dropped, counted.
+pub const MAX_BACKLOG: usize = 64;
+
+/// Plant steps at most per tick while catching up with a backlog. The
+/// emulated plant follows every set in stream time, as the real rig would
+/// have (a rig does not stall with its computer); only its measurements go
+/// out late. Dropping all but the newest 3 sets after a stall of the
+/// emulator itself, as before, jumped the cab's reference: under load,
+/// 30 to 70 sets a run, and the closed-loop tests retook those runs.
+pub const MAX_STEPS_PER_TICK: usize = 8;
 
 /// Ticks without a set after which the servo free-runs on its own clock.
 pub const FREE_RUN_AFTER_TICKS: u64 = 3;
@@ -179,7 +186,7 @@ pub const FREE_RUN_AFTER_TICKS: u64 = 3;
 pub struct ServoClock {
     last_set_tick: Option<u64>,
     pending: u64,
-    /// Sets dropped to keep only the newest [`MAX_CATCH_UP`].
+    /// Sets dropped to keep only the newest [`MAX_BACKLOG`].
     pub sets_skipped: u64,
     /// Steps held between two sets, in total and the longest run.
     pub held_steps: u64,
@@ -190,7 +197,7 @@ impl ServoClock {
     /// The plant steps of tick `tick`: `step(Some(set))` per waiting set,
     /// or `step(None)` once when free-running. Returns whether it stepped.
     pub fn tick(&mut self, tick: u64, sets: &mut SetpointAssembler, mut step: impl FnMut(Option<[Setpoint; 4]>)) -> bool {
-        while sets.len() > MAX_CATCH_UP {
+        while sets.len() > MAX_BACKLOG {
             sets.pop();
             // A backlog found at the start (the bridge was already sending)
             // is no stall.
@@ -199,7 +206,8 @@ impl ServoClock {
             }
         }
         let mut stepped = false;
-        while let Some(set) = sets.pop() {
+        for _ in 0..MAX_STEPS_PER_TICK {
+            let Some(set) = sets.pop() else { break };
             self.last_set_tick = Some(tick);
             self.held_steps += self.pending;
             self.longest_hold_steps = self.longest_hold_steps.max(self.pending);
@@ -547,13 +555,20 @@ mod tests {
             clock.tick(tick, &mut a, |_| {});
         }
         assert_eq!(clock.held_steps, 65);
-        // A backlog is cut to the newest few.
-        for k in 0..10 {
-            set(&mut a, k);
+        // A backlog is followed set by set, a few per tick, and cut to the
+        // newest MAX_BACKLOG.
+        for k in 0..(MAX_BACKLOG + 10) {
+            set(&mut a, k as u8);
         }
         let mut n = 0;
         clock.tick(300, &mut a, |_| n += 1);
-        assert_eq!((n, clock.sets_skipped), (MAX_CATCH_UP, 10 - MAX_CATCH_UP as u64));
+        assert_eq!((n, clock.sets_skipped), (MAX_STEPS_PER_TICK, 10));
+        let mut tick = 301;
+        while !a.is_empty() {
+            clock.tick(tick, &mut a, |_| n += 1);
+            tick += 1;
+        }
+        assert_eq!(n, MAX_BACKLOG, "every kept set stepped once");
     }
 
     /// Every zenoh closed-loop run used to report 8 or so late sets: the
@@ -562,12 +577,12 @@ mod tests {
     #[test]
     fn a_backlog_found_at_the_start_is_not_counted_as_late_sets() {
         let (mut clock, mut a) = (ServoClock::default(), SetpointAssembler::default());
-        for k in 0..10 {
-            set(&mut a, k);
+        for k in 0..(MAX_BACKLOG + 10) {
+            set(&mut a, k as u8);
         }
         let mut n = 0;
         clock.tick(0, &mut a, |_| n += 1);
-        assert_eq!((n, clock.sets_skipped), (MAX_CATCH_UP, 0));
+        assert_eq!((n, clock.sets_skipped), (MAX_STEPS_PER_TICK, 0));
     }
     use crate::can::dbc::EMBEDDED_DBC;
     use crate::can::inputs::InputDecoder;
