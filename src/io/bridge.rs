@@ -226,6 +226,11 @@ impl QueueIo {
         self
     }
 
+    /// The recorded slot and loop health of the current tick, in a replay.
+    fn replayed_tick(&self) -> Option<(u64, LoopHealth)> {
+        self.replay.as_ref().and_then(|r| r.ticks.get(self.tick as usize)).copied()
+    }
+
     fn consume(&mut self, tick: u64, input: Input) {
         match input {
             Input::Frame(d) => {
@@ -311,7 +316,7 @@ impl TickIo for QueueIo {
     fn read(&mut self, tick: u64, slot: u64) {
         self.tick = tick;
         self.arrived = [false; 4];
-        let slot = self.replay.as_ref().and_then(|r| r.ticks.get(tick as usize)).map_or(slot, |t| t.0);
+        let slot = self.replayed_tick().map_or(slot, |t| t.0);
         if let Some(l) = self.rig.as_mut() {
             l.ctl.begin_tick(slot);
         }
@@ -351,6 +356,7 @@ impl TickIo for QueueIo {
     }
 
     fn write(&mut self, out: &TickOutputs, status: &LoopStatus) {
+        let replayed = self.replayed_tick();
         if let Some(l) = self.rig.as_mut() {
             let c = &self.counters;
             let down = c.tx_down.load(Ordering::Relaxed) + c.bus_off_events.load(Ordering::Relaxed);
@@ -363,7 +369,7 @@ impl TickIo for QueueIo {
                 stop_requested: status.stopping,
             };
             self.down_events = down;
-            let h = self.replay.as_ref().and_then(|r| r.ticks.get(self.tick as usize)).map_or(live, |t| t.1);
+            let h = replayed.map_or(live, |t| t.1);
             l.ctl.step(&out.rf_mount_disp_m, &h);
         }
         let status = &self.with_rig_status(status);

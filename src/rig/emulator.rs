@@ -91,6 +91,9 @@ pub struct SetpointAssembler {
     /// Sets abandoned with a frame missing (lost on the way): the rig
     /// holds through each, one tick.
     pub incomplete_sets: u64,
+    /// Complete sets dropped, oldest first, to keep [`MAX_BACKLOG`]; the
+    /// servo clock takes and counts them.
+    overflowed: u64,
 }
 
 /// One `SetpointTick`'s frames, and when the first of them came.
@@ -109,7 +112,7 @@ const STALE_AFTER_FRAMES: u64 = 64;
 
 impl Default for SetpointAssembler {
     fn default() -> Self {
-        Self { slots: [Slot::default(); 256], ready: std::collections::VecDeque::with_capacity(256), frames: 0, incomplete_sets: 0 }
+        Self { slots: [Slot::default(); 256], ready: std::collections::VecDeque::with_capacity(MAX_BACKLOG), frames: 0, incomplete_sets: 0, overflowed: 0 }
     }
 }
 
@@ -134,8 +137,9 @@ impl SetpointAssembler {
         slot.set[i] = Some(s);
         if let [Some(a), Some(b), Some(c), Some(d)] = slot.set {
             slot.set = [None; 4];
-            if self.ready.len() == self.ready.capacity() {
+            if self.ready.len() == MAX_BACKLOG {
                 self.ready.pop_front();
+                self.overflowed += 1;
             }
             self.ready.push_back([a, b, c, d]);
         }
@@ -153,6 +157,11 @@ impl SetpointAssembler {
 
     pub fn is_empty(&self) -> bool {
         self.ready.is_empty()
+    }
+
+    /// Sets dropped for the backlog bound since the last call.
+    fn take_overflowed(&mut self) -> u64 {
+        std::mem::take(&mut self.overflowed)
     }
 }
 
@@ -197,13 +206,11 @@ impl ServoClock {
     /// The plant steps of tick `tick`: `step(Some(set))` per waiting set,
     /// or `step(None)` once when free-running. Returns whether it stepped.
     pub fn tick(&mut self, tick: u64, sets: &mut SetpointAssembler, mut step: impl FnMut(Option<[Setpoint; 4]>)) -> bool {
-        while sets.len() > MAX_BACKLOG {
-            sets.pop();
-            // A backlog found at the start (the bridge was already sending)
-            // is no stall.
-            if self.last_set_tick.is_some() {
-                self.sets_skipped += 1;
-            }
+        // A backlog found at the start (the bridge was already sending) is
+        // no stall.
+        let dropped = sets.take_overflowed();
+        if self.last_set_tick.is_some() {
+            self.sets_skipped += dropped;
         }
         let mut stepped = false;
         for _ in 0..MAX_STEPS_PER_TICK {

@@ -53,7 +53,6 @@ impl Link {
         }
     }
 
-
     /// Starts the independent capture of the bridge's status, acks and
     /// setpoints (candump -L lines in `out`).
     pub fn capture(&self, out: &Path) -> Capturer {
@@ -242,6 +241,14 @@ fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
     bounded(duration + 10.0).args(&args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
 }
 
+/// Whether the emulator's report shows the rig disturbed by a stall: held
+/// through a setpoint gap, or dropped late sets (a jump), for more than 10
+/// ticks; the held and dropped counts.
+fn rig_held_or_jumped(emu: &serde_json::Value) -> (bool, u64, u64) {
+    let (hold, dropped) = (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
+    (hold > 10 || dropped > 10, hold, dropped)
+}
+
 /// A peer's report, or null when it wrote none (killed at its bound).
 fn report_if_any(p: &Path) -> serde_json::Value {
     std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(serde_json::Value::Null)
@@ -352,8 +359,8 @@ pub fn closed_loop(link: Link, name: &str) {
         // over the model. A stall of the whole guest holds nobody.
         // Dropping late sets to catch up is a jump in the setpoint, as bad.
         let emu = json(&dir.join("emulator.json"));
-        let (hold, dropped) = (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
-        if (hold > 10 || dropped > 10) && attempt < ATTEMPTS {
+        let (disturbed, hold, dropped) = rig_held_or_jumped(&emu);
+        if disturbed && attempt < ATTEMPTS {
             eprintln!("attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks and dropped {dropped} late sets; bridge gaps {}), retaken", rig["live"]["setpoint_gaps"]);
             continue;
         }
@@ -421,9 +428,7 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     // nothing about the flag.
     // (No report: the emulator was killed, which is no evidence either.)
     let emu = report_if_any(&dir.join("emulator.json"));
-    let stalled = emu.is_null() || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty())
-        || emu["longest_hold_steps"].as_u64().unwrap_or(0) > 10
-        || emu["setpoint_sets_skipped"].as_u64().unwrap_or(0) > 10;
+    let stalled = emu.is_null() || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty()) || rig_held_or_jumped(&emu).0;
     let wrong_cause_in_a_stall = fault.is_some_and(|f| f.2 != cause) && stalled;
     if (early || wrong_cause_in_a_stall || killed(&o)) && !last {
         if wrong_cause_in_a_stall {
