@@ -214,3 +214,36 @@ fn rigid_plane_fit_flags_a_biased_or_noisy_floor_sensor() {
     let flag = 0.005 * floor_rms;
     assert!(biased > flag && noisy > flag, "bias {biased}, noise {noisy}, flag level {flag}");
 }
+
+/// Normalised RMS of `y[k] − (x[k+1+lag] − x[k−1+lag])/(2·dt)` over `k`,
+/// relative to the RMS of `y`.
+fn central_difference_error(x: &[f64], y: &[f64], dt: f64, lag: isize) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 2..x.len() - 2 {
+        let i = k as isize + lag;
+        let d = (x[(i + 1) as usize] - x[(i - 1) as usize]) / (2.0 * dt);
+        num += (y[k] - d).powi(2);
+        den += y[k] * y[k];
+    }
+    (num / den).sqrt()
+}
+
+/// Row k once held the rear-frame displacement and velocity after the step
+/// (t + 1 ms) beside the accelerations of t: the rig got setpoints of two
+/// instants. Every output of a row is now the tick start's (MODEL.md §8).
+#[test]
+fn rear_frame_displacement_and_velocity_are_at_the_tick_start_like_the_acceleration() {
+    let mut s = sim("travel", MountKind::Hydraulic, 1, 6.0);
+    let out = run(&mut s, 6000);
+    let dt = s.dt_tick_s();
+    for i in 0..4 {
+        let d: Vec<f64> = out.iter().map(|o| o.rf_mount_disp_m[i]).collect();
+        let v: Vec<f64> = out.iter().map(|o| o.rf_mount_vel_m_s[i]).collect();
+        let a: Vec<f64> = out.iter().map(|o| o.rf_mount_accel_m_s2[i]).collect();
+        for (what, x, y) in [("disp→vel", &d, &v), ("vel→accel", &v, &a)] {
+            let e: Vec<f64> = (-1..=1).map(|lag| central_difference_error(x, y, dt, lag)).collect();
+            eprintln!("mount {} {what}: normalised error at lag -1, 0, +1: {e:.4?}", i + 1);
+            assert!(e[1] < 1e-3 && e[1] < 0.1 * e[0].min(e[2]), "mount {} {what}: best lag is not 0: {e:?}", i + 1);
+        }
+    }
+}

@@ -29,6 +29,16 @@ fn shear(soil: &BekkerSoil, tan_phi: f64, p: f64, j: f64) -> f64 {
     (soil.cohesion_pa + p * tan_phi) * (1.0 - libm::exp(-j / soil.shear_modulus_m))
 }
 
+/// Shear displacement `j = r·s·max(0, asin(x_e/r) − asin(x/r))` at `x` on
+/// an arc whose contact ends at `asin_edge = asin(x_e/r)` (MODEL.md §4.6,
+/// §4.7). Beyond the edge (the 1.15 widening, or terrain rising above the
+/// circle) the soil has not been sheared backwards, so `j` is clamped at 0
+/// and `τ ≥ 0`; unclamped, `τ` went negative there.
+#[inline]
+fn shear_displacement(slip_r: f64, asin_edge: f64, x: f64, r: f64) -> f64 {
+    slip_r * (asin_edge - libm::asin(x / r)).max(0.0)
+}
+
 /// Soil force under one tyre, N (positive = supporting).
 ///
 /// `z_g`: contact-node depth (positive down), `delta`: tyre deflection
@@ -76,7 +86,7 @@ pub fn tyre_force(
                     return 0.0;
                 }
                 let p = pressure(soil, kk, z);
-                let j = slip_r * (asin_e - libm::asin(x / r));
+                let j = shear_displacement(slip_r, asin_e, x, r);
                 p + shear(soil, tan_phi, p, j) * x / root
             });
     }
@@ -116,7 +126,7 @@ pub fn drum_half_force(
                 return 0.0;
             }
             let p = pressure(soil, kk, z);
-            let j = slip_r * (asin_l0 - libm::asin(x / r));
+            let j = shear_displacement(slip_r, asin_l0, x, r);
             p + shear(soil, tan_phi, p, j) * x / root
         })
 }
@@ -171,6 +181,77 @@ mod tests {
             assert!(f > last, "tyre at {z}");
             last = f;
         }
+    }
+
+    #[test]
+    fn shear_displacement_is_zero_beyond_the_contact_edge() {
+        let r = 0.76;
+        let asin_edge = libm::asin(0.1 / r);
+        assert_eq!(shear_displacement(0.076, asin_edge, 0.115, r), 0.0);
+        assert!(shear_displacement(0.076, asin_edge, 0.05, r) > 0.0);
+        assert_eq!(shear_displacement(0.076, asin_edge, 0.1, r), 0.0);
+    }
+
+    /// Only the shear term of the drum integral: p ≈ 0 (k_φ tiny) and a
+    /// large cohesion, so any negative τ beyond `l0` shows as a force below
+    /// the contact-only integral. Terrain rising ahead puts `z_x > 0` at
+    /// nodes with `x > l0`.
+    fn shear_only_soil() -> BekkerSoil {
+        BekkerSoil { n: 1.0, k_c: 0.0, k_phi: 1e-9, cohesion_pa: 1e4, friction_angle_rad: 0.0, shear_modulus_m: 0.025 }
+    }
+
+    /// The shear-only integral `∫ τ·x/√(r²−x²) dx` over `[from, to]` with
+    /// `j` clamped as MODEL.md §4.6/§4.7 say, written out independently of
+    /// the code under test. `z(x)` is the penetration at `x`.
+    fn clamped_shear_integral(gl: &Gl12, r: f64, slip: f64, edge: f64, from: f64, to: f64, z: impl Fn(f64) -> f64) -> f64 {
+        let soil = shear_only_soil();
+        let kk = soil.k_c / 1.0 + soil.k_phi;
+        gl.integrate(from, to, |x| {
+            if z(x) <= 0.0 {
+                return 0.0;
+            }
+            let p = kk * z(x);
+            let j = (r * slip * ((edge / r).asin() - (x / r).asin())).max(0.0);
+            p + soil.cohesion_pa * (1.0 - (-j / soil.shear_modulus_m).exp()) * x / (r * r - x * x).sqrt()
+        })
+    }
+
+    #[test]
+    fn drum_shear_beyond_l0_on_rising_terrain_is_never_negative() {
+        let gl = Gl12::new();
+        let dr = drum();
+        let r = dr.radius_m;
+        // Terrain rising 0.3 m per m ahead of the contact centre puts the
+        // surface above the circle beyond l0, so z_x > 0 at x > l0.
+        let rising = |x: f64| 0.3 * x;
+        let depth = 0.01;
+        let z = |x: f64| depth + rising(x) - (r - (r * r - x * x).sqrt());
+        let l0 = (r * r - (r - depth) * (r - depth)).sqrt();
+        assert!(z(1.1 * l0) > 0.0, "a node beyond l0 is in the soil");
+        let end = (1.15 * l0).min(0.999 * r);
+        // b = min(B/2, l0) = l0 enters k_c/b; k_c = 0 here, so kk = k_φ.
+        let want = 0.5 * dr.width_m * clamped_shear_integral(&gl, r, dr.slip, l0, 0.0, end, z);
+        let got = drum_half_force(&gl, &shear_only_soil(), &dr, depth, rising);
+        assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond l0 is not clamped at 0");
+    }
+
+    #[test]
+    fn tyre_shear_beyond_the_arc_edge_on_rising_terrain_is_never_negative() {
+        let gl = Gl12::new();
+        let ty = tyre();
+        let r = ty.radius_m;
+        // δ = 0: no flat patch, the arc starts at the contact centre; a steep
+        // rise makes z_x > 0 beyond x_e, in the 1.15 widening.
+        let z_g = 0.005;
+        let rising = |x: f64| 0.4 * x;
+        let z = |x: f64| z_g + rising(x) - (r - (r * r - x * x).sqrt()).max(0.0);
+        let h = r - z_g;
+        let x_e = (r * r - h * h).sqrt();
+        assert!(z(1.1 * x_e) > 0.0, "a node beyond x_e is in the soil");
+        let span = (1.15 * x_e).min(0.999 * r);
+        let want = ty.width_m * clamped_shear_integral(&gl, r, ty.slip, x_e, 0.0, span, z);
+        let got = tyre_force(&gl, &shear_only_soil(), &ty, z_g, 0.0, rising);
+        assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond x_e is not clamped at 0");
     }
 
     #[test]

@@ -156,7 +156,9 @@ impl Simulator {
             let t = (self.tick as f64 + sub as f64 / self.substeps as f64) * self.dt_tick_s;
             let forces = self.rk4(t, h);
             if sub == 0 {
-                out = self.outputs(t0, forces);
+                // `saved.0` is the state at the tick start: displacement and
+                // velocity of the same instant as k1's accelerations (§8).
+                out = self.outputs(t0, &saved.0, forces);
             }
             self.switch_phases(t + h);
             if let Some(kind) = check(&self.x) {
@@ -207,7 +209,9 @@ impl Simulator {
         }
     }
 
-    fn outputs(&self, t_s: f64, forces: Forces) -> TickOutputs {
+    /// The §8 outputs at `t_s`, from the state `x0` at that instant and the
+    /// first substep's `k1` (evaluated at `x0`).
+    fn outputs(&self, t_s: f64, x0: &State, forces: Forces) -> TickOutputs {
         let k1 = &self.k[0];
         let acc = |k: usize| k1[slot::QD + k];
         let g = &self.model.geometry;
@@ -223,8 +227,8 @@ impl Simulator {
         let at = |x: &[f64], i: usize| x[Z_RF] + g.mount_x_frame_m[i] * x[PHI_RF] + g.mount_y_m[i] * x[THETA_RF];
         for i in 0..4 {
             o.floor_accel_m_s2[i] = acc(Z_C) + g.mount_x_cab_m[i] * acc(PHI_C) + g.mount_y_m[i] * acc(THETA_C);
-            o.rf_mount_disp_m[i] = at(&self.x[slot::Q..], i) - at(&self.eq.state[slot::Q..], i);
-            o.rf_mount_vel_m_s[i] = at(&self.x[slot::QD..], i);
+            o.rf_mount_disp_m[i] = at(&x0[slot::Q..], i) - at(&self.eq.state[slot::Q..], i);
+            o.rf_mount_vel_m_s[i] = at(&x0[slot::QD..], i);
             o.rf_mount_accel_m_s2[i] = at(&k1[slot::QD..], i);
         }
         for j in 0..2 {
