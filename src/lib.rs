@@ -1,14 +1,27 @@
 //! roller-hil: a real-time hardware-in-the-loop bridge for ride vibration of
 //! a single-drum vibratory roller (XS120 class).
 //!
-//! Module map (see `ARCHITECTURE.md`):
-//! - [`model`]: the pure 11-DOF ride model of `MODEL.md`.
-//! - [`analysis`]: pure signal analysis (PSD, cab kinematics).
-//! - [`config`]: rig and scenario files into typed parameters.
+//! Module map (see `ARCHITECTURE.md`). Pure cores, which touch no OS, clock
+//! or socket:
+//! - [`model`]: the 11-DOF ride model of `MODEL.md`.
+//! - [`analysis`]: signal analysis (PSD, ISO 2631-1, kinematics, ensembles).
+//! - [`rig`]: shaker-rig control (limiter, state machine, watchdogs, emulator plant).
+//! - [`can`]: the DBC codec, E2E, candump and tunnel formats (plus the SocketCAN adapter).
+//! - [`record`], [`csvout`]: the named-column CSV record in and out.
+//! - [`batch`]: offline runs and parallel ensembles over terrain seeds.
+//!
+//! Configuration and wiring:
+//! - [`config`]: rig, scenario, launch and shaker files into typed parameters.
 //! - [`session`]: builds a ready-to-step simulator from configuration.
-//! - [`csvout`]: the 1 kHz CSV record format of `simulate`.
+//!
+//! Edges:
+//! - [`rt`]: the fixed-rate loop, its pacing and real-time setup.
+//! - [`io`]: bus transports, zenoh, MCAP recording and recovery.
+//! - [`replay`]: recordings, candump logs and CSVs as time-ordered events.
+//! - [`report`]: JSON, plots and the validation report.
 
 pub mod analysis;
+pub mod batch;
 pub mod rt;
 pub mod can;
 pub mod config;

@@ -181,7 +181,7 @@ fn study_writes_the_paper_comparison() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("| seat | R |") && table.contains("1.2300") && table.contains("-32.48 %"), "{table}");
+    assert!(table.contains("| seat | R |") && table.contains("| 1.230 |") && table.contains("| -32.48 |"), "{table}");
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
     assert_eq!(doc["band_max"].as_array().unwrap().len(), 9);
     for f in ["seat.png", "pitch.svg", "roll.png", "study.md"] {

@@ -3,6 +3,7 @@
 //! Plain slices in, numbers out. No I/O, no clock, no global state.
 
 pub mod compare;
+pub mod ensemble;
 pub mod kinematics;
 pub mod live;
 pub mod metrics;

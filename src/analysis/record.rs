@@ -60,6 +60,24 @@ pub struct AnalyzeOptions {
     pub mtvv_tau_s: f64,
 }
 
+impl AnalyzeOptions {
+    /// MODEL.md §10–§11's defaults: the first 5 s skipped, to the end, 10 s
+    /// Welch segments (Δf = 0.1 Hz), default weightings, pair kinematics,
+    /// default peak picking, a 1 s MTVV window.
+    pub fn standard(sensors: [SensorXY; 4]) -> Self {
+        Self {
+            skip_s: 5.0,
+            duration_s: None,
+            segment_s: 10.0,
+            weighting_overrides: Vec::new(),
+            kinematics: Kinematics::Pairs,
+            sensors,
+            peaks: PeakOptions::default(),
+            mtvv_tau_s: 1.0,
+        }
+    }
+}
+
 /// Everything computed for one channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SignalAnalysis {

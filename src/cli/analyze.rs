@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use roller_hil::analysis::compare::{self, Tolerances};
-use roller_hil::analysis::peaks::PeakOptions;
+use roller_hil::analysis::ensemble::{self, EnsembleAnalysis};
 use roller_hil::analysis::record::{self as rec_analysis, AnalyzeOptions, Kinematics, RecordAnalysis};
 use roller_hil::analysis::weighting::Weighting;
 use roller_hil::config::rig;
@@ -75,9 +75,7 @@ impl AnalysisArgs {
                 KinematicsArg::Pairs => Kinematics::Pairs,
                 KinematicsArg::Lsq => Kinematics::LeastSquares,
             },
-            sensors: Geometry::new(&params).floor_sensors(),
-            peaks: PeakOptions::default(),
-            mtvv_tau_s: 1.0,
+            ..AnalyzeOptions::standard(Geometry::new(&params).floor_sensors())
         })
     }
 }
@@ -87,10 +85,45 @@ pub fn load_record(path: &Path) -> Result<Record> {
     Ok(Record::from_csv(&name, &rig::read_file(path)?)?)
 }
 
+/// The runs named by `paths`: files as given, directories as every `*.csv`
+/// in them (sorted by name, not recursive).
+pub fn run_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("reading directory {}", p.display()))?
+                .map(|e| e.map(|e| e.path()))
+                .collect::<Result<Vec<_>, _>>()
+                .with_context(|| format!("reading directory {}", p.display()))?
+                .into_iter()
+                .filter(|f| f.extension().is_some_and(|x| x == "csv") && f.is_file())
+                .collect();
+            anyhow::ensure!(!found.is_empty(), "{}: a directory of runs holds no .csv file", p.display());
+            found.sort();
+            out.extend(found);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+/// Analyses every run of `paths` with `opt`; a directory or several files
+/// make an ensemble.
+fn analyze_runs(paths: &[PathBuf], opt: &AnalyzeOptions) -> Result<Vec<(String, RecordAnalysis)>> {
+    run_paths(paths)?
+        .iter()
+        .map(|p| Ok((p.display().to_string(), rec_analysis::analyze(&load_record(p)?, opt)?)))
+        .collect()
+}
+
 #[derive(Args, Debug)]
 pub struct AnalyzeArgs {
     /// CSV with a `t_s` column and named acceleration columns (as `simulate` writes).
-    pub file: PathBuf,
+    /// Several files, or a directory of them, are an ensemble: their statistics are printed.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
     /// Print the full analysis as JSON.
     #[arg(long)]
     pub json: bool,
@@ -100,12 +133,24 @@ pub struct AnalyzeArgs {
 
 pub fn run_analyze(a: AnalyzeArgs) -> Result<ExitCode> {
     let opt = a.analysis.options()?;
-    let rec = load_record(&a.file)?;
-    let an = rec_analysis::analyze(&rec, &opt)?;
+    let mut runs = analyze_runs(&a.files, &opt)?;
+    if runs.len() == 1 && !a.files[0].is_dir() {
+        let (name, an) = runs.remove(0);
+        if a.json {
+            println!("{}", report::json::analysis_json(&an));
+        } else {
+            print_table(&name, &an);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let (names, analyses): (Vec<String>, Vec<RecordAnalysis>) = runs.into_iter().unzip();
+    let e = ensemble::summarize(&analyses, &opt.peaks)?;
     if a.json {
-        println!("{}", report::json::analysis_json(&an));
+        let mut doc = report::json::ensemble_json(&e);
+        doc["runs"] = serde_json::json!(names);
+        println!("{doc}");
     } else {
-        print_table(&a.file.display().to_string(), &an);
+        print!("{}", report::ensemble::table(&format!("{} runs ({} … {})", names.len(), names[0], names[names.len() - 1]), &e));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -140,9 +185,9 @@ fn print_table(name: &str, an: &RecordAnalysis) {
 
 #[derive(Args, Debug)]
 pub struct CompareArgs {
-    /// The measured record (CSV).
+    /// The measured record (CSV), or a directory of measured runs.
     pub measured: PathBuf,
-    /// The simulated record (CSV).
+    /// The simulated record (CSV), or a directory of runs (an ensemble, e.g. `simulate --seeds`).
     pub simulated: PathBuf,
     /// Directory to write the report into (created if missing).
     #[arg(long)]
@@ -172,7 +217,21 @@ pub fn compare_and_report(
 ) -> Result<compare::Comparison> {
     let measured = rec_analysis::analyze(measured, opt)?;
     let simulated = rec_analysis::analyze(simulated, opt)?;
-    let cmp = compare::compare(&measured, &simulated, tol, only);
+    compare_analyses(&measured, mname, &simulated, sname, tol, only, dir)
+}
+
+/// Compares two analyses (single runs or ensemble means), writes the report
+/// into `dir` and prints the table.
+fn compare_analyses(
+    measured: &RecordAnalysis,
+    mname: &str,
+    simulated: &RecordAnalysis,
+    sname: &str,
+    tol: &Tolerances,
+    only: Option<&[String]>,
+    dir: &Path,
+) -> Result<compare::Comparison> {
+    let cmp = compare::compare(measured, simulated, tol, only);
     anyhow::ensure!(!cmp.signals.is_empty(), "the two records share no acceleration signal to compare");
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     report::compare::write_report(
@@ -180,8 +239,8 @@ pub fn compare_and_report(
         &report::compare::CompareInputs {
             measured_name: mname,
             simulated_name: sname,
-            measured: &measured,
-            simulated: &simulated,
+            measured,
+            simulated,
             comparison: &cmp,
             tolerances: tol,
         },
@@ -221,8 +280,64 @@ pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
     };
     let (mname, sname) = (a.measured.display().to_string(), a.simulated.display().to_string());
     let only = (!a.signals.is_empty()).then_some(a.signals.as_slice());
-    let cmp = compare_and_report(&load_record(&a.measured)?, &mname, &load_record(&a.simulated)?, &sname, &opt, &tol, only, &a.report)?;
+    let cmp = if a.measured.is_dir() || a.simulated.is_dir() {
+        let side = |p: &PathBuf| -> Result<Side> {
+            let runs = analyze_runs(std::slice::from_ref(p), &opt)?;
+            let (names, analyses): (Vec<String>, Vec<RecordAnalysis>) = runs.into_iter().unzip();
+            Ok(Side { stats: ensemble::summarize(&analyses, &opt.peaks)?, names })
+        };
+        let (m, s) = (side(&a.measured)?, side(&a.simulated)?);
+        let cmp = compare_analyses(&m.stats.mean, &mname, &s.stats.mean, &sname, &tol, only, &a.report)?;
+        ensemble_verdicts(&m, &s, &cmp, &a.report)?;
+        cmp
+    } else {
+        compare_and_report(&load_record(&a.measured)?, &mname, &load_record(&a.simulated)?, &sname, &opt, &tol, only, &a.report)?
+    };
     let verdict = if cmp.pass() { "PASS" } else { "FAIL" };
     println!("{verdict}: report in {}", a.report.join("index.html").display());
     Ok(if cmp.pass() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// One side of a comparison of ensembles: its runs and their statistics.
+struct Side {
+    names: Vec<String>,
+    stats: EnsembleAnalysis,
+}
+
+/// For a comparison of ensembles (or a run against an ensemble): each
+/// side's statistics, and per signal where the measured mean lies in the
+/// simulated spread. Printed and written to `ensemble.json` in the report.
+fn ensemble_verdicts(m: &Side, s: &Side, cmp: &compare::Comparison, dir: &Path) -> Result<()> {
+    println!("\nThe table above compares ensemble means (the mean PSD, the members' mean weighted RMS); the verdict uses its tolerances.");
+    for (label, side) in [("measured", m), ("simulated", s)] {
+        if side.names.len() > 1 {
+            print!("{}", report::ensemble::table(label, &side.stats));
+        }
+    }
+    let mut rows = Vec::new();
+    println!("{:<26} {:>10} {:>22} {:>8}  measured within simulated", "signal", "meas a_w", "sim a_w mean ± sd", "z");
+    for c in &cmp.signals {
+        let (Some(ms), Some(ss)) = (m.stats.signal(&c.name), s.stats.signal(&c.name)) else { continue };
+        let (x, sim) = (ms.weighted_rms.mean, ss.weighted_rms);
+        let z = (x - sim.mean) / sim.sd;
+        let (in_range, in_ci) = (x >= sim.min && x <= sim.max, sim.ci_contains(x));
+        println!(
+            "{:<26} {:>10.4} {:>13.4} ± {:<7.4} {:>+8.2}  min–max: {}, 95 % interval of the mean: {}",
+            c.name,
+            x,
+            sim.mean,
+            sim.sd,
+            z,
+            if in_range { "yes" } else { "no" },
+            if sim.n >= 2 && in_ci { "yes" } else { "no" }
+        );
+        rows.push(serde_json::json!({"signal": c.name, "measured_weighted_rms": x, "z": report::json::num_or_null(z), "within_min_max": in_range, "within_ci95": sim.n >= 2 && in_ci}));
+    }
+    let doc = serde_json::json!({
+        "measured": {"runs": m.names, "stats": report::json::ensemble_json(&m.stats)},
+        "simulated": {"runs": s.names, "stats": report::json::ensemble_json(&s.stats)},
+        "signals": rows,
+    });
+    let path = dir.join("ensemble.json");
+    std::fs::write(&path, format!("{doc:#}\n")).with_context(|| format!("writing {}", path.display()))
 }

@@ -17,6 +17,8 @@ use roller_hil::session::{self, TerrainSource};
 
 use super::ModelArgs;
 
+mod ensemble;
+
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
     #[command(flatten)]
@@ -36,9 +38,16 @@ pub struct SimulateArgs {
     /// Write the terrain profile used by this run (same CSV format as --terrain-file).
     #[arg(long)]
     pub export_terrain: Option<PathBuf>,
-    /// Output CSV (1 row per tick); `-` for standard output.
+    /// Output CSV (1 row per tick); `-` for standard output. With --seeds, a directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// Run an ensemble of N terrain realisations (--seed, --seed+1, …), one
+    /// CSV per member in the --out directory, and print their statistics.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub seeds: Option<u64>,
+    /// Worker threads for --seeds (default: one per core). The files do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
     /// No progress bar or summary.
     #[arg(long, short)]
     pub quiet: bool,
@@ -49,6 +58,10 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
     let mount: MountKind = a.model.mount.into();
     let duration_s = a.duration.unwrap_or(scenario.duration_s);
     anyhow::ensure!(duration_s.is_finite() && duration_s > 0.0, "--duration must be a positive number of seconds");
+    if let Some(n) = a.seeds {
+        anyhow::ensure!(a.terrain_file.is_none() && a.export_terrain.is_none(), "--seeds runs synthetic terrains: it takes no --terrain-file or --export-terrain");
+        return ensemble::run(&params, &scenario, mount, duration_s, &a, n as usize);
+    }
     let source = match &a.terrain_file {
         Some(p) => {
             let name = p.display().to_string();

@@ -6,5 +6,6 @@
 //! `analysis`, and which files to write is decided by the CLI.
 
 pub mod compare;
+pub mod ensemble;
 pub mod json;
 pub mod plot;
