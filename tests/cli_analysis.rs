@@ -188,3 +188,22 @@ fn study_writes_the_paper_comparison() {
         assert!(out.join(f).exists(), "{f}");
     }
 }
+
+/// `analyze run.csv | head` panicked in `print!` on the closed pipe.
+#[test]
+fn analyze_into_a_closed_pipe_ends_quietly_without_a_panic() {
+    let dir = tmpdir("pipe");
+    let csv = simulated_csv(&dir, "run.csv", &["--duration", "12"]);
+    let mut child = bin()
+        .args(["analyze", "--segment-s", "2", csv.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    use std::os::unix::process::ExitStatusExt;
+    assert!(o.status.success() || o.status.signal() == Some(libc::SIGPIPE), "{:?}: {err}", o.status);
+}

@@ -188,8 +188,24 @@ fn recover(a: RecoverArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Offline commands behave as Unix filters: a closed pipe on standard
+/// output (`roller-hil analyze run.csv | head`) ends the process quietly, as
+/// SIGPIPE does for `cat`, instead of a panic in `print!`. The bus and zenoh
+/// commands keep Rust's default (SIGPIPE ignored), so a peer closing a
+/// socket is an error they handle, never a kill.
+fn end_quietly_on_a_closed_pipe() {
+    // SAFETY: `signal` with SIG_DFL installs no handler code; it runs before
+    // any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.cmd, Cmd::Simulate(_) | Cmd::Modes(_) | Cmd::Analyze(_) | Cmd::Compare(_) | Cmd::Study(_)) {
+        end_quietly_on_a_closed_pipe();
+    }
     let result = match cli.cmd {
         Cmd::Simulate(a) => simulate::run(a),
         Cmd::Modes(a) => modes::run(a),
