@@ -5,6 +5,7 @@
 //!
 //! `cargo bench --bench loop` (root, or CAP_SYS_NICE, for SCHED_FIFO).
 //! `ROLLER_BENCH_SECONDS` shortens the runs.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -26,7 +27,8 @@ const PRIORITY: i32 = 80;
 
 fn loop_run(seconds: u64) -> serde_json::Value {
     let (p, _, s) = rig::embedded("travel").unwrap();
-    let mut sim = session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
+    let mut sim =
+        session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
     let db = Database::parse("d", EMBEDDED_DBC).unwrap();
     let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
@@ -40,7 +42,14 @@ fn loop_run(seconds: u64) -> serde_json::Value {
         std::thread::spawn(move || bus::tx_thread(b, q, None, c, s))
     };
     let mut io = QueueIo::new(enc, &db, tx, rx, Arc::clone(&counters), kin(), 50);
-    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(seconds * 1000), status_every_ticks: 1000, start_delay_ns: 50_000_000, fast: false };
+    let cfg = LoopConfig {
+        period_ns: 1_000_000,
+        policy: OverrunPolicy::Skip,
+        max_ticks: Some(seconds * 1000),
+        status_every_ticks: 1000,
+        start_delay_ns: 50_000_000,
+        fast: false,
+    };
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
         let stop = AtomicBool::new(false);
@@ -63,7 +72,18 @@ fn loop_run(seconds: u64) -> serde_json::Value {
 /// cyclictest with the same period and priority; p50/p99 from its histogram.
 fn cyclictest(seconds: u64) -> serde_json::Value {
     let out = std::process::Command::new("cyclictest")
-        .args(["-p", &PRIORITY.to_string(), "-m", "-i", "1000", "-l", &(seconds * 1000).to_string(), "-q", "-h", "5000"])
+        .args([
+            "-p",
+            &PRIORITY.to_string(),
+            "-m",
+            "-i",
+            "1000",
+            "-l",
+            &(seconds * 1000).to_string(),
+            "-q",
+            "-h",
+            "5000",
+        ])
         .output();
     let Ok(out) = out else {
         return serde_json::json!({"error": "cyclictest not found (apt-get install rt-tests)"});
@@ -76,7 +96,8 @@ fn cyclictest(seconds: u64) -> serde_json::Value {
             max = rest.split_whitespace().next().and_then(|v| v.parse::<f64>().ok());
         }
         let f: Vec<&str> = line.split_whitespace().collect();
-        if f.len() == 2 && !line.starts_with('#')
+        if f.len() == 2
+            && !line.starts_with('#')
             && let (Ok(us), Ok(n)) = (f[0].parse::<u64>(), f[1].parse::<u64>())
         {
             hist.push((us, n));
@@ -133,7 +154,9 @@ fn codec_ns_per_frame() -> serde_json::Value {
             f64::NAN
         };
         std::hint::black_box(acc);
-        println!("codec {name:>18}: encode {enc_ns:6.1} ns, decode {dec_ns:6.1} ns, validate+decode {rx_ns:6.1} ns per frame");
+        println!(
+            "codec {name:>18}: encode {enc_ns:6.1} ns, decode {dec_ns:6.1} ns, validate+decode {rx_ns:6.1} ns per frame"
+        );
         rows.push(serde_json::json!({"message": name, "signals": m.signals.len(), "encode_ns": enc_ns, "decode_ns": dec_ns, "validate_decode_ns": rx_ns}));
     }
     // A whole 1 kHz tick's encoding.
@@ -144,7 +167,9 @@ fn codec_ns_per_frame() -> serde_json::Value {
     let n = 200_000u64;
     let mut bytes = 0u64;
     for tick in 0..n {
-        enc.encode_tick(tick, &TickOutputs { tick, seat_accel_m_s2: 1.0, ..Default::default() }, &st, |f| bytes += u64::from(f.len));
+        enc.encode_tick(tick, &TickOutputs { tick, seat_accel_m_s2: 1.0, ..Default::default() }, &st, |f| {
+            bytes += u64::from(f.len)
+        });
     }
     let tick_ns = t0.elapsed().as_nanos() as f64 / n as f64;
     std::hint::black_box(bytes);
@@ -163,9 +188,9 @@ fn main() {
     println!("cyclictest: {ct}");
     let ratio = ours["lateness_us"]["p99"].as_f64().unwrap_or(f64::NAN) / ct["p99_us"].as_f64().unwrap_or(f64::NAN);
     println!("lateness p99 ratio loop / cyclictest: {ratio:.2} (target <= 1.5)");
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()));
+    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| {
+        s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+    });
     let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
@@ -178,5 +203,8 @@ fn main() {
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
     let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
-    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::model::dynamics::Geometry::new(&p).floor_sensors()).unwrap()
+    roller_hil::analysis::kinematics::FloorKinematics::new(
+        roller_hil::model::dynamics::Geometry::new(&p).floor_sensors(),
+    )
+    .unwrap()
 }

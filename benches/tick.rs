@@ -5,6 +5,7 @@
 //! Timing is per tick with a monotonic clock after a warm-up past the
 //! start-up ramp. Travel/rubber is measured first and again last so the
 //! machine's drift during the run is visible in the same file.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 use std::time::Instant;
 
@@ -65,7 +66,11 @@ fn offline_rtf(scenario: &str, mount: MountKind, duration_s: f64) -> f64 {
 fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown".into())
 }
 
@@ -98,7 +103,12 @@ fn main() {
     }
     let last = tick_stats("travel", MountKind::Rubber);
     let drift = last.median_us / first.median_us - 1.0;
-    println!("noise: travel/rubber median {:.2} µs at start, {:.2} µs at end ({:+.1} %)", first.median_us, last.median_us, drift * 100.0);
+    println!(
+        "noise: travel/rubber median {:.2} µs at start, {:.2} µs at end ({:+.1} %)",
+        first.median_us,
+        last.median_us,
+        drift * 100.0
+    );
     let out = serde_json::json!({
         "bench": "tick",
         "cpu": cpu_model(),

@@ -6,6 +6,7 @@
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
 //! the zenoh and replay durations).
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -147,9 +148,13 @@ fn replay_timing(seconds: u64) -> serde_json::Value {
         text += &format!("({}.{:06}) vcan0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k);
     }
     std::fs::write(&log, text).unwrap();
-    let o = std::process::Command::new(bin).args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--sched-fifo", "80"]).output().unwrap();
+    let o = std::process::Command::new(bin)
+        .args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--sched-fifo", "80"])
+        .output()
+        .unwrap();
     let _ = std::fs::remove_file(&log);
-    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::json!({"error": String::from_utf8_lossy(&o.stderr)}));
+    let r: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or(serde_json::json!({"error": String::from_utf8_lossy(&o.stderr)}));
     println!("replay {seconds} s at 1x: {r}");
     r
 }

@@ -98,9 +98,8 @@ mod tests {
 
     #[test]
     fn an_ensemble_is_the_same_whatever_the_thread_count() {
-        let run = |jobs| {
-            par_members(&seeds(3, 4), jobs, |&s| ride_record(&mut sim(s), 300, "m", &mut |_| Ok(()))).unwrap()
-        };
+        let run =
+            |jobs| par_members(&seeds(3, 4), jobs, |&s| ride_record(&mut sim(s), 300, "m", &mut |_| Ok(()))).unwrap();
         let (one, three) = (run(1), run(3));
         for (a, b) in one.iter().zip(&three) {
             assert_eq!(a.as_ref().unwrap(), b.as_ref().unwrap());
@@ -123,7 +122,8 @@ mod tests {
 
     #[test]
     fn a_failing_writer_names_the_member() {
-        let e = ride_record(&mut sim(1), 10, "travel/rubber seed 1", &mut |_| Err(std::io::Error::other("disk full"))).unwrap_err();
+        let e = ride_record(&mut sim(1), 10, "travel/rubber seed 1", &mut |_| Err(std::io::Error::other("disk full")))
+            .unwrap_err();
         assert_eq!(e.to_string(), "travel/rubber seed 1: writing its rows: disk full");
     }
 

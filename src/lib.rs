@@ -19,17 +19,18 @@
 //! - [`io`]: bus transports, zenoh, MCAP recording and recovery.
 //! - [`replay`]: recordings, candump logs and CSVs as time-ordered events.
 //! - [`report`]: JSON, plots and the validation report.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod analysis;
 pub mod batch;
-pub mod rt;
 pub mod can;
 pub mod config;
 pub mod csvout;
 pub mod io;
 pub mod model;
-pub mod report;
 pub mod record;
 pub mod replay;
+pub mod report;
 pub mod rig;
+pub mod rt;
 pub mod session;

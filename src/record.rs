@@ -74,16 +74,27 @@ impl Record {
         }
         let t = std::mem::take(&mut cols[t_col]);
         if t.len() < 2 {
-            return Err(RecordError::Record { file: file.into(), message: format!("{} data rows; need at least 2", t.len()) });
+            return Err(RecordError::Record {
+                file: file.into(),
+                message: format!("{} data rows; need at least 2", t.len()),
+            });
         }
         let dt = t[1] - t[0];
         if !(dt > 0.0) {
-            return Err(RecordError::Row { file: file.into(), line: line_of_row[1], message: format!("t_s does not increase ({} then {})", t[0], t[1]) });
+            return Err(RecordError::Row {
+                file: file.into(),
+                line: line_of_row[1],
+                message: format!("t_s does not increase ({} then {})", t[0], t[1]),
+            });
         }
         for k in 1..t.len() {
             let step = t[k] - t[k - 1];
             if step <= 0.0 {
-                return Err(RecordError::Row { file: file.into(), line: line_of_row[k], message: format!("t_s is not increasing ({} after {})", t[k], t[k - 1]) });
+                return Err(RecordError::Row {
+                    file: file.into(),
+                    line: line_of_row[k],
+                    message: format!("t_s is not increasing ({} after {})", t[k], t[k - 1]),
+                });
             }
             if (step - dt).abs() > 1e-6 * dt.max(1e-6) + 1e-9 {
                 return Err(RecordError::Row {

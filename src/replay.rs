@@ -12,7 +12,10 @@ use crate::record::Record;
 pub enum Payload {
     Can(Frame),
     /// A zenoh sample: the key below `roller/<rig-id>/`, and its payload.
-    Zenoh { key: String, bytes: Vec<u8> },
+    Zenoh {
+        key: String,
+        bytes: Vec<u8>,
+    },
 }
 
 /// One replayed event at `t_s` seconds from the source's start.
@@ -45,7 +48,8 @@ fn sorted(mut ev: Vec<Event>) -> Vec<Event> {
 /// file replays up to the damage, which is reported.
 pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>), ReplayError> {
     let err = |message: String| ReplayError { file: file.into(), message };
-    let stream = mcap::MessageStream::new_with_options(bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic)).map_err(|e| err(e.to_string()))?;
+    let stream = mcap::MessageStream::new_with_options(bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic))
+        .map_err(|e| err(e.to_string()))?;
     let mut ev = Vec::new();
     let mut damage = None;
     for (k, m) in stream.enumerate() {
@@ -59,16 +63,28 @@ pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>
         let t_s = m.log_time as f64 * 1e-9;
         let topic = m.channel.topic.as_str();
         if topic == "/can/tx" {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on /can/tx: {e}")))?;
+            let v: serde_json::Value =
+                serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on /can/tx: {e}")))?;
             let hex = v["data"].as_str().unwrap_or("");
-            let data: Option<Vec<u8>> = (0..hex.len() / 2).map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
+            let data: Option<Vec<u8>> =
+                (0..hex.len() / 2).map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
             let (Some(id), Some(data)) = (v["id"].as_u64(), data) else {
                 return Err(err(format!("message {k} on /can/tx: needs id and hex data")));
             };
-            let f = Frame::new(id as u32, v["extended"].as_bool().unwrap_or(false), v["fd"].as_bool().unwrap_or(false), &data);
+            let f = Frame::new(
+                id as u32,
+                v["extended"].as_bool().unwrap_or(false),
+                v["fd"].as_bool().unwrap_or(false),
+                &data,
+            );
             ev.push(Event { t_s, payload: Payload::Can(f) });
-        } else if (topic.starts_with("/seat/") || topic.starts_with("/cab/") || topic.starts_with("/measured/")) && m.channel.message_encoding == "json" {
-            ev.push(Event { t_s, payload: Payload::Zenoh { key: topic.trim_start_matches('/').to_string(), bytes: m.data.to_vec() } });
+        } else if (topic.starts_with("/seat/") || topic.starts_with("/cab/") || topic.starts_with("/measured/"))
+            && m.channel.message_encoding == "json"
+        {
+            ev.push(Event {
+                t_s,
+                payload: Payload::Zenoh { key: topic.trim_start_matches('/').to_string(), bytes: m.data.to_vec() },
+            });
         }
     }
     Ok((sorted(ev), damage))
@@ -76,7 +92,8 @@ pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>
 
 /// Every frame of a `candump -L` log, at its logged time.
 pub fn from_candump(file: &str, text: &str) -> Result<Vec<Event>, ReplayError> {
-    let entries = candump::parse(file, text).map_err(|e| ReplayError { file: file.into(), message: format!("line {}: {}", e.line, e.message) })?;
+    let entries = candump::parse(file, text)
+        .map_err(|e| ReplayError { file: file.into(), message: format!("line {}: {}", e.line, e.message) })?;
     Ok(sorted(entries.into_iter().map(|e| Event { t_s: e.t_s(), payload: Payload::Can(e.frame) }).collect()))
 }
 
@@ -85,7 +102,10 @@ pub fn from_candump(file: &str, text: &str) -> Result<Vec<Event>, ReplayError> {
 pub fn from_measured_csv(rec: &Record, db: &Database) -> Result<Vec<Event>, ReplayError> {
     let err = |message: String| ReplayError { file: rec.origin.clone(), message };
     let cols: Vec<&[f64]> = (1..=4)
-        .map(|n| rec.column(&format!("floor{n}_accel_m_s2")).ok_or_else(|| err(format!("missing column `floor{n}_accel_m_s2`"))))
+        .map(|n| {
+            rec.column(&format!("floor{n}_accel_m_s2"))
+                .ok_or_else(|| err(format!("missing column `floor{n}_accel_m_s2`")))
+        })
         .collect::<Result<_, _>>()?;
     let ma = db.message("MEAS_FLOOR_ACCEL_A").ok_or_else(|| err("the DBC has no MEAS_FLOOR_ACCEL_A".into()))?;
     let mb = db.message("MEAS_FLOOR_ACCEL_B").ok_or_else(|| err("the DBC has no MEAS_FLOOR_ACCEL_B".into()))?;
@@ -94,7 +114,10 @@ pub fn from_measured_csv(rec: &Record, db: &Database) -> Result<Vec<Event>, Repl
         let t = rec.t_s[k];
         for n in 0..4 {
             let body = format!("{{\"seq\":{k},\"t_s\":{t:?},\"value\":{:?}}}", cols[n][k]);
-            ev.push(Event { t_s: t, payload: Payload::Zenoh { key: format!("measured/floor/{}/accel", n + 1), bytes: body.into_bytes() } });
+            ev.push(Event {
+                t_s: t,
+                payload: Payload::Zenoh { key: format!("measured/floor/{}/accel", n + 1), bytes: body.into_bytes() },
+            });
         }
         let c = (k % 16) as u8;
         ev.push(Event { t_s: t, payload: Payload::Can(ma.encode(&[0.0, 0.0, cols[0][k], cols[1][k]], c).0) });
@@ -125,11 +148,16 @@ mod tests {
 
     #[test]
     fn measured_csv_becomes_zenoh_samples_and_protected_frames() {
-        let rec = Record::from_csv("m.csv", "t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n0,1,2,3,4\n0.002,1,2,3,4\n").unwrap();
+        let rec = Record::from_csv(
+            "m.csv",
+            "t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n0,1,2,3,4\n0.002,1,2,3,4\n",
+        )
+        .unwrap();
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
         let ev = from_measured_csv(&rec, &db).unwrap();
         assert_eq!(ev.len(), 12);
-        let frames: Vec<&Frame> = ev.iter().filter_map(|e| if let Payload::Can(f) = &e.payload { Some(f) } else { None }).collect();
+        let frames: Vec<&Frame> =
+            ev.iter().filter_map(|e| if let Payload::Can(f) = &e.payload { Some(f) } else { None }).collect();
         let mut dec = crate::can::inputs::InputDecoder::new(db);
         for f in frames {
             assert!(dec.accept(f).is_ok());

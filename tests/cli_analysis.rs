@@ -1,4 +1,5 @@
 //! `analyze`, `compare` and `study` end to end.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -25,7 +26,13 @@ fn reshape(src: &Path, dst: &Path, keep: &[&str], scale: f64) {
         let f: Vec<&str> = l.split(',').collect();
         let row: Vec<String> = idx
             .iter()
-            .map(|&i| if header[i] == "t_s" { f[i].to_string() } else { format!("{:e}", f[i].parse::<f64>().unwrap() * scale) })
+            .map(|&i| {
+                if header[i] == "t_s" {
+                    f[i].to_string()
+                } else {
+                    format!("{:e}", f[i].parse::<f64>().unwrap() * scale)
+                }
+            })
             .collect();
         out += &(row.join(",") + "\n");
     }
@@ -55,7 +62,10 @@ fn analyze_json_has_the_documented_shape_and_derives_pitch_and_roll() {
     assert!((v["window_s"][1].as_f64().unwrap() - 12.0).abs() < 1e-9);
     let seat = &v["signals"]["seat_accel_m_s2"];
     let keys: Vec<&str> = seat.as_object().unwrap().keys().map(String::as_str).collect();
-    assert_eq!(keys, ["weighting", "source", "weighted_rms", "vdv", "mtvv", "crest_factor", "rms", "band_max", "peaks", "psd"]);
+    assert_eq!(
+        keys,
+        ["weighting", "source", "weighted_rms", "vdv", "mtvv", "crest_factor", "rms", "band_max", "peaks", "psd"]
+    );
     assert_eq!(seat["weighting"], "Wk");
     assert_eq!(seat["source"], "column");
     assert_eq!(v["signals"]["cab_pitch_accel_rad_s2"]["weighting"], "We");
@@ -67,12 +77,18 @@ fn analyze_json_has_the_documented_shape_and_derives_pitch_and_roll() {
     let keep: Vec<&str> = MAIN.iter().copied().filter(|c| !c.starts_with("cab_")).collect();
     reshape(&sim, &floors, &keep, 1.0);
     for (kin, src) in [("pairs", "derived-pairs"), ("lsq", "derived-lsq")] {
-        let o = bin().args(["analyze", floors.to_str().unwrap(), "--json", "--segment-s", "2", "--kinematics", kin]).output().unwrap();
+        let o = bin()
+            .args(["analyze", floors.to_str().unwrap(), "--json", "--segment-s", "2", "--kinematics", kin])
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let d: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         let p = &d["signals"]["cab_pitch_accel_rad_s2"];
         assert_eq!(p["source"], src);
-        let (a, b) = (p["weighted_rms"].as_f64().unwrap(), v["signals"]["cab_pitch_accel_rad_s2"]["weighted_rms"].as_f64().unwrap());
+        let (a, b) = (
+            p["weighted_rms"].as_f64().unwrap(),
+            v["signals"]["cab_pitch_accel_rad_s2"]["weighted_rms"].as_f64().unwrap(),
+        );
         assert!((a / b - 1.0).abs() < 1e-6, "{kin}: derived {a} vs column {b}");
     }
 
@@ -127,11 +143,26 @@ fn compare_self_passes_at_zero_and_scaled_by_1_3_fails() {
 
     let rep = dir.join("self");
     let o = bin()
-        .args(["compare", main.to_str().unwrap(), main.to_str().unwrap(), "--report", rep.to_str().unwrap(), "--segment-s", "5"])
+        .args([
+            "compare",
+            main.to_str().unwrap(),
+            main.to_str().unwrap(),
+            "--report",
+            rep.to_str().unwrap(),
+            "--segment-s",
+            "5",
+        ])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["pass"], true);
     for s in summary["signals"].as_array().unwrap() {
         assert_eq!(s["deviation_pct"].as_f64().unwrap(), 0.0);
@@ -143,17 +174,28 @@ fn compare_self_passes_at_zero_and_scaled_by_1_3_fails() {
         assert!(rep.join(f).exists(), "{f}");
     }
     let html = std::fs::read_to_string(rep.join("index.html")).unwrap();
-    assert!(html.contains("<svg") && html.contains("PASS") && !html.contains("http://cdn") && !html.contains("<script src"));
+    assert!(
+        html.contains("<svg") && html.contains("PASS") && !html.contains("http://cdn") && !html.contains("<script src")
+    );
     let png = std::fs::read(rep.join("seat_accel_m_s2.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
     let rep = dir.join("scaled");
     let o = bin()
-        .args(["compare", main.to_str().unwrap(), scaled.to_str().unwrap(), "--report", rep.to_str().unwrap(), "--segment-s", "5"])
+        .args([
+            "compare",
+            main.to_str().unwrap(),
+            scaled.to_str().unwrap(),
+            "--report",
+            rep.to_str().unwrap(),
+            "--segment-s",
+            "5",
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["pass"], false);
     let seat = summary["signals"].as_array().unwrap().iter().find(|s| s["name"] == "seat_accel_m_s2").unwrap();
     assert!((seat["deviation_pct"].as_f64().unwrap() - 30.0).abs() < 1e-6);
@@ -164,7 +206,13 @@ fn compare_self_passes_at_zero_and_scaled_by_1_3_fails() {
     let tol = dir.join("tol.toml");
     std::fs::write(&tol, "[tolerances]\nweighted_rms_pct = 35\npeak_frequency_hz = 0.2\n").unwrap();
     let o = bin()
-        .args(["compare", main.to_str().unwrap(), scaled.to_str().unwrap(), "--report", dir.join("loose").to_str().unwrap()])
+        .args([
+            "compare",
+            main.to_str().unwrap(),
+            scaled.to_str().unwrap(),
+            "--report",
+            dir.join("loose").to_str().unwrap(),
+        ])
         .args(["--segment-s", "5", "--tolerances", tol.to_str().unwrap()])
         .output()
         .unwrap();
@@ -176,13 +224,24 @@ fn study_writes_the_paper_comparison() {
     let dir = tmpdir("study");
     let out = dir.join("study");
     let o = bin()
-        .args(["study", "--scenario", "travel", "--sim-duration", "12", "--segment-s", "2", "--out", out.to_str().unwrap()])
+        .args([
+            "study",
+            "--scenario",
+            "travel",
+            "--sim-duration",
+            "12",
+            "--segment-s",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("| seat | R |") && table.contains("| 1.230 |") && table.contains("| -32.48 |"), "{table}");
-    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
     assert_eq!(doc["band_max"].as_array().unwrap().len(), 9);
     for f in ["seat.png", "pitch.svg", "roll.png", "study.md"] {
         assert!(out.join(f).exists(), "{f}");

@@ -1,5 +1,6 @@
 //! The `simulate` and `modes` commands end to end: output format, golden
 //! digests (determinism), terrain files, and error reporting.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -42,19 +43,34 @@ fn golden_travel_rubber_seed7() {
 
 #[test]
 fn golden_compact28_pneumatic_seed7() {
-    golden("compact28_pneumatic_seed7_3s", &["--scenario", "compact-28", "--mount", "pneumatic", "--seed", "7", "--duration", "3"]);
+    golden(
+        "compact28_pneumatic_seed7_3s",
+        &["--scenario", "compact-28", "--mount", "pneumatic", "--seed", "7", "--duration", "3"],
+    );
 }
 
 #[test]
 fn golden_compact35_hydraulic_seed3() {
-    golden("compact35_hydraulic_seed3_3s", &["--scenario", "compact-35", "--mount", "hydraulic", "--seed", "3", "--duration", "3"]);
+    golden(
+        "compact35_hydraulic_seed3_3s",
+        &["--scenario", "compact-35", "--mount", "hydraulic", "--seed", "3", "--duration", "3"],
+    );
 }
 
 #[test]
 fn csv_has_the_required_header_and_1khz_rows_from_zero() {
     let dir = tmpdir("header");
     let out = dir.join("r.csv");
-    let o = simulate(&["--scenario", "travel", "--mount", "hydraulic", "--duration", "0.5", "--out", out.to_str().unwrap()]);
+    let o = simulate(&[
+        "--scenario",
+        "travel",
+        "--mount",
+        "hydraulic",
+        "--duration",
+        "0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(out).unwrap();
     let mut lines = text.lines();
@@ -84,14 +100,20 @@ fn exported_terrain_replays_the_same_run() {
     let dir = tmpdir("export");
     let (a, terr, b) = (dir.join("a.csv"), dir.join("terrain.csv"), dir.join("b.csv"));
     let base = ["--scenario", "travel", "--duration", "4", "--seed", "5"];
-    let o = simulate(&[&base[..], &["--out", a.to_str().unwrap(), "--export-terrain", terr.to_str().unwrap()]].concat());
+    let o =
+        simulate(&[&base[..], &["--out", a.to_str().unwrap(), "--export-terrain", terr.to_str().unwrap()]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = simulate(&[&base[..], &["--out", b.to_str().unwrap(), "--terrain-file", terr.to_str().unwrap()]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Travel reads elevations only (Bekker is static), which the export holds
     // exactly, so the replay agrees to round-off of the re-derived grid.
     let parse = |p: &std::path::Path| -> Vec<Vec<f64>> {
-        std::fs::read_to_string(p).unwrap().lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect()
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect()
     };
     let (ra, rb) = (parse(&a), parse(&b));
     assert_eq!(ra.len(), rb.len());
@@ -119,7 +141,15 @@ fn a_short_terrain_file_is_refused_up_front_unless_wrapped() {
     // The file covers 0..20 m; the run needs s = 7 m (tyres) .. 10 + 16.7 + 0.8 = 27.5 m.
     assert!(err.contains("short.csv") && err.contains("27.500") && err.contains("--terrain-wrap"), "{err}");
     assert!(!out.exists(), "nothing is written before the refusal");
-    let o = simulate(&["--duration", "10", "--terrain-file", terr.to_str().unwrap(), "--terrain-wrap", "--out", out.to_str().unwrap()]);
+    let o = simulate(&[
+        "--duration",
+        "10",
+        "--terrain-file",
+        terr.to_str().unwrap(),
+        "--terrain-wrap",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

@@ -1,5 +1,6 @@
 //! Ensembles end to end (MODEL.md §12): `simulate --seeds`, `study --seeds`,
 //! and `analyze` / `compare` of several runs.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -18,11 +19,41 @@ fn ensemble_members_equal_single_runs_whatever_the_thread_count() {
     let dir = tmpdir("ens-members");
     for jobs in ["1", "2"] {
         let out = dir.join(format!("j{jobs}"));
-        ok(&["simulate", "--quiet", "--scenario", "travel", "--mount", "rubber", "--duration", "3", "--seed", "4", "--seeds", "3", "--jobs", jobs, "--out", out.to_str().unwrap()]);
+        ok(&[
+            "simulate",
+            "--quiet",
+            "--scenario",
+            "travel",
+            "--mount",
+            "rubber",
+            "--duration",
+            "3",
+            "--seed",
+            "4",
+            "--seeds",
+            "3",
+            "--jobs",
+            jobs,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
     }
     for seed in 4..7 {
         let single = dir.join(format!("single{seed}.csv"));
-        ok(&["simulate", "--quiet", "--scenario", "travel", "--mount", "rubber", "--duration", "3", "--seed", &seed.to_string(), "--out", single.to_str().unwrap()]);
+        ok(&[
+            "simulate",
+            "--quiet",
+            "--scenario",
+            "travel",
+            "--mount",
+            "rubber",
+            "--duration",
+            "3",
+            "--seed",
+            &seed.to_string(),
+            "--out",
+            single.to_str().unwrap(),
+        ]);
         let want = std::fs::read(&single).unwrap();
         for jobs in ["j1", "j2"] {
             let member = dir.join(jobs).join(format!("travel-rubber-seed{seed}.csv"));
@@ -36,10 +67,23 @@ fn ensemble_members_equal_single_runs_whatever_the_thread_count() {
 fn simulate_seeds_prints_and_writes_the_ensemble_statistics() {
     let dir = tmpdir("ens-stats");
     let out = dir.join("runs");
-    let o = ok(&["simulate", "--scenario", "travel", "--mount", "hydraulic", "--duration", "16", "--seeds", "3", "--out", out.to_str().unwrap()]);
+    let o = ok(&[
+        "simulate",
+        "--scenario",
+        "travel",
+        "--mount",
+        "hydraulic",
+        "--duration",
+        "16",
+        "--seeds",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("3 runs") && table.contains("seat_accel_m_s2 (Wk)") && table.contains("(min"), "{table}");
-    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("ensemble.json")).unwrap()).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ensemble.json")).unwrap()).unwrap();
     let aw = &doc["signals"]["seat_accel_m_s2"]["weighted_rms"];
     assert_eq!(aw["n"], 3);
     let (mean, sd) = (aw["mean"].as_f64().unwrap(), aw["sd"].as_f64().unwrap());
@@ -63,8 +107,23 @@ fn study_is_the_same_whatever_the_thread_count_and_reports_intervals() {
     let mut docs = Vec::new();
     for jobs in ["1", "3"] {
         let out = dir.join(format!("j{jobs}"));
-        ok(&["study", "--scenario", "travel", "--sim-duration", "9", "--segment-s", "2", "--seeds", "3", "--jobs", jobs, "--out", out.to_str().unwrap()]);
-        let mut doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+        ok(&[
+            "study",
+            "--scenario",
+            "travel",
+            "--sim-duration",
+            "9",
+            "--segment-s",
+            "2",
+            "--seeds",
+            "3",
+            "--jobs",
+            jobs,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let mut doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
         doc.as_object_mut().unwrap().remove("wall_s");
         docs.push(doc);
     }
@@ -75,7 +134,8 @@ fn study_is_the_same_whatever_the_thread_count_and_reports_intervals() {
     assert_eq!((seat_r["signal"].as_str(), seat_r["mount"].as_str()), (Some("seat"), Some("R")));
     assert_eq!(seat_r["psd_spread"]["n"], 3);
     assert!(seat_r["paper_in_ci95"].is_boolean());
-    let change = d["changes"].as_array().unwrap().iter().find(|c| c["signal"] == "seat" && c["change"] == "H vs R").unwrap();
+    let change =
+        d["changes"].as_array().unwrap().iter().find(|c| c["signal"] == "seat" && c["change"] == "H vs R").unwrap();
     assert_eq!(change["paper_pct"], -32.48);
     assert!(change["pct"]["ci95"][0].as_f64().unwrap() < change["pct"]["ci95"][1].as_f64().unwrap());
 }
@@ -84,16 +144,48 @@ fn study_is_the_same_whatever_the_thread_count_and_reports_intervals() {
 fn compare_against_an_ensemble_places_the_measured_run_in_its_spread() {
     let dir = tmpdir("ens-compare");
     let runs = dir.join("runs");
-    ok(&["simulate", "--quiet", "--scenario", "travel", "--mount", "hydraulic", "--duration", "16", "--seed", "10", "--seeds", "3", "--out", runs.to_str().unwrap()]);
+    ok(&[
+        "simulate",
+        "--quiet",
+        "--scenario",
+        "travel",
+        "--mount",
+        "hydraulic",
+        "--duration",
+        "16",
+        "--seed",
+        "10",
+        "--seeds",
+        "3",
+        "--out",
+        runs.to_str().unwrap(),
+    ]);
     // The "measured" run is one more seed of the same population.
     let measured = dir.join("measured.csv");
-    ok(&["simulate", "--quiet", "--scenario", "travel", "--mount", "hydraulic", "--duration", "16", "--seed", "20", "--out", measured.to_str().unwrap()]);
+    ok(&[
+        "simulate",
+        "--quiet",
+        "--scenario",
+        "travel",
+        "--mount",
+        "hydraulic",
+        "--duration",
+        "16",
+        "--seed",
+        "20",
+        "--out",
+        measured.to_str().unwrap(),
+    ]);
     let report = dir.join("report");
-    let o = bin().args(["compare", measured.to_str().unwrap(), runs.to_str().unwrap(), "--report", report.to_str().unwrap()]).output().unwrap();
+    let o = bin()
+        .args(["compare", measured.to_str().unwrap(), runs.to_str().unwrap(), "--report", report.to_str().unwrap()])
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{text}{}", String::from_utf8_lossy(&o.stderr));
     assert!(text.contains("ensemble means") && text.contains("simulated: 3 runs"), "{text}");
-    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report.join("ensemble.json")).unwrap()).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("ensemble.json")).unwrap()).unwrap();
     assert_eq!(doc["simulated"]["runs"].as_array().unwrap().len(), 3);
     let seat = doc["signals"].as_array().unwrap().iter().find(|s| s["signal"] == "seat_accel_m_s2").unwrap();
     assert!(seat["z"].as_f64().unwrap().is_finite() && seat["within_min_max"].is_boolean(), "{seat}");

@@ -1,4 +1,5 @@
 //! Physics acceptance tests of issue 2 against MODEL.md.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -72,7 +73,12 @@ fn eq37_recovers_pitch_and_roll_from_the_model_floor_accelerations() {
         let (p, r) = kin.pairs(&o.floor_accel_m_s2);
         let fit = kin.fit(&o.floor_accel_m_s2);
         let tol = |v: f64| 1e-9 * (1.0 + v.abs());
-        assert!((p - o.cab_pitch_accel_rad_s2).abs() < tol(p), "pitch at {}: {p} vs {}", o.t_s, o.cab_pitch_accel_rad_s2);
+        assert!(
+            (p - o.cab_pitch_accel_rad_s2).abs() < tol(p),
+            "pitch at {}: {p} vs {}",
+            o.t_s,
+            o.cab_pitch_accel_rad_s2
+        );
         assert!((r - o.cab_roll_accel_rad_s2).abs() < tol(r), "roll at {}", o.t_s);
         assert!((fit.pitch_rad_s2 - p).abs() < tol(p) && fit.residual_rms_m_s2 < 1e-9);
         checked += (o.cab_pitch_accel_rad_s2.abs() > 1e-3) as usize;
@@ -122,7 +128,8 @@ fn compaction_on_flat_ground(exciter: bool) -> Vec<roller_hil::model::TickOutput
 fn flat_ground_without_exciter_never_hops_and_with_it_does() {
     let calm = compaction_on_flat_ground(false);
     assert!(calm.iter().all(|o| !o.drum_phase.contains(&Phase::Hop)));
-    let frame_peak = |out: &[roller_hil::model::TickOutputs]| out.iter().map(|o| o.rf_mount_accel_m_s2[0].abs()).fold(0.0, f64::max);
+    let frame_peak =
+        |out: &[roller_hil::model::TickOutputs]| out.iter().map(|o| o.rf_mount_accel_m_s2[0].abs()).fold(0.0, f64::max);
     let peak = frame_peak(&calm);
     // At rest, round-off makes v slightly negative and §4.8 switches LOAD to
     // UNLOAD (no dead band), turning the 0.3 mm compression into plastic set

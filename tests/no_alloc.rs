@@ -1,11 +1,11 @@
 //! `Simulator::step_tick` allocates nothing after construction.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
 struct Counting;
-
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
@@ -26,10 +26,9 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_tick_does_not_allocate() {
-    for (sc, m) in [
-        ("travel", roller_hil::model::MountKind::Pneumatic),
-        ("compact-28", roller_hil::model::MountKind::Hydraulic),
-    ] {
+    for (sc, m) in
+        [("travel", roller_hil::model::MountKind::Pneumatic), ("compact-28", roller_hil::model::MountKind::Hydraulic)]
+    {
         let mut sim = common::sim(sc, m, 1, 10.0);
         sim.step_tick().unwrap();
         // Counted per thread: tests run in parallel.
@@ -63,7 +62,8 @@ mod loop_thread {
 
     fn loop_allocations(ticks: u64, with_rig: bool) -> u64 {
         let db = Database::parse("d", EMBEDDED_DBC).unwrap();
-        let mut names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
+        let mut names: Vec<String> =
+            roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
         if with_rig {
             names.extend((1..=4).map(|n| format!("RIG_SETPOINT_{n}")));
         }
@@ -74,7 +74,8 @@ mod loop_thread {
         let feeding = Arc::new(AtomicBool::new(with_rig));
         let mut feeder = None;
         if with_rig {
-            let rig = roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
+            let rig =
+                roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
             let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
             let mounts = roller_hil::model::dynamics::Geometry::new(&p).floor_sensors();
             io = io.with_rig(roller_hil::rig::link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
@@ -87,7 +88,17 @@ mod loop_thread {
             let mut dec = roller_hil::can::inputs::InputDecoder::new(db.clone());
             let mut frames = Vec::new();
             for k in 0..64u8 {
-                for name in ["RIG_HEARTBEAT", "RIG_FEEDBACK_1", "RIG_FEEDBACK_2", "RIG_FEEDBACK_3", "RIG_FEEDBACK_4", "RIG_FLOOR_ACCEL_A", "RIG_FLOOR_ACCEL_B", "RIG_SEAT_ACCEL", "RIG_COMMAND"] {
+                for name in [
+                    "RIG_HEARTBEAT",
+                    "RIG_FEEDBACK_1",
+                    "RIG_FEEDBACK_2",
+                    "RIG_FEEDBACK_3",
+                    "RIG_FEEDBACK_4",
+                    "RIG_FLOOR_ACCEL_A",
+                    "RIG_FLOOR_ACCEL_B",
+                    "RIG_SEAT_ACCEL",
+                    "RIG_COMMAND",
+                ] {
                     let m = db.message(name).unwrap();
                     let mut v = vec![0.0; m.signals.len()];
                     if let Some(i) = m.signal_index("Command") {
@@ -112,7 +123,14 @@ mod loop_thread {
         let (records, _records_rx) = rtrb::RingBuffer::new(16);
         let (mut statuses, _statuses_rx) = rtrb::RingBuffer::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
-        let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::CatchUp, max_ticks: Some(ticks), status_every_ticks: 100, start_delay_ns: 0, fast: false };
+        let cfg = LoopConfig {
+            period_ns: 1_000_000,
+            policy: OverrunPolicy::CatchUp,
+            max_ticks: Some(ticks),
+            status_every_ticks: 100,
+            start_delay_ns: 0,
+            fast: false,
+        };
         let stop = AtomicBool::new(false);
         let feeding2 = Arc::clone(&feeding);
         let n = std::thread::spawn(move || {
@@ -148,5 +166,8 @@ mod loop_thread {
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
     let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
-    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::model::dynamics::Geometry::new(&p).floor_sensors()).unwrap()
+    roller_hil::analysis::kinematics::FloorKinematics::new(
+        roller_hil::model::dynamics::Geometry::new(&p).floor_sensors(),
+    )
+    .unwrap()
 }

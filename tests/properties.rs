@@ -1,4 +1,5 @@
 //! Property tests: invariants that must hold for any input.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 

@@ -1,6 +1,7 @@
 //! The closed loop without a bus: model → rig controller → emulated rig →
 //! measured floor and seat back into the live comparison, all as plain
 //! data. What the vcan test checks through real sockets, here exactly.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -20,15 +21,21 @@ fn closed_loop(mount: MountKind, seconds: f64) -> (Vec<(&'static str, f64)>, Rig
 /// As `closed_loop`, with the bridge stalled for `stall.1` ticks from tick
 /// `stall.0`: the model and the controller stand still, the rig free-runs
 /// on the last setpoints (as the emulator does when setpoints stop).
-fn closed_loop_with_stall(mount: MountKind, seconds: f64, stall: Option<(u64, u64)>) -> (Vec<(&'static str, f64)>, RigController) {
-
+fn closed_loop_with_stall(
+    mount: MountKind,
+    seconds: f64,
+    stall: Option<(u64, u64)>,
+) -> (Vec<(&'static str, f64)>, RigController) {
     let rig = parse_shaker("rig/shaker-4post.toml", EMBEDDED_SHAKER).unwrap();
     let (params, _) = common::preset("travel");
     let mut sim = common::sim("travel", mount, 1, seconds + 1.0);
     let dt = 1e-3;
     let mut ctl = RigController::new(&rig, dt, true);
     let mut plant = RigPlant::new(&rig, &params, mount, dt);
-    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::model::dynamics::Geometry::new(&params).floor_sensors()).unwrap();
+    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(
+        roller_hil::model::dynamics::Geometry::new(&params).floor_sensors(),
+    )
+    .unwrap();
     let mut live = LiveCompare::new(1000.0);
     let mut last = plant.step();
     let ticks = (seconds / dt) as u64;
@@ -56,15 +63,34 @@ fn closed_loop_with_stall(mount: MountKind, seconds: f64, stall: Option<(u64, u6
         let o = sim.step_tick().unwrap();
         let g = *ctl.step(&o.rf_mount_disp_m, &LoopHealth::default());
         for (i, c) in g.setpoint.iter().enumerate() {
-            plant.on_setpoint(i, Setpoint { disp_m: c.pos_m, vel_m_s: c.vel_m_s, accel_m_s2: c.accel_m_s2, tick8: tick as u8 });
+            plant.on_setpoint(
+                i,
+                Setpoint { disp_m: c.pos_m, vel_m_s: c.vel_m_s, accel_m_s2: c.accel_m_s2, tick8: tick as u8 },
+            );
         }
         let m = last;
         last = plant.step();
         if g.state == RigState::Running && g.fade >= 1.0 {
             let (p, r) = kin.pairs(&m.floor_accel_m_s2);
             live.push(
-                &[m.seat_accel_m_s2, p, r, m.floor_accel_m_s2[0], m.floor_accel_m_s2[1], m.floor_accel_m_s2[2], m.floor_accel_m_s2[3]],
-                &[o.seat_accel_m_s2, o.cab_pitch_accel_rad_s2, o.cab_roll_accel_rad_s2, o.floor_accel_m_s2[0], o.floor_accel_m_s2[1], o.floor_accel_m_s2[2], o.floor_accel_m_s2[3]],
+                &[
+                    m.seat_accel_m_s2,
+                    p,
+                    r,
+                    m.floor_accel_m_s2[0],
+                    m.floor_accel_m_s2[1],
+                    m.floor_accel_m_s2[2],
+                    m.floor_accel_m_s2[3],
+                ],
+                &[
+                    o.seat_accel_m_s2,
+                    o.cab_pitch_accel_rad_s2,
+                    o.cab_roll_accel_rad_s2,
+                    o.floor_accel_m_s2[0],
+                    o.floor_accel_m_s2[1],
+                    o.floor_accel_m_s2[2],
+                    o.floor_accel_m_s2[3],
+                ],
             );
         }
     }

@@ -4,6 +4,7 @@
 //! the UML guest that sequence wedged the bridge's loop thread in some runs
 //! (a priority inversion on the input queue, since fixed); here, on plain
 //! queues, it must run its ticks and end idle.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -22,7 +23,10 @@ use roller_hil::rt::runloop::{self, LoopConfig};
 #[test]
 fn arm_start_stop_by_command_ends_the_run_idle() {
     let db = Database::parse("d", EMBEDDED_DBC).unwrap();
-    let names: Vec<String> = ["RIG_SETPOINT_1", "RIG_SETPOINT_2", "RIG_SETPOINT_3", "RIG_SETPOINT_4", "BRIDGE_STATUS"].iter().map(|s| s.to_string()).collect();
+    let names: Vec<String> = ["RIG_SETPOINT_1", "RIG_SETPOINT_2", "RIG_SETPOINT_3", "RIG_SETPOINT_4", "BRIDGE_STATUS"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let (tx, mut txq) = tx_ring(4096);
     let (rx, rx_cons) = rtrb::RingBuffer::new(1024);
@@ -67,10 +71,10 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
                 *c = (*c + 1) & 0x0F;
                 let _ = rxq.push(d);
             };
-            if k % 20 == 0 {
+            if k.is_multiple_of(20) {
                 send("RIG_HEARTBEAT", &[("RigState", 2.0)]);
             }
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 for n in 1..=4 {
                     send(&format!("RIG_FEEDBACK_{n}"), &[]);
                 }
@@ -86,7 +90,14 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
         }
     });
     let mut sim = common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 20.0);
-    let cfg = LoopConfig { period_ns: 1_000_000, policy: OverrunPolicy::Skip, max_ticks: Some(7000), status_every_ticks: 1000, start_delay_ns: 0, fast: false };
+    let cfg = LoopConfig {
+        period_ns: 1_000_000,
+        policy: OverrunPolicy::Skip,
+        max_ticks: Some(7000),
+        status_every_ticks: 1000,
+        start_delay_ns: 0,
+        fast: false,
+    };
     let stop = AtomicBool::new(false);
     let r = runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop);
     on.store(false, Ordering::Relaxed);

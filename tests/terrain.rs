@@ -1,4 +1,5 @@
 //! Terrain synthesis against MODEL.md §6, and measured-profile handling.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 

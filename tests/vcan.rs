@@ -10,6 +10,7 @@
 //! Each test owns one interface, so they can run in parallel without seeing
 //! each other's frames. candump and cansend (can-utils) are the independent
 //! peers.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 #![cfg(feature = "vcan-tests")]
 
 mod common;
@@ -23,7 +24,8 @@ use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::e2e;
 use roller_hil::record::Record;
 
-const ONE_KHZ: [&str; 5] = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD"];
+const ONE_KHZ: [&str; 5] =
+    ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD"];
 
 fn db() -> Database {
     Database::parse("dbc", EMBEDDED_DBC).unwrap()
@@ -117,13 +119,17 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
         if !spoiled {
             break;
         }
-        eprintln!("attempt {attempt}: capture drops {}, longest VM stall {stall_us:.0} µs, rate {seat_rate:.1}/s; measuring again", capture_drops(&text));
+        eprintln!(
+            "attempt {attempt}: capture drops {}, longest VM stall {stall_us:.0} µs, rate {seat_rate:.1}/s; measuring again",
+            capture_drops(&text)
+        );
     }
     assert_eq!(capture_drops(&text), 0, "candump kept dropping frames in three attempts");
     let entries = candump::parse(&cap.display().to_string(), &text).unwrap();
     let rec = Record::from_csv("run.csv", &std::fs::read_to_string(dir.join("run.csv")).unwrap()).unwrap();
     let col = |n: &str| rec.column(n).unwrap().to_vec();
-    let (seat, pitch, floor3, rf2) = (col("seat_accel_m_s2"), col("cab_pitch_accel_rad_s2"), col("floor3_accel_m_s2"), col("rf_mount2_disp_m"));
+    let (seat, pitch, floor3, rf2) =
+        (col("seat_accel_m_s2"), col("cab_pitch_accel_rad_s2"), col("floor3_accel_m_s2"), col("rf_mount2_disp_m"));
     let d = db();
     let st = status(&dir);
     for name in ONE_KHZ {
@@ -150,7 +156,11 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
             let check = |sig: &str, want: f64| {
                 if let Some(k) = m.signal_index(sig) {
                     let lsb = m.signals[k].lsb();
-                    assert!((vals[k] - want).abs() <= lsb * 1.0000001, "{name}.{sig} at tick {tick}: {} vs {want}", vals[k]);
+                    assert!(
+                        (vals[k] - want).abs() <= lsb * 1.0000001,
+                        "{name}.{sig} at tick {tick}: {} vs {want}",
+                        vals[k]
+                    );
                 }
             };
             check("SeatAccel", seat[tick]);
@@ -182,7 +192,11 @@ fn one_khz_messages_hold_rate_counters_crcs_and_values() {
 /// Waits until the bridge's first BRIDGE_STATUS frame is on `iface`: the
 /// run is up and its socket is open (start-up time varies in the VM).
 fn wait_for_bridge(iface: &str) {
-    let s = Command::new("timeout").args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")]).stdout(Stdio::null()).status().unwrap();
+    let s = Command::new("timeout")
+        .args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
     assert!(s.success(), "the bridge never came up on {iface}");
 }
 
@@ -201,7 +215,12 @@ fn bad_frames_are_counted_and_never_applied() {
     let launch = write_launch(&dir, "vcan1", 4.0);
     let d = db();
     let hb = d.message("RIG_HEARTBEAT").unwrap().clone();
-    let child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = common::bin()
+        .args(["run", "-q", launch.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     wait_for_bridge("vcan1");
     let beat = |counter: u8, state: f64| hb.encode(&[0.0, 0.0, state, 60.0], counter).0;
     let good1 = beat(1, 1.0);
@@ -237,7 +256,12 @@ fn bad_frames_are_counted_and_never_applied() {
 fn interface_down_mid_run_is_survived() {
     let dir = common::tmpdir("vcan-down");
     let launch = write_launch(&dir, "vcan2", 4.0);
-    let child = common::bin().args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = common::bin()
+        .args(["run", "-q", launch.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     wait_for_bridge("vcan2");
     std::thread::sleep(Duration::from_millis(300));
     assert!(Command::new("ip").args(["link", "set", "vcan2", "down"]).status().unwrap().success());
@@ -252,7 +276,12 @@ fn interface_down_mid_run_is_survived() {
     let st = status(&dir);
     assert_eq!(st["state"], "FINISHED");
     assert!(st["bus"]["tx_down"].as_u64().unwrap() > 0, "the outage was seen: {}", st["bus"]);
-    let text: String = std::fs::read_to_string(&cap).unwrap().lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
+    let text: String = std::fs::read_to_string(&cap)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("DROPCOUNT"))
+        .map(|l| format!("{l}\n"))
+        .collect();
     let after = candump::parse("after.log", &text).unwrap();
     let seat = after.iter().filter(|e| e.frame.id == 0x110).count();
     // The capture window is about 0.8 s; any steady stream shows the recovery.

@@ -4,6 +4,7 @@
 //! Behind `vcan-tests`; run inside the user-mode-linux harness (see
 //! tests/vcan.rs), one test at a time (`--test-threads=1`): the guest has
 //! one CPU.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 #![cfg(feature = "vcan-tests")]
 
 mod common;

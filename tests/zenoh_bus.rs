@@ -2,6 +2,7 @@
 //! in order and never their own, error reports arrive as bus-off, a
 //! malformed sample is counted with the frames before its bad record kept,
 //! and `replay --can-interface zenoh:<bus>` puts a candump log on it.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -59,7 +60,13 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     sa.put("roller/bt/can/can0", bytes).wait().unwrap();
     sa.put("roller/bt/can/can0", b"garbage".to_vec()).wait().unwrap();
     let got = drain(&b, 0.3);
-    assert_eq!(got, [RxItem::Frame(Frame::new(0x130, false, false, &[1; 8])), RxItem::Frame(Frame::new(0x131, false, false, &[2; 8]))]);
+    assert_eq!(
+        got,
+        [
+            RxItem::Frame(Frame::new(0x130, false, false, &[1; 8])),
+            RxItem::Frame(Frame::new(0x131, false, false, &[2; 8]))
+        ]
+    );
     assert_eq!(b.bad_payloads(), 2);
     assert_eq!(b.overflowed(), 0);
 
@@ -82,10 +89,22 @@ fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
     let dir = std::env::temp_dir().join(format!("roller-hil-test-{}-zreplay", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("two.log");
-    let text: String = (0..2000u64).map(|k| format!("({}.{:06}) can0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k)).collect();
+    let text: String = (0..2000u64)
+        .map(|k| format!("({}.{:06}) can0 110#{:016X}\n", 1_700_000_000 + k / 1000, (k % 1000) * 1000, k))
+        .collect();
     std::fs::write(&log, text).unwrap();
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_roller-hil"))
-        .args(["replay", log.to_str().unwrap(), "--can-interface", "zenoh:can0", "--zenoh-connect", &format!("tcp/127.0.0.1:{port}"), "--rig-id", "rp", "--json"])
+        .args([
+            "replay",
+            log.to_str().unwrap(),
+            "--can-interface",
+            "zenoh:can0",
+            "--zenoh-connect",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--rig-id",
+            "rp",
+            "--json",
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -1,4 +1,5 @@
 //! zenoh publishing and ingest, MCAP recording, SIGTERM and recovery.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 
@@ -54,9 +55,15 @@ fn zenoh_publishes_ticks_answers_status_and_ingests_measured_floors_across_proce
     let run = spawn(&launch(&dir, p, 4.0));
     let s = client(p);
     // Drained at the end, so the channels must hold the whole run.
-    let sub = s.declare_subscriber("roller/t/seat/accel").with(zenoh::handlers::FifoChannel::new(100_000)).wait().unwrap();
-    let derived = s.declare_subscriber("roller/t/measured/cab/pitch_accel").with(zenoh::handlers::FifoChannel::new(100_000)).wait().unwrap();
-    let pubs: Vec<_> = (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
+    let sub =
+        s.declare_subscriber("roller/t/seat/accel").with(zenoh::handlers::FifoChannel::new(100_000)).wait().unwrap();
+    let derived = s
+        .declare_subscriber("roller/t/measured/cab/pitch_accel")
+        .with(zenoh::handlers::FifoChannel::new(100_000))
+        .wait()
+        .unwrap();
+    let pubs: Vec<_> =
+        (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
     // Feed a rigid cab motion at 500 Hz for 2 s: pitch 0.5 rad/s² exactly.
     let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
     let t0 = Instant::now();
@@ -70,12 +77,12 @@ fn zenoh_publishes_ticks_answers_status_and_ingests_measured_floors_across_proce
             }
             k += 1;
         }
-        if status_reply.is_none() && t0.elapsed() > Duration::from_millis(2000) {
-            if let Ok(replies) = s.get("roller/t/status").wait() {
-                if let Ok(Some(r)) = replies.recv_timeout(Duration::from_millis(500)) {
-                    status_reply = r.result().ok().map(|s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
-                }
-            }
+        if status_reply.is_none()
+            && t0.elapsed() > Duration::from_millis(2000)
+            && let Ok(replies) = s.get("roller/t/status").wait()
+            && let Ok(Some(r)) = replies.recv_timeout(Duration::from_millis(500))
+        {
+            status_reply = r.result().ok().map(|s| String::from_utf8_lossy(&s.payload().to_bytes()).into_owned());
         }
         // A malformed payload is counted and ignored.
         if k == 10 {
@@ -87,7 +94,8 @@ fn zenoh_publishes_ticks_answers_status_and_ingests_measured_floors_across_proce
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 
     // Every received sample equals the simulated value of its tick, bit for bit.
-    let rec = roller_hil::record::Record::from_csv("run.csv", &std::fs::read_to_string(dir.join("run.csv")).unwrap()).unwrap();
+    let rec = roller_hil::record::Record::from_csv("run.csv", &std::fs::read_to_string(dir.join("run.csv")).unwrap())
+        .unwrap();
     let seat = rec.column("seat_accel_m_s2").unwrap();
     let samples: Vec<_> = sub.drain().collect();
     assert!(samples.len() > 2000, "{} samples", samples.len());
@@ -101,15 +109,18 @@ fn zenoh_publishes_ticks_answers_status_and_ingests_measured_floors_across_proce
         }
         last = Some(seq);
     }
-    let status: serde_json::Value = serde_json::from_str(&status_reply.expect("the status queryable answered")).unwrap();
+    let status: serde_json::Value =
+        serde_json::from_str(&status_reply.expect("the status queryable answered")).unwrap();
     // Without SCHED_FIFO on a shared machine an overrun may already have degraded it.
     assert!(status["state"] == "RUNNING" || status["state"] == "DEGRADED", "{status}");
     assert!(status["ticks"].as_u64().unwrap() >= 1000, "{status}");
     // Derived pitch from the measured floors, published and recorded.
-    let pitch: Vec<f64> = derived.drain().map(|s| roller_hil::io::zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap().2).collect();
+    let pitch: Vec<f64> =
+        derived.drain().map(|s| roller_hil::io::zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap().2).collect();
     assert!(pitch.len() > 500, "{} derived samples", pitch.len());
     assert!(pitch.iter().all(|p| (p - 0.5).abs() < 1e-9), "pitch derived exactly");
-    let st: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("status.json")).unwrap()).unwrap();
+    let st: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("status.json")).unwrap()).unwrap();
     assert!(st["zenoh"]["ingested"].as_u64().unwrap() > 2000);
     assert_eq!(st["zenoh"]["bad_payloads"], 1);
     let (topics, attachments) = mcap_topics(&dir.join("run.mcap"));
@@ -137,7 +148,10 @@ fn sigterm_mid_run_leaves_a_valid_recording_and_truncation_is_recovered() {
     let bytes = std::fs::read(&path).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
-    assert!(mcap::Summary::read(&std::fs::read(&cut).unwrap()).is_err() || mcap::MessageStream::new(&std::fs::read(&cut).unwrap()).unwrap().any(|m| m.is_err()));
+    assert!(
+        mcap::Summary::read(&std::fs::read(&cut).unwrap()).is_err()
+            || mcap::MessageStream::new(&std::fs::read(&cut).unwrap()).unwrap().any(|m| m.is_err())
+    );
     let fixed = dir.join("fixed.mcap");
     let o = bin().args(["recover", cut.to_str().unwrap(), fixed.to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -154,7 +168,10 @@ fn an_independent_reader_opens_the_recording() {
     let o = bin().args(["run", "-q", launch(&dir, port(3), 1.0).to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let script = "import sys, json\nfrom mcap.reader import make_reader\nr = make_reader(open(sys.argv[1], 'rb'))\nn = {}\nfor schema, channel, message in r.iter_messages():\n    json.loads(message.data)\n    n[channel.topic] = n.get(channel.topic, 0) + 1\nprint(json.dumps(n))\n";
-    let out = std::process::Command::new("python3").args(["-c", script, dir.join("run.mcap").to_str().unwrap()]).output().expect("python3 runs");
+    let out = std::process::Command::new("python3")
+        .args(["-c", script, dir.join("run.mcap").to_str().unwrap()])
+        .output()
+        .expect("python3 runs");
     assert!(out.status.success(), "python mcap reader (pip install mcap): {}", String::from_utf8_lossy(&out.stderr));
     let counts: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(counts["/seat/accel"], 1000);
@@ -168,7 +185,8 @@ fn replaying_a_recorded_session_faster_than_real_time_is_bit_identical() {
     // Session A: live, with measured floors arriving over zenoh at irregular times.
     let run = spawn(&launch(&dir, p, 3.0));
     let s = client(p);
-    let pubs: Vec<_> = (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
+    let pubs: Vec<_> =
+        (1..=4).map(|n| s.declare_publisher(format!("roller/t/measured/floor/{n}/accel")).wait().unwrap()).collect();
     let t0 = Instant::now();
     let mut k = 0u64;
     while t0.elapsed() < Duration::from_millis(2500) {
@@ -177,7 +195,9 @@ fn replaying_a_recorded_session_faster_than_real_time_is_bit_identical() {
             if n == 3 && t0.elapsed() > Duration::from_millis(1500) {
                 continue;
             }
-            pb.put(format!("{{\"seq\":{k},\"t_s\":0,\"value\":{}}}", ((k * 7 + n as u64) % 13) as f64 * 0.37 - 2.0)).wait().unwrap();
+            pb.put(format!("{{\"seq\":{k},\"t_s\":0,\"value\":{}}}", ((k * 7 + n as u64) % 13) as f64 * 0.37 - 2.0))
+                .wait()
+                .unwrap();
         }
         k += 1;
         std::thread::sleep(Duration::from_micros(1700 + (k % 5) * 300));
@@ -190,13 +210,24 @@ fn replaying_a_recorded_session_faster_than_real_time_is_bit_identical() {
     let lb = dir.join("b.toml");
     std::fs::write(&lb, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nseed = 2\nduration = 3\n").unwrap();
     let o = bin()
-        .args(["run", "-q", lb.to_str().unwrap(), "--fast", "--inputs", dir.join("a.mcap").to_str().unwrap(), "--record", dir.join("b.mcap").to_str().unwrap()])
+        .args([
+            "run",
+            "-q",
+            lb.to_str().unwrap(),
+            "--fast",
+            "--inputs",
+            dir.join("a.mcap").to_str().unwrap(),
+            "--record",
+            dir.join("b.mcap").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (a, b) = (topic_payloads(&dir.join("a.mcap")), topic_payloads(&dir.join("b.mcap")));
     let mut compared = 0;
-    for topic in a.keys().filter(|t| t.starts_with("/seat") || t.starts_with("/cab") || t.starts_with("/measured") || t.starts_with("/ingest")) {
+    for topic in a.keys().filter(|t| {
+        t.starts_with("/seat") || t.starts_with("/cab") || t.starts_with("/measured") || t.starts_with("/ingest")
+    }) {
         assert_eq!(a[topic].len(), b.get(topic).map_or(0, Vec::len), "{topic}: message count");
         assert!(a[topic] == b[topic], "{topic}: payloads differ");
         compared += a[topic].len();
@@ -220,19 +251,30 @@ fn replay_holds_recorded_timing_over_10_s_at_1x() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let (p50, err) = (s["lateness_us"]["p50"].as_f64().unwrap(), s["duration_error_s"].as_f64().unwrap());
-    eprintln!("replay 10 s at 1x: lateness p50 {p50} µs, p99 {} µs, duration error {:.3} ms", s["lateness_us"]["p99"], err * 1e3);
+    eprintln!(
+        "replay 10 s at 1x: lateness p50 {p50} µs, p99 {} µs, duration error {:.3} ms",
+        s["lateness_us"]["p99"],
+        err * 1e3
+    );
     assert_eq!(s["can_sent"], 10_000);
     assert!(p50 < 1000.0, "median lateness {p50} µs");
     assert!(err.abs() < 0.05, "total duration error {err} s");
     // Twice as fast takes half the time.
-    let o = bin().args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--speed", "2", "--to", "4"]).output().unwrap();
+    let o = bin()
+        .args(["replay", log.to_str().unwrap(), "--can-interface", "null", "--json", "--speed", "2", "--to", "4"])
+        .output()
+        .unwrap();
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((s["wall_s"].as_f64().unwrap() - 2.0).abs() < 0.05, "{s}");
     // A bad line is refused with its line number.
     std::fs::write(&log, "(1.000000) vcan0 110#00\n(1.001000) vcan0 110#0Q\n").unwrap();
     let o = bin().args(["replay", log.to_str().unwrap(), "--can-interface", "null"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("ten.log: line 2: bad data byte"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("ten.log: line 2: bad data byte"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -244,16 +286,30 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
     use std::sync::atomic::AtomicBool;
     for (offset, binary) in [(5u16, false), (6, true)] {
         let p = port(offset);
-        let s = ZenohSettings { mode: "peer".into(), listen: vec![format!("tcp/127.0.0.1:{p}")], connect: vec![], rig_id: "ip".into(), binary, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
+        let s = ZenohSettings {
+            mode: "peer".into(),
+            listen: vec![format!("tcp/127.0.0.1:{p}")],
+            connect: vec![],
+            rig_id: "ip".into(),
+            binary,
+            tls_root_ca: None,
+            tls_listen_certificate: None,
+            tls_listen_private_key: None,
+        };
         let session = zenoh_io::open(&s).unwrap();
         let (mut ticks, ticks_rx) = rtrb::RingBuffer::new(2048);
         let statuses = Arc::new(ArrayQueue::new(8));
         let (ingest, _ingest_rx) = rtrb::RingBuffer::new(8);
         let stop = Arc::new(AtomicBool::new(false));
         let sub_session = client(p);
-        let sub = sub_session.declare_subscriber("roller/ip/cab/floor/3/accel").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
+        let sub = sub_session
+            .declare_subscriber("roller/ip/cab/floor/3/accel")
+            .with(zenoh::handlers::FifoChannel::new(10_000))
+            .wait()
+            .unwrap();
         std::thread::sleep(Duration::from_millis(300));
-        let (t, st, ig, c, sp) = (ticks_rx, Arc::clone(&statuses), ingest, Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
+        let (t, st, ig, c, sp) =
+            (ticks_rx, Arc::clone(&statuses), ingest, Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
         let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp, None));
         for tick in 0..1000u64 {
             let mut r = roller_hil::rt::runloop::TickRecord {
@@ -276,7 +332,8 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         std::thread::sleep(Duration::from_millis(300));
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         h.join().unwrap().unwrap();
-        let got: Vec<(u64, f64, f64)> = sub.drain().map(|s| zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap()).collect();
+        let got: Vec<(u64, f64, f64)> =
+            sub.drain().map(|s| zenoh_io::decode_scalar(&s.payload().to_bytes()).unwrap()).collect();
         assert_eq!(got.len(), 1000, "binary {binary}");
         for (k, (seq, t, v)) in got.iter().enumerate() {
             assert_eq!((*seq, *t, *v), (k as u64, k as f64 * 1e-3, k as f64 * 0.25 - 3.0));
@@ -305,7 +362,8 @@ fn zenoh_rig_commands_are_answered_and_refused_in_invalid_states() {
     .unwrap();
     let run = spawn(&l);
     let s = client(p);
-    let state = s.declare_subscriber("roller/t/rig/state").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
+    let state =
+        s.declare_subscriber("roller/t/rig/state").with(zenoh::handlers::FifoChannel::new(10_000)).wait().unwrap();
     let ask = |q: &str| -> Option<serde_json::Value> {
         let replies = s.get(format!("roller/t/rig/command?{q}")).wait().ok()?;
         let r = replies.recv_timeout(Duration::from_millis(1500)).ok()??;
@@ -334,5 +392,8 @@ fn zenoh_rig_commands_are_answered_and_refused_in_invalid_states() {
     assert!(!states.is_empty(), "rig/state is published");
     let (topics, _) = mcap_topics(&dir.join("run.mcap"));
     assert!(topics.get("/rig/state").copied().unwrap_or(0) > 2000, "{topics:?}");
-    assert!(topics.get("/rig/events").copied().unwrap_or(0) >= 3, "the two answered commands and the state: {topics:?}");
+    assert!(
+        topics.get("/rig/events").copied().unwrap_or(0) >= 3,
+        "the two answered commands and the state: {topics:?}"
+    );
 }

@@ -4,6 +4,7 @@
 //! layout, counters, CRCs) tunnelled on `roller/t/can/can0`; a zenoh
 //! subscriber in this process is the independent capture. One test at a
 //! time: two 1 kHz processes each.
+#![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
 mod common;
 #[path = "common/rig_peers.rs"]
@@ -39,8 +40,18 @@ fn commands_over_zenoh_in_invalid_states_are_refused_and_rogue_frames_never_move
 #[test]
 fn faults_over_zenoh_lead_to_fault_and_neutral_within_the_ramp() {
     let _g = serial();
-    for (k, (flag, cause)) in
-        [("heartbeat-stop", 1), ("crc-corrupt", 2), ("counter-freeze", 2), ("drop", 3), ("delay-200", 3), ("nan", 4), ("out-of-range", 5), ("bus-off", 8)].into_iter().enumerate()
+    for (k, (flag, cause)) in [
+        ("heartbeat-stop", 1),
+        ("crc-corrupt", 2),
+        ("counter-freeze", 2),
+        ("drop", 3),
+        ("delay-200", 3),
+        ("nan", 4),
+        ("out-of-range", 5),
+        ("bus-off", 8),
+    ]
+    .into_iter()
+    .enumerate()
     {
         rig_peers::fault_case(link(2 + k as u16), &format!("zenoh-{flag}"), flag, cause);
     }

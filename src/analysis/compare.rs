@@ -64,7 +64,12 @@ impl Comparison {
 }
 
 /// Compares the signals both analyses share (or only `only`, when given).
-pub fn compare(measured: &RecordAnalysis, simulated: &RecordAnalysis, tol: &Tolerances, only: Option<&[String]>) -> Comparison {
+pub fn compare(
+    measured: &RecordAnalysis,
+    simulated: &RecordAnalysis,
+    tol: &Tolerances,
+    only: Option<&[String]>,
+) -> Comparison {
     let mut signals = Vec::new();
     let mut missing = Vec::new();
     for m in &measured.signals {

@@ -107,7 +107,9 @@ impl EnsembleAnalysis {
 pub enum EnsembleError {
     #[error("an ensemble needs at least one member")]
     Empty,
-    #[error("member {member} ({what}) differs from member 0: runs of one ensemble need the same rate, window and PSD segment")]
+    #[error(
+        "member {member} ({what}) differs from member 0: runs of one ensemble need the same rate, window and PSD segment"
+    )]
     Mismatch { member: usize, what: &'static str },
     #[error("the members share no signal")]
     NoCommonSignal,
@@ -132,7 +134,8 @@ pub fn summarize(members: &[RecordAnalysis], peak_opt: &PeakOptions) -> Result<E
         let Some(all) = members.iter().map(|m| m.signal(&s0.name)).collect::<Option<Vec<_>>>() else {
             continue;
         };
-        let (spread, mean) = signal_stats(&all, peak_opt).map_err(|(member, what)| EnsembleError::Mismatch { member, what })?;
+        let (spread, mean) =
+            signal_stats(&all, peak_opt).map_err(|(member, what)| EnsembleError::Mismatch { member, what })?;
         signals.push(spread);
         mean_signals.push(mean);
     }
@@ -144,7 +147,10 @@ pub fn summarize(members: &[RecordAnalysis], peak_opt: &PeakOptions) -> Result<E
 }
 
 /// One signal's spreads and mean analysis; on a PSD grid mismatch, the member.
-fn signal_stats(all: &[&SignalAnalysis], peak_opt: &PeakOptions) -> Result<(SignalSpread, SignalAnalysis), (usize, &'static str)> {
+fn signal_stats(
+    all: &[&SignalAnalysis],
+    peak_opt: &PeakOptions,
+) -> Result<(SignalSpread, SignalAnalysis), (usize, &'static str)> {
     let s0 = all[0];
     let nan = f64::NAN;
     let pick = |f: &dyn Fn(&SignalAnalysis) -> f64| -> Spread {
@@ -195,7 +201,15 @@ mod tests {
     /// Two-sided 95 % quantiles: scipy.stats.t.ppf(0.975, df), SciPy 1.17.1.
     #[test]
     fn student_t_matches_reference_quantiles() {
-        let want = [(1, 12.706204736174694), (2, 4.302652729749462), (5, 2.5705818356363146), (7, 2.364624251592784), (15, 2.131449545559776), (30, 2.0422724563012378), (100, 1.9839715185235518)];
+        let want = [
+            (1, 12.706204736174694),
+            (2, 4.302652729749462),
+            (5, 2.5705818356363146),
+            (7, 2.364624251592784),
+            (15, 2.131449545559776),
+            (30, 2.0422724563012378),
+            (100, 1.9839715185235518),
+        ];
         for (df, q) in want {
             let got = student_t_975(df);
             assert!((got - q).abs() < 1e-8 * q, "df {df}: {got} vs {q}");
@@ -246,7 +260,9 @@ mod tests {
 
     #[test]
     fn the_mean_analysis_averages_psd_bins_and_finds_its_own_band_maximum() {
-        let e = summarize(&[member(1.0, [0.0, 4.0, 1.0, 0.0]), member(3.0, [0.0, 0.0, 3.0, 0.0])], &PeakOptions::default()).unwrap();
+        let e =
+            summarize(&[member(1.0, [0.0, 4.0, 1.0, 0.0]), member(3.0, [0.0, 0.0, 3.0, 0.0])], &PeakOptions::default())
+                .unwrap();
         let s = e.signal("seat_accel_m_s2").unwrap();
         assert_eq!((e.members, s.weighted_rms.mean, s.vdv.mean), (2, 2.0, 4.0));
         // Members peak at 1.0 and 1.5 Hz; the mean spectrum [0, 2, 2, 0] at 1.0 Hz.
@@ -259,10 +275,16 @@ mod tests {
     fn members_of_different_windows_or_grids_are_refused() {
         let mut b = member(1.0, [0.0; 4]);
         b.window_s = (5.0, 25.0);
-        assert_eq!(summarize(&[member(1.0, [0.0; 4]), b], &PeakOptions::default()), Err(EnsembleError::Mismatch { member: 1, what: "window length" }));
+        assert_eq!(
+            summarize(&[member(1.0, [0.0; 4]), b], &PeakOptions::default()),
+            Err(EnsembleError::Mismatch { member: 1, what: "window length" })
+        );
         let mut c = member(1.0, [0.0; 4]);
         c.signals[0].psd.f[1] = 1.1;
-        assert_eq!(summarize(&[member(1.0, [0.0; 4]), c], &PeakOptions::default()), Err(EnsembleError::Mismatch { member: 1, what: "PSD frequency grid" }));
+        assert_eq!(
+            summarize(&[member(1.0, [0.0; 4]), c], &PeakOptions::default()),
+            Err(EnsembleError::Mismatch { member: 1, what: "PSD frequency grid" })
+        );
         assert_eq!(summarize(&[], &PeakOptions::default()), Err(EnsembleError::Empty));
     }
 }

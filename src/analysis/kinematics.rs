@@ -87,8 +87,10 @@ impl FloorKinematics {
     pub fn fallback_pairs(&self, a_m_s2: &[f64; 4]) -> (Option<f64>, Option<f64>) {
         let p = &self.pos;
         let tol = 1e-9;
-        let pitch = ((p[0].y_m - p[2].y_m).abs() < tol && (p[2].x_m - p[0].x_m).abs() > tol).then(|| (a_m_s2[2] - a_m_s2[0]) / (p[2].x_m - p[0].x_m));
-        let roll = ((p[2].x_m - p[3].x_m).abs() < tol && (p[3].y_m - p[2].y_m).abs() > tol).then(|| (a_m_s2[3] - a_m_s2[2]) / (p[3].y_m - p[2].y_m));
+        let pitch = ((p[0].y_m - p[2].y_m).abs() < tol && (p[2].x_m - p[0].x_m).abs() > tol)
+            .then(|| (a_m_s2[2] - a_m_s2[0]) / (p[2].x_m - p[0].x_m));
+        let roll = ((p[2].x_m - p[3].x_m).abs() < tol && (p[3].y_m - p[2].y_m).abs() > tol)
+            .then(|| (a_m_s2[3] - a_m_s2[2]) / (p[3].y_m - p[2].y_m));
         (pitch, roll)
     }
 

@@ -34,7 +34,12 @@ struct Side {
 
 impl Side {
     fn new(w: Weighting, fs: f64) -> Self {
-        Self { w: IirWeighting::new(w, fs), sum_sq: 0.0, history: std::collections::VecDeque::with_capacity(SEGMENT), psd_sum: Vec::new() }
+        Self {
+            w: IirWeighting::new(w, fs),
+            sum_sq: 0.0,
+            history: std::collections::VecDeque::with_capacity(SEGMENT),
+            psd_sum: Vec::new(),
+        }
     }
 }
 
@@ -147,7 +152,12 @@ impl LiveCompare {
                 }
             })
             .collect();
-        LiveSummary { samples: self.samples, window_s: self.samples as f64 / self.fs_hz, psd_segments: self.segments, signals }
+        LiveSummary {
+            samples: self.samples,
+            window_s: self.samples as f64 / self.fs_hz,
+            psd_segments: self.segments,
+            signals,
+        }
     }
 }
 

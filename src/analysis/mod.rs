@@ -8,6 +8,6 @@ pub mod kinematics;
 pub mod live;
 pub mod metrics;
 pub mod peaks;
-pub mod weighting;
 pub mod psd;
 pub mod record;
+pub mod weighting;

@@ -38,9 +38,8 @@ pub fn welch(x: &[f64], fs: f64, nseg: usize) -> Result<Psd, PsdError> {
     if let Some(index) = x.iter().position(|v| !v.is_finite()) {
         return Err(PsdError::NonFinite { index });
     }
-    let win: Vec<f64> = (0..nseg)
-        .map(|n| 0.5 * (1.0 - (2.0 * std::f64::consts::PI * n as f64 / nseg as f64).cos()))
-        .collect();
+    let win: Vec<f64> =
+        (0..nseg).map(|n| 0.5 * (1.0 - (2.0 * std::f64::consts::PI * n as f64 / nseg as f64).cos())).collect();
     let wss: f64 = win.iter().map(|w| w * w).sum();
     let scale = 1.0 / (fs * wss);
     let mut planner = RealFftPlanner::<f64>::new();
@@ -67,7 +66,7 @@ pub fn welch(x: &[f64], fs: f64, nseg: usize) -> Result<Psd, PsdError> {
         segments += 1;
         start += step.max(1);
     }
-    let nyquist = if nseg % 2 == 0 { Some(nbins - 1) } else { None };
+    let nyquist = if nseg.is_multiple_of(2) { Some(nbins - 1) } else { None };
     let value = acc
         .iter()
         .enumerate()

@@ -116,7 +116,9 @@ impl RecordAnalysis {
 /// Why a record could not be analysed.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum AnalysisError {
-    #[error("{file}: window {t0:.3}..{t1:.3} s holds {len} samples, shorter than one {segment_s} s PSD segment ({segment} samples)")]
+    #[error(
+        "{file}: window {t0:.3}..{t1:.3} s holds {len} samples, shorter than one {segment_s} s PSD segment ({segment} samples)"
+    )]
     TooShort { file: String, t0: f64, t1: f64, len: usize, segment: usize, segment_s: f64 },
     #[error("{file}: no acceleration columns (names containing `accel`)")]
     NoSignals { file: String },
@@ -156,7 +158,8 @@ pub fn analyze(rec: &Record, opt: &AnalyzeOptions) -> Result<RecordAnalysis, Ana
         .map(|(n, v)| (n.clone(), Source::Column, v.clone(), None))
         .collect();
     if rec.column(PITCH).is_none() && rec.column(ROLL).is_none() && derivable(rec) {
-        let kin = FloorKinematics::new(opt.sensors).map_err(|source| AnalysisError::Sensors { file: file.clone(), source })?;
+        let kin = FloorKinematics::new(opt.sensors)
+            .map_err(|source| AnalysisError::Sensors { file: file.clone(), source })?;
         let floors: Vec<&[f64]> = FLOORS.iter().filter_map(|n| rec.column(n)).collect();
         let (mut pitch, mut roll, mut res2) = (Vec::with_capacity(rec.len()), Vec::with_capacity(rec.len()), 0.0);
         for k in 0..rec.len() {

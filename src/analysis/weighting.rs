@@ -106,7 +106,7 @@ pub fn apply_exact(w: Weighting, x: &[f64], fs_hz: f64) -> Vec<f64> {
         let f = k as f64 * fs_hz / n as f64;
         *c *= w.response(f) / n as f64;
         // realfft requires a real DC (and Nyquist, for even n) bin.
-        if k == 0 || (n % 2 == 0 && k == last) {
+        if k == 0 || (n.is_multiple_of(2) && k == last) {
             c.im = 0.0;
         }
     }
@@ -143,7 +143,7 @@ pub fn apply_exact_causal(w: Weighting, x: &[f64], fs_hz: f64, pad_s: f64) -> Ve
 
 fn small_primes_only(mut n: usize) -> bool {
     for p in [2, 3, 5, 7] {
-        while n % p == 0 {
+        while n.is_multiple_of(p) {
             n /= p;
         }
     }
@@ -253,7 +253,10 @@ mod tests {
     #[test]
     fn model_md_weighting_vectors() {
         let cases = [
-            (Weighting::Wk, [(1.0, 0.48247), (2.0, 0.53141), (4.0, 0.96718), (8.0, 1.03637), (16.0, 0.76870)].as_slice()),
+            (
+                Weighting::Wk,
+                [(1.0, 0.48247), (2.0, 0.53141), (4.0, 0.96718), (8.0, 1.03637), (16.0, 0.76870)].as_slice(),
+            ),
             (Weighting::We, [(0.5, 0.86238), (1.0, 0.87976), (2.0, 0.51153)].as_slice()),
             (Weighting::Wd, [(1.0, 1.01102), (2.0, 0.89024), (4.0, 0.51191)].as_slice()),
         ];
@@ -297,7 +300,9 @@ mod tests {
         // Both are causal realisations of nearly the same filter: after the
         // start-up they agree to the IIR's small frequency warping.
         let fs = 1000.0;
-        let x: Vec<f64> = (0..20_000).map(|k| (2.0 * PI * 3.0 * k as f64 / fs).sin() + 0.3 * (2.0 * PI * 11.0 * k as f64 / fs).cos()).collect();
+        let x: Vec<f64> = (0..20_000)
+            .map(|k| (2.0 * PI * 3.0 * k as f64 / fs).sin() + 0.3 * (2.0 * PI * 11.0 * k as f64 / fs).cos())
+            .collect();
         let a = apply_exact_causal(Weighting::Wk, &x, fs, 10.0);
         let mut iir = IirWeighting::new(Weighting::Wk, fs);
         let b: Vec<f64> = x.iter().map(|&v| iir.process(v)).collect();

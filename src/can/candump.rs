@@ -49,7 +49,8 @@ fn hex_nibble(c: u8) -> Option<u8> {
 pub fn parse_line(line: &str) -> Result<LogEntry, String> {
     let mut parts = line.split_whitespace();
     let ts = parts.next().ok_or("empty line")?;
-    let ts = ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or("timestamp must look like (seconds.micros)")?;
+    let ts =
+        ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or("timestamp must look like (seconds.micros)")?;
     let (sec, frac) = ts.split_once('.').ok_or("timestamp must have a fractional part")?;
     let ts_s: u64 = sec.parse().map_err(|_| format!("bad timestamp seconds `{sec}`"))?;
     if frac.len() != 6 {

@@ -67,7 +67,11 @@ fn segments_of(bits: &[u16]) -> Vec<Segment> {
     for (i, &b) in bits.iter().enumerate() {
         let (byte, bit) = ((b / 8) as u8, (b % 8) as u8);
         match out.last_mut() {
-            Some(s) if s.byte == byte && s.bit_lo + s.nbits == bit && s.value_shift as usize + s.nbits as usize == i => s.nbits += 1,
+            Some(s)
+                if s.byte == byte && s.bit_lo + s.nbits == bit && s.value_shift as usize + s.nbits as usize == i =>
+            {
+                s.nbits += 1
+            }
             _ => out.push(Segment { byte, bit_lo: bit, nbits: 1, value_shift: i as u8 }),
         }
     }
@@ -105,7 +109,11 @@ impl SignalDef {
         }
         let raw = ((v - self.offset) / self.factor).round();
         let (lo, hi) = self.raw_range();
-        let (raw, clamped) = if raw < lo as f64 || raw > hi as f64 { (raw.clamp(lo as f64, hi as f64) as i64, true) } else { (raw as i64, clamped) };
+        let (raw, clamped) = if raw < lo as f64 || raw > hi as f64 {
+            (raw.clamp(lo as f64, hi as f64) as i64, true)
+        } else {
+            (raw as i64, clamped)
+        };
         // A finite value must never leave as "signal not available": the
         // SNA code usually sits at the end of the range that a saturated
         // value clamps to (−32768 for a ±32.767 signal), and the receiver
@@ -268,9 +276,10 @@ impl Database {
             _ => None,
         };
         let is_fd = |id: MessageId| {
-            matches!(dbc.message_attribute(id, "VFrameFormat"),
-                Some(can_dbc::AttributeValue::Uint(14 | 15)) | Some(can_dbc::AttributeValue::Int(14 | 15)))
-                || matches!(dbc.message_attribute(id, "VFrameFormat"), Some(can_dbc::AttributeValue::Double(v)) if *v >= 14.0)
+            matches!(
+                dbc.message_attribute(id, "VFrameFormat"),
+                Some(can_dbc::AttributeValue::Uint(14 | 15)) | Some(can_dbc::AttributeValue::Int(14 | 15))
+            ) || matches!(dbc.message_attribute(id, "VFrameFormat"), Some(can_dbc::AttributeValue::Double(v)) if *v >= 14.0)
         };
         let mut messages: Vec<MessageDef> = Vec::new();
         for m in &dbc.messages {
@@ -293,7 +302,12 @@ impl Database {
             let mut used: Vec<Option<usize>> = vec![None; dlc * 8];
             let mut signals = Vec::with_capacity(m.signals.len());
             for (k, s) in m.signals.iter().enumerate() {
-                let bads = |why: String| DbcError::BadSignal { file: file.into(), message: m.name.clone(), signal: s.name.clone(), why };
+                let bads = |why: String| DbcError::BadSignal {
+                    file: file.into(),
+                    message: m.name.clone(),
+                    signal: s.name.clone(),
+                    why,
+                };
                 let size = s.size as u32;
                 if size == 0 || size > 64 {
                     return Err(bads(format!("size {size} bits is outside 1..=64")));
@@ -305,7 +319,14 @@ impl Database {
                 let pos = bit_positions(s.start_bit as u32, size, big);
                 for &b in &pos {
                     if b as usize >= dlc * 8 {
-                        return Err(DbcError::BeyondDlc { file: file.into(), message: m.name.clone(), id, signal: s.name.clone(), bit: b, dlc: m.size });
+                        return Err(DbcError::BeyondDlc {
+                            file: file.into(),
+                            message: m.name.clone(),
+                            id,
+                            signal: s.name.clone(),
+                            bit: b,
+                            dlc: m.size,
+                        });
                     }
                     if let Some(j) = used[b as usize] {
                         return Err(DbcError::Overlap {
@@ -344,7 +365,9 @@ impl Database {
                 (Some(c), Some(n)) => {
                     let (cs, ns) = (&signals[c], &signals[n]);
                     if cs.bits != (0..8).collect::<Vec<u16>>() || ns.bits != (8..12).collect::<Vec<u16>>() {
-                        return Err(bad("E2E signals must be the CRC in byte 0 and the counter in the low nibble of byte 1".into()));
+                        return Err(bad(
+                            "E2E signals must be the CRC in byte 0 and the counter in the low nibble of byte 1".into(),
+                        ));
                     }
                     Some((c, n))
                 }
@@ -396,8 +419,17 @@ mod tests {
         let d = db();
         assert_eq!(d.nodes, ["ROLLER_HIL", "RIG", "SENSORS"]);
         for m in [
-            "SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS", "RIG_HEARTBEAT",
-            "RIG_SETPOINT_1", "RIG_SETPOINT_4", "RIG_FEEDBACK_1", "RIG_FEEDBACK_4",
+            "SEAT_ACCEL",
+            "CAB_ANGULAR_ACCEL",
+            "CAB_FLOOR_ACCEL_A",
+            "CAB_FLOOR_ACCEL_B",
+            "ALL_OUTPUTS_FD",
+            "BRIDGE_STATUS",
+            "RIG_HEARTBEAT",
+            "RIG_SETPOINT_1",
+            "RIG_SETPOINT_4",
+            "RIG_FEEDBACK_1",
+            "RIG_FEEDBACK_4",
         ] {
             let msg = d.message(m).unwrap_or_else(|| panic!("{m}"));
             assert!(msg.e2e.is_some(), "{m} is E2E-protected");
@@ -412,7 +444,12 @@ mod tests {
     fn intel_and_motorola_round_trip_within_one_lsb() {
         let d = db();
         for m in &d.messages {
-            let vals: Vec<f64> = m.signals.iter().enumerate().map(|(k, s)| s.min + (s.max - s.min) * ((k as f64 * 0.37).fract())).collect();
+            let vals: Vec<f64> = m
+                .signals
+                .iter()
+                .enumerate()
+                .map(|(k, s)| s.min + (s.max - s.min) * ((k as f64 * 0.37).fract()))
+                .collect();
             let (f, clamped) = m.encode(&vals, 5);
             assert_eq!(clamped, 0, "{}", m.name);
             let mut back = vec![0.0; m.signals.len()];
@@ -421,7 +458,14 @@ mod tests {
                 if m.e2e.is_some_and(|(c, n)| k == c || k == n) {
                     continue;
                 }
-                assert!((back[k] - vals[k]).abs() <= 0.5 * s.lsb() + 1e-9, "{}.{}: {} vs {}", m.name, s.name, back[k], vals[k]);
+                assert!(
+                    (back[k] - vals[k]).abs() <= 0.5 * s.lsb() + 1e-9,
+                    "{}.{}: {} vs {}",
+                    m.name,
+                    s.name,
+                    back[k],
+                    vals[k]
+                );
             }
             let mut rx = super::super::e2e::CounterCheck::default();
             assert_eq!(rx.check(m.id, m.extended, f.payload()), Ok(5));
@@ -440,7 +484,21 @@ mod tests {
                         continue;
                     }
                     let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
-                    let s = SignalDef { name: "s".into(), unit: String::new(), size, signed: false, big_endian: big, start_bit: start, factor: 1.0, offset: 0.0, min: 0.0, max: 0.0, sna_raw: None, segments: segments_of(&bits), bits: bits.clone() };
+                    let s = SignalDef {
+                        name: "s".into(),
+                        unit: String::new(),
+                        size,
+                        signed: false,
+                        big_endian: big,
+                        start_bit: start,
+                        factor: 1.0,
+                        offset: 0.0,
+                        min: 0.0,
+                        max: 0.0,
+                        sna_raw: None,
+                        segments: segments_of(&bits),
+                        bits: bits.clone(),
+                    };
                     let raw = 0x5A5A_5A5Au64 as i64 & ((1i64 << size) - 1);
                     let mut a = [0xC3u8; 8];
                     s.put(&mut a, raw);
@@ -497,9 +555,18 @@ mod tests {
     fn validation_names_message_and_signal() {
         let base = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n";
         let cases = [
-            ("BO_ 16 M: 8 A\n SG_ X : 0|16@1+ (1,0) [0|0] \"\" A\n SG_ Y : 8|8@1+ (1,0) [0|0] \"\" A\n", "message M (0x10): signals X and Y overlap at bit 8"),
-            ("BO_ 16 M: 2 A\n SG_ X : 8|16@1+ (1,0) [0|0] \"\" A\n", "signal X reaches bit 16, beyond the DLC of 2 bytes"),
-            ("BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\nBO_ 16 N: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n", "messages M and N share ID 0x10"),
+            (
+                "BO_ 16 M: 8 A\n SG_ X : 0|16@1+ (1,0) [0|0] \"\" A\n SG_ Y : 8|8@1+ (1,0) [0|0] \"\" A\n",
+                "message M (0x10): signals X and Y overlap at bit 8",
+            ),
+            (
+                "BO_ 16 M: 2 A\n SG_ X : 8|16@1+ (1,0) [0|0] \"\" A\n",
+                "signal X reaches bit 16, beyond the DLC of 2 bytes",
+            ),
+            (
+                "BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\nBO_ 16 N: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n",
+                "messages M and N share ID 0x10",
+            ),
             ("BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (0,0) [0|0] \"\" A\n", "message M, signal X: factor 0"),
             ("BO_ 16 M: 1 A\n SG_ X : 7|2@0+ (1,0) [0|0] \"\" A\n", ""),
         ];
@@ -560,7 +627,14 @@ mod sna_tests {
         let m = db.message("RIG_FLOOR_ACCEL_B").unwrap();
         let k = m.signal_index("RigFloor4Accel").unwrap();
         let mut out = vec![0.0; m.signals.len()];
-        for (sent, want) in [(-40.0, -32.767), (-32.768, -32.767), (-32.7681, -32.767), (f64::NEG_INFINITY, f64::NAN), (40.0, 32.767), (-32.766, -32.766)] {
+        for (sent, want) in [
+            (-40.0, -32.767),
+            (-32.768, -32.767),
+            (-32.7681, -32.767),
+            (f64::NEG_INFINITY, f64::NAN),
+            (40.0, 32.767),
+            (-32.766, -32.766),
+        ] {
             let mut v = vec![0.0; m.signals.len()];
             v[k] = sent;
             let (f, clamped) = m.encode(&v, 0);

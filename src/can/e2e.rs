@@ -139,7 +139,9 @@ mod tests {
         protect(0x120, false, 11, &mut p);
         assert_eq!(rx.check(0x120, false, &p), Ok(11));
         assert_eq!((rx.gaps, rx.lost), (1, 2));
-        for (bytes, crc) in [(&[0x0Fu8, 0xAA, 0x00, 0x55][..], 0x79), (&[0x92, 0x6B, 0x55][..], 0x8C), (&[0xFF; 4][..], 0x74)] {
+        for (bytes, crc) in
+            [(&[0x0Fu8, 0xAA, 0x00, 0x55][..], 0x79), (&[0x92, 0x6B, 0x55][..], 0x8C), (&[0xFF; 4][..], 0x74)]
+        {
             assert_eq!(crc8_j1850(bytes), crc, "AUTOSAR example {bytes:02X?}");
         }
     }

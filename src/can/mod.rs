@@ -8,8 +8,8 @@ pub mod e2e;
 pub mod frame;
 pub mod inputs;
 pub mod outputs;
-pub mod tunnel;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_io;
+pub mod tunnel;
 
 pub use frame::Frame;

@@ -11,7 +11,8 @@ use crate::rig::controller::{RigTick, cause_code, state_code};
 
 /// The four 1 kHz output messages, the CAN FD frame with every output, and
 /// the status: what a full bridge sends.
-pub const ALL_OUTPUT_MESSAGES: [&str; 6] = ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"];
+pub const ALL_OUTPUT_MESSAGES: [&str; 6] =
+    ["SEAT_ACCEL", "CAB_ANGULAR_ACCEL", "CAB_FLOOR_ACCEL_A", "CAB_FLOOR_ACCEL_B", "ALL_OUTPUTS_FD", "BRIDGE_STATUS"];
 
 /// Bridge states, as `BRIDGE_STATUS.BridgeState` encodes them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -107,7 +108,8 @@ fn source_of(msg: &MessageDef, name: &str) -> Option<Source> {
         _ => None,
     };
     fixed.or_else(|| {
-        let strip = |s: &str| name.strip_prefix(s).and_then(|r| r.strip_suffix("Accel")).and_then(|d| d.parse::<usize>().ok());
+        let strip =
+            |s: &str| name.strip_prefix(s).and_then(|r| r.strip_suffix("Accel")).and_then(|d| d.parse::<usize>().ok());
         if let Some(i) = strip("Floor").filter(|i| (1..=4).contains(i)) {
             return Some(Source::Floor(i - 1));
         }
@@ -178,9 +180,15 @@ impl OutputEncoder {
     pub fn new(db: &Database, names: &[String], tick_ms: f64) -> Result<Self, OutputMapError> {
         let mut entries = Vec::new();
         for n in names {
-            let msg = db.message(n).ok_or_else(|| OutputMapError::UnknownMessage { file: db.origin.clone(), message: n.clone() })?;
+            let msg = db
+                .message(n)
+                .ok_or_else(|| OutputMapError::UnknownMessage { file: db.origin.clone(), message: n.clone() })?;
             if msg.transmitter != "ROLLER_HIL" {
-                return Err(OutputMapError::NotOurs { file: db.origin.clone(), message: n.clone(), transmitter: msg.transmitter.clone() });
+                return Err(OutputMapError::NotOurs {
+                    file: db.origin.clone(),
+                    message: n.clone(),
+                    transmitter: msg.transmitter.clone(),
+                });
             }
             let sources = msg
                 .signals
@@ -195,14 +203,25 @@ impl OutputEncoder {
                 .collect::<Result<Vec<_>, _>>()?;
             let every_ticks = msg.cycle_ms.map(|c| ((c as f64 / tick_ms).round() as u64).max(1)).unwrap_or(1);
             let is_status = sources.contains(&Source::State);
-            entries.push(Entry { values: vec![0.0; msg.signals.len()], msg: msg.clone(), sources, every_ticks, counter: 0, is_status });
+            entries.push(Entry {
+                values: vec![0.0; msg.signals.len()],
+                msg: msg.clone(),
+                sources,
+                every_ticks,
+                counter: 0,
+                is_status,
+            });
         }
         Ok(Self { entries, last_state: None, stats: EncodeStats::default() })
     }
 
     /// Whether any configured message carries rig setpoints (which need a rig controller).
     pub fn sends_setpoints(&self) -> bool {
-        self.entries.iter().any(|e| e.sources.iter().any(|s| matches!(s, Source::SetpointDisp(_) | Source::SetpointVel(_) | Source::SetpointAccel(_))))
+        self.entries.iter().any(|e| {
+            e.sources
+                .iter()
+                .any(|s| matches!(s, Source::SetpointDisp(_) | Source::SetpointVel(_) | Source::SetpointAccel(_)))
+        })
     }
 
     /// Encodes every message due at `tick` and hands each frame to `sink`.
@@ -223,7 +242,11 @@ impl OutputEncoder {
         self.last_state = Some(key);
         let rig = st.rig.unwrap_or_default();
         for e in &mut self.entries {
-            let due = if status_only { e.is_status } else { tick % e.every_ticks == 0 || (e.is_status && state_changed) };
+            let due = if status_only {
+                e.is_status
+            } else {
+                tick.is_multiple_of(e.every_ticks) || (e.is_status && state_changed)
+            };
             if !due {
                 continue;
             }

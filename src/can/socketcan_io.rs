@@ -6,7 +6,10 @@ use std::io::ErrorKind;
 use std::os::fd::AsRawFd;
 use std::time::Duration;
 
-use socketcan::{CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket, SocketOptions, StandardId};
+use socketcan::{
+    CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket,
+    SocketOptions, StandardId,
+};
 
 use super::Frame;
 use crate::io::bus::{Bus, BusError, RxItem};
@@ -65,7 +68,8 @@ impl Bus for SocketCanBus {
         let mut msgs: [libc::mmsghdr; MAX] = unsafe { std::mem::zeroed() };
         for (k, f) in frames.iter().enumerate() {
             let r = &mut raw[k];
-            r.can_id = if f.extended { (f.id & libc::CAN_EFF_MASK) | libc::CAN_EFF_FLAG } else { f.id & libc::CAN_SFF_MASK };
+            r.can_id =
+                if f.extended { (f.id & libc::CAN_EFF_MASK) | libc::CAN_EFF_FLAG } else { f.id & libc::CAN_SFF_MASK };
             r.len = f.len;
             r.data[..f.len as usize].copy_from_slice(f.payload());
             // A classic frame is the first CAN_MTU bytes of the FD layout.
@@ -75,7 +79,9 @@ impl Bus for SocketCanBus {
             msgs[k].msg_hdr.msg_iovlen = 1;
         }
         // SAFETY: msgs[..n] point at live iovecs and frames on this stack frame.
-        let n = unsafe { libc::sendmmsg(self.sock.as_raw_fd(), msgs.as_mut_ptr(), frames.len() as libc::c_uint, libc::MSG_DONTWAIT) };
+        let n = unsafe {
+            libc::sendmmsg(self.sock.as_raw_fd(), msgs.as_mut_ptr(), frames.len() as libc::c_uint, libc::MSG_DONTWAIT)
+        };
         if n < 0 {
             return (0, Err(map_err(std::io::Error::last_os_error())));
         }
@@ -121,10 +127,22 @@ impl Bus for SocketCanBus {
             msgs[k].msg_hdr.msg_iovlen = 1;
         }
         // SAFETY: msgs[..want] point at live iovecs and frames on this stack frame.
-        let n = unsafe { libc::recvmmsg(self.sock.as_raw_fd(), msgs.as_mut_ptr(), want as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
+        let n = unsafe {
+            libc::recvmmsg(
+                self.sock.as_raw_fd(),
+                msgs.as_mut_ptr(),
+                want as libc::c_uint,
+                libc::MSG_DONTWAIT,
+                std::ptr::null_mut(),
+            )
+        };
         if n < 0 {
             let e = std::io::Error::last_os_error();
-            return if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::Interrupted { Ok(0) } else { Err(map_err(e)) };
+            return if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::Interrupted {
+                Ok(0)
+            } else {
+                Err(map_err(e))
+            };
         }
         let mut got = 0;
         for k in 0..n as usize {
@@ -150,9 +168,13 @@ impl Bus for SocketCanBus {
 
     fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError> {
         match self.sock.read_frame_timeout(timeout) {
-            Ok(CanAnyFrame::Normal(d)) => Ok(Some(RxItem::Frame(Frame::new(d.raw_id(), d.is_extended(), false, d.data())))),
+            Ok(CanAnyFrame::Normal(d)) => {
+                Ok(Some(RxItem::Frame(Frame::new(d.raw_id(), d.is_extended(), false, d.data()))))
+            }
             Ok(CanAnyFrame::Fd(d)) => Ok(Some(RxItem::Frame(Frame::new(d.raw_id(), d.is_extended(), true, d.data())))),
-            Ok(CanAnyFrame::Error(e)) => Ok(Some(RxItem::Error { bus_off: e.error_bits() & libc::CAN_ERR_BUSOFF != 0 })),
+            Ok(CanAnyFrame::Error(e)) => {
+                Ok(Some(RxItem::Error { bus_off: e.error_bits() & libc::CAN_ERR_BUSOFF != 0 }))
+            }
             Ok(CanAnyFrame::Remote(_)) => Ok(None),
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => Ok(None),
             Err(e) => Err(map_err(e)),

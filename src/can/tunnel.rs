@@ -20,7 +20,9 @@ const EXTENDED_BIT: u32 = 1 << 31;
 pub enum Record {
     Frame(Frame),
     /// A controller error report; `bus_off` when it reports bus-off.
-    Error { bus_off: bool },
+    Error {
+        bus_off: bool,
+    },
 }
 
 /// Why a payload is not a valid batch; `offset` is the byte where it broke.
@@ -153,8 +155,14 @@ mod tests {
         assert_eq!(all(&[]).1, Err(TunnelError::Empty));
         assert_eq!(all(&[2, 1, 0]).1, Err(TunnelError::Version(2)));
         assert_eq!(all(&[1, 7]).1, Err(TunnelError::Record { offset: 1, why: "unknown record kind" }));
-        assert_eq!(all(&[1, 0, 0x00, 0x08, 0, 0, 0, 0]).1, Err(TunnelError::Record { offset: 1, why: "identifier out of range" }));
-        assert_eq!(all(&[1, 0, 1, 0, 0, 0, 0, 4, 1, 2]).1, Err(TunnelError::Record { offset: 1, why: "truncated data" }));
+        assert_eq!(
+            all(&[1, 0, 0x00, 0x08, 0, 0, 0, 0]).1,
+            Err(TunnelError::Record { offset: 1, why: "identifier out of range" })
+        );
+        assert_eq!(
+            all(&[1, 0, 1, 0, 0, 0, 0, 4, 1, 2]).1,
+            Err(TunnelError::Record { offset: 1, why: "truncated data" })
+        );
     }
 
     proptest! {

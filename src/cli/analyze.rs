@@ -150,7 +150,10 @@ pub fn run_analyze(a: AnalyzeArgs) -> Result<ExitCode> {
         doc["runs"] = serde_json::json!(names);
         println!("{doc}");
     } else {
-        print!("{}", report::ensemble::table(&format!("{} runs ({} … {})", names.len(), names[0], names[names.len() - 1]), &e));
+        print!(
+            "{}",
+            report::ensemble::table(&format!("{} runs ({} … {})", names.len(), names[0], names[names.len() - 1]), &e)
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -179,7 +182,9 @@ fn print_table(name: &str, an: &RecordAnalysis) {
         );
     }
     if let Some(r) = an.signals.iter().find_map(|s| s.fit_residual_rms) {
-        println!("pitch and roll derived from the floor sensors; rigid-plane fit residual RMS {r:.4} m/s² (a large value flags a faulty sensor or a flexing floor)");
+        println!(
+            "pitch and roll derived from the floor sensors; rigid-plane fit residual RMS {r:.4} m/s² (a large value flags a faulty sensor or a flexing floor)"
+        );
     }
 }
 
@@ -291,7 +296,16 @@ pub fn run_compare(a: CompareArgs) -> Result<ExitCode> {
         ensemble_verdicts(&m, &s, &cmp, &a.report)?;
         cmp
     } else {
-        compare_and_report(&load_record(&a.measured)?, &mname, &load_record(&a.simulated)?, &sname, &opt, &tol, only, &a.report)?
+        compare_and_report(
+            &load_record(&a.measured)?,
+            &mname,
+            &load_record(&a.simulated)?,
+            &sname,
+            &opt,
+            &tol,
+            only,
+            &a.report,
+        )?
     };
     let verdict = if cmp.pass() { "PASS" } else { "FAIL" };
     println!("{verdict}: report in {}", a.report.join("index.html").display());
@@ -308,7 +322,9 @@ struct Side {
 /// side's statistics, and per signal where the measured mean lies in the
 /// simulated spread. Printed and written to `ensemble.json` in the report.
 fn ensemble_verdicts(m: &Side, s: &Side, cmp: &compare::Comparison, dir: &Path) -> Result<()> {
-    println!("\nThe table above compares ensemble means (the mean PSD, the members' mean weighted RMS); the verdict uses its tolerances.");
+    println!(
+        "\nThe table above compares ensemble means (the mean PSD, the members' mean weighted RMS); the verdict uses its tolerances."
+    );
     for (label, side) in [("measured", m), ("simulated", s)] {
         if side.names.len() > 1 {
             print!("{}", report::ensemble::table(label, &side.stats));

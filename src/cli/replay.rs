@@ -81,18 +81,33 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     let zenoh = if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
         None
     } else {
-        let s = ZenohSettings { mode: "peer".into(), listen: a.transport.zenoh_listen.clone(), connect: a.transport.zenoh_connect.clone(), rig_id: a.rig_id.clone(), binary: false, tls_root_ca: None, tls_listen_certificate: None, tls_listen_private_key: None };
+        let s = ZenohSettings {
+            mode: "peer".into(),
+            listen: a.transport.zenoh_listen.clone(),
+            connect: a.transport.zenoh_connect.clone(),
+            rig_id: a.rig_id.clone(),
+            binary: false,
+            tls_root_ca: None,
+            tls_listen_certificate: None,
+            tls_listen_private_key: None,
+        };
         Some(roller_hil::io::zenoh_io::open(&s)?)
     };
     let prefix = format!("roller/{}", a.rig_id);
     // `--can-interface zenoh:<bus>` puts the CAN events on the zenoh bus.
-    let bus = a.transport.can_interface.as_deref().map(|i| super::open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str())))).transpose()?;
+    let bus = a
+        .transport
+        .can_interface
+        .as_deref()
+        .map(|i| super::open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str()))))
+        .transpose()?;
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
 
     // Timer slack 1 ns always; SCHED_FIFO and mlockall when asked.
-    let rt = roller_hil::rt::setup::RtSettings { fifo_priority: a.sched_fifo, mlockall: a.sched_fifo.is_some(), cpu: None };
+    let rt =
+        roller_hil::rt::setup::RtSettings { fifo_priority: a.sched_fifo, mlockall: a.sched_fifo.is_some(), cpu: None };
     for (ok, note) in roller_hil::rt::setup::apply(&rt) {
         if !ok {
             eprintln!("replay: warning: {note}");

@@ -6,23 +6,25 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::json;
 
+use roller_hil::can::Frame;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::{Decoded, InputDecoder};
 use roller_hil::config::launch::parse_launch;
 use roller_hil::config::rig::read_file;
 use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
-use roller_hil::can::Frame;
 use roller_hil::io::bus::RxItem;
 use roller_hil::rig::controller::{command_named, command_of};
-use roller_hil::rig::emulator::{Active, FaultAt, Outgoing, RigPlant, RigTx, ServoClock, Setpoint, SetpointAssembler, parse_fault};
+use roller_hil::rig::emulator::{
+    Active, FaultAt, Outgoing, RigPlant, RigTx, ServoClock, Setpoint, SetpointAssembler, parse_fault,
+};
 use roller_hil::rt::pacing::{OverrunPolicy, Pacer};
 use roller_hil::rt::{clock, setup};
 
@@ -60,8 +62,13 @@ pub struct EmulatorArgs {
 
 fn parse_command(s: &str) -> Result<(u8, f64)> {
     let (c, t) = s.split_once('@').with_context(|| format!("--command `{s}`: expected arm|start|stop|reset@T"))?;
-    let code = command_named(c).with_context(|| format!("--command `{s}`: `{c}` is not one of arm, start, stop, reset"))?;
-    let at: f64 = t.parse().ok().filter(|x: &f64| x.is_finite() && *x >= 0.0).with_context(|| format!("--command `{s}`: `{t}` is not a time in seconds"))?;
+    let code =
+        command_named(c).with_context(|| format!("--command `{s}`: `{c}` is not one of arm, start, stop, reset"))?;
+    let at: f64 = t
+        .parse()
+        .ok()
+        .filter(|x: &f64| x.is_finite() && *x >= 0.0)
+        .with_context(|| format!("--command `{s}`: `{t}` is not a time in seconds"))?;
     Ok((code, at))
 }
 
@@ -77,7 +84,9 @@ struct SetpointSlots {
 pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let launch_text = read_file(&a.launch)?;
     let launch = parse_launch(&a.launch, &launch_text)?;
-    let can = launch.can.as_ref().with_context(|| format!("{}: the rig emulator talks CAN; the launch file has no [can] section", a.launch.display()))?;
+    let can = launch.can.as_ref().with_context(|| {
+        format!("{}: the rig emulator talks CAN; the launch file has no [can] section", a.launch.display())
+    })?;
     let iface = a.transport.can_interface.clone().unwrap_or_else(|| can.interface.clone());
     let db = match &can.dbc {
         Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
@@ -87,7 +96,8 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
         Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
         None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER)?,
     };
-    let plan: Vec<FaultAt> = a.faults.iter().map(|f| parse_fault(f).map_err(anyhow::Error::msg)).collect::<Result<_>>()?;
+    let plan: Vec<FaultAt> =
+        a.faults.iter().map(|f| parse_fault(f).map_err(anyhow::Error::msg)).collect::<Result<_>>()?;
     let mut commands: Vec<(u8, f64)> = a.commands.iter().map(|c| parse_command(c)).collect::<Result<_>>()?;
     commands.sort_by(|x, y| x.1.total_cmp(&y.1));
     if let Some(d) = a.duration {
@@ -102,25 +112,39 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
             let name = format!("RIG_SETPOINT_{n}");
             let k = db.index_of(&name).with_context(|| format!("{}: no message {name}", db.origin))?;
             let m = &db.messages[k];
-            let s = |sig: &str| m.signal_index(sig).with_context(|| format!("{}: {name} has no signal {sig}", db.origin));
-            Ok(SetpointSlots { msg: k, disp: s(&format!("RigDisp{n}"))?, vel: s(&format!("RigVel{n}"))?, accel: s(&format!("RigAccel{n}"))?, tick: s("SetpointTick")? })
+            let s =
+                |sig: &str| m.signal_index(sig).with_context(|| format!("{}: {name} has no signal {sig}", db.origin));
+            Ok(SetpointSlots {
+                msg: k,
+                disp: s(&format!("RigDisp{n}"))?,
+                vel: s(&format!("RigVel{n}"))?,
+                accel: s(&format!("RigAccel{n}"))?,
+                tick: s("SetpointTick")?,
+            })
         })
         .collect::<Result<_>>()?;
     let status_msg = db.index_of("BRIDGE_STATUS");
     let ack_msg = db.index_of("RIG_COMMAND_ACK");
     let sig = |k: Option<usize>, name: &str| k.and_then(|k| db.messages[k].signal_index(name));
     let (st_state, st_cause) = (sig(status_msg, "RigCtlState"), sig(status_msg, "RigFaultCause"));
-    let (ack_result, ack_cmd, ack_state, ack_seq) = (sig(ack_msg, "AckResult"), sig(ack_msg, "AckCommand"), sig(ack_msg, "AckState"), sig(ack_msg, "AckSeq"));
+    let (ack_result, ack_cmd, ack_state, ack_seq) =
+        (sig(ack_msg, "AckResult"), sig(ack_msg, "AckCommand"), sig(ack_msg, "AckState"), sig(ack_msg, "AckSeq"));
 
     let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop)).context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop)).context("installing the SIGTERM handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
+        .context("installing the SIGINT handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
+        .context("installing the SIGTERM handler")?;
     // Over zenoh the emulator is the bridge's peer: it connects to where the
     // bridge listens (retrying until it is up, so either may start first).
     let zenoh = match (&launch.zenoh, roller_hil::io::zenoh_bus::bus_name(&iface)) {
         (Some(z), Some(_)) => {
             let mut z = z.clone();
-            z.connect = if a.transport.zenoh_connect.is_empty() { z.listen.iter().chain(&z.connect).cloned().collect() } else { a.transport.zenoh_connect.clone() };
+            z.connect = if a.transport.zenoh_connect.is_empty() {
+                z.listen.iter().chain(&z.connect).cloned().collect()
+            } else {
+                a.transport.zenoh_connect.clone()
+            };
             z.listen = a.transport.zenoh_listen.clone();
             Some((roller_hil::io::zenoh_io::open(&z)?, roller_hil::io::zenoh_io::prefix(&z)))
         }
@@ -136,7 +160,11 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let (mut rx_frames, mut rx_errors, mut tx_frames, mut tx_dropped) = (0u64, 0u64, 0u64, 0u64);
     // No mlockall: paging in the whole binary stalls a small machine (the UML
     // guest froze the bridge for ~100 ms), and the emulator is a test peer.
-    let rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 1).max(1)), mlockall: false, cpu: None };
+    let rt = setup::RtSettings {
+        fifo_priority: launch.rt.fifo_priority.map(|p| (p - 1).max(1)),
+        mlockall: false,
+        cpu: None,
+    };
     let notes = setup::apply(&rt);
     eprintln!(
         "rig-emulator {}: {} on {iface}, {} actuators at {} Hz, delay {} ms, noise {} m/s² RMS, faults {:?}",
@@ -154,7 +182,8 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let max_ticks = a.duration.map(|d| (d / dt_s).round() as u64);
     let mut delayed: VecDeque<Outgoing> = VecDeque::with_capacity(8192);
     let mut next_command = 0;
-    let (mut bridge_states, mut acks, mut sent_commands, mut injected) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut bridge_states, mut acks, mut sent_commands, mut injected) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut last_bridge: Option<(u8, u8)> = None;
     let mut last_active = Active::default();
     let (mut frames_out, mut bus_off_errors, mut queue_full) = (0u64, 0u64, 0u64);
@@ -209,7 +238,10 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
                     }
                     last_setpoint_ns = Some(now);
                 }
-                assembler.push(i, Setpoint { disp_m: v[s.disp], vel_m_s: v[s.vel], accel_m_s2: v[s.accel], tick8: v[s.tick] as u8 });
+                assembler.push(
+                    i,
+                    Setpoint { disp_m: v[s.disp], vel_m_s: v[s.vel], accel_m_s2: v[s.accel], tick8: v[s.tick] as u8 },
+                );
             } else if Some(d.message) == status_msg
                 && let (Some(si), Some(ci)) = (st_state, st_cause)
             {
@@ -271,7 +303,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
                 outbox.push(o.frame);
             }
         }
-        if !a.quiet && tick % (launch.rate_hz as u64 * 5) == 0 && tick > 0 {
+        if !a.quiet && tick.is_multiple_of(launch.rate_hz as u64 * 5) && tick > 0 {
             eprintln!(
                 "[{t_s:7.1} s] setpoints received {}  frames sent {frames_out}  floor 3 {:+.3} m/s²  actuator 1 {:+.5} m",
                 plant.setpoints_received, m.floor_accel_m_s2[2], m.disp_m[0]

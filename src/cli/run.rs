@@ -14,26 +14,26 @@ use clap::Args;
 use crossbeam::queue::ArrayQueue;
 use serde_json::json;
 
+use roller_hil::analysis::kinematics::FloorKinematics;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::inputs::{Decoded, InputDecoder};
 use roller_hil::can::outputs::{BridgeState, OutputEncoder};
-use roller_hil::analysis::kinematics::FloorKinematics;
-use roller_hil::model::dynamics::Geometry;
 use roller_hil::config::launch::{ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
-use roller_hil::csvout;
 use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+use roller_hil::csvout;
 use roller_hil::io::bridge::{QueueIo, ZenohCommand};
+use roller_hil::io::bus::{self, BusCounters, LogItem};
+use roller_hil::io::mcap_rec::Recorder;
+use roller_hil::io::zenoh_io::{self, MeasuredSample, RigZenoh, ZenohCounters};
+use roller_hil::model::dynamics::Geometry;
+use roller_hil::record::Record;
 use roller_hil::rig::controller::AckOut;
 use roller_hil::rig::link::RigLink;
 use roller_hil::rig::monitor::RigMonitor;
 use roller_hil::rig::state::RigState;
-use roller_hil::io::bus::{self, BusCounters, LogItem};
-use roller_hil::io::mcap_rec::Recorder;
-use roller_hil::io::zenoh_io::{self, MeasuredSample, RigZenoh, ZenohCounters};
 use roller_hil::rt::runloop::{self, LoopConfig, NoIo, StatusRecord, TickIo, TickRecord};
 use roller_hil::rt::setup;
-use roller_hil::record::Record;
 use roller_hil::session::{self, TerrainSource};
 
 use super::{ModelArgs, TransportArgs, open_bus};
@@ -116,12 +116,15 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     scenario.substeps = (scenario.dt_tick_s / h_s - 1e-9).ceil().max(1.0) as u32;
     let duration_s = a.duration.or(launch.duration_s).unwrap_or(scenario.duration_s);
     anyhow::ensure!(duration_s > 0.0 && duration_s.is_finite(), "--duration must be positive");
-    let mut sim = session::build(&params, &scenario, launch.mount, TerrainSource::Synthetic { seed: launch.seed }, duration_s)?;
+    let mut sim =
+        session::build(&params, &scenario, launch.mount, TerrainSource::Synthetic { seed: launch.seed }, duration_s)?;
     let ticks = session::ticks_for(duration_s, scenario.dt_tick_s);
 
     let stop_loop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop_loop)).context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop_loop)).context("installing the SIGTERM handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop_loop))
+        .context("installing the SIGINT handler")?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop_loop))
+        .context("installing the SIGTERM handler")?;
     let stop_io = Arc::new(AtomicBool::new(false));
     let counters = Arc::new(BusCounters::default());
     // The loop's rings: records and statuses to the recorder (and records to
@@ -181,10 +184,15 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(can) = &launch.can {
         let bus = open_bus(&can.interface, zsession.as_ref().map(|(s, p)| (s, p.as_str())))?;
         bus_name = bus.name().to_string();
-        let (b, q, l, c, s) = (Arc::clone(&bus), tx_rx, want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
+        let (b, q, l, c, s) =
+            (Arc::clone(&bus), tx_rx, want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         // The wire period is only as steady as the TX thread: with a
         // real-time loop it runs real-time too, just below the loop.
-        let tx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 5).max(1)), mlockall: false, cpu: None };
+        let tx_rt = setup::RtSettings {
+            fifo_priority: launch.rt.fifo_priority.map(|p| (p - 5).max(1)),
+            mlockall: false,
+            cpu: None,
+        };
         threads.push(std::thread::Builder::new().name("can-tx".into()).spawn(move || {
             for (ok, note) in setup::apply(&tx_rt) {
                 if !ok {
@@ -193,12 +201,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             }
             bus::tx_thread(b, q, l, c, s)
         })?);
-        let (b, l, c, s) = (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
+        let (b, l, c, s) =
+            (Arc::clone(&bus), want_log.then(|| Arc::clone(&log)), Arc::clone(&counters), Arc::clone(&stop_io));
         let decoder = InputDecoder::new(db.clone());
         let rq = rx_producer;
         // Real-time too: inputs (a rig's heartbeat and feedback) must not
         // starve behind ordinary threads when the CPU is busy.
-        let rx_rt = setup::RtSettings { fifo_priority: launch.rt.fifo_priority.map(|p| (p - 8).max(1)), mlockall: false, cpu: None };
+        let rx_rt = setup::RtSettings {
+            fifo_priority: launch.rt.fifo_priority.map(|p| (p - 8).max(1)),
+            mlockall: false,
+            cpu: None,
+        };
         rx_handle = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || {
             for (ok, note) in setup::apply(&rx_rt) {
                 if !ok {
@@ -229,14 +242,23 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         let (zt, t) = rtrb::RingBuffer::<TickRecord>::new(16_384);
         zticks_tx = Some(zt);
         let (z, st, c, s) = (z.clone(), Arc::clone(&zstatus), Arc::clone(&zcounters), Arc::clone(&stop_io));
-        zenoh_handle = Some(std::thread::Builder::new().name("zenoh".into()).spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s, rz))?);
+        zenoh_handle = Some(
+            std::thread::Builder::new()
+                .name("zenoh".into())
+                .spawn(move || zenoh_io::run(session, z, t, st, ingest, c, s, rz))?,
+        );
     }
     if let Some(p) = &a.inputs {
         match roller_hil::io::mcap_rec::read_replay(p, &db)? {
             // Everything the loop consumed, with its slots and health: the
             // session is reproduced exactly, rig included.
             Some(r) => {
-                eprintln!("replaying {} recorded inputs over {} rig ticks from {}", r.inputs.len(), r.ticks.len(), p.display());
+                eprintln!(
+                    "replaying {} recorded inputs over {} rig ticks from {}",
+                    r.inputs.len(),
+                    r.ticks.len(),
+                    p.display()
+                );
                 qio = qio.with_replay(r);
             }
             // An older recording: its measured samples only.
@@ -256,8 +278,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     let message_names: Vec<String> = db.messages.iter().map(|m| m.name.clone()).collect();
     let message_signals: Vec<usize> = db.messages.iter().map(|m| m.signals.len()).collect();
-    let mut io: Box<dyn TickIo + Send> =
-        if launch.can.is_some() || launch.zenoh.is_some() || a.inputs.is_some() { Box::new(qio) } else { Box::new(NoIo) };
+    let mut io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() || a.inputs.is_some() {
+        Box::new(qio)
+    } else {
+        Box::new(NoIo)
+    };
 
     // Recorder: CSV rows, MCAP, candump lines and per-second status lines.
     let mut csv = match &launch.csv {
@@ -436,7 +461,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             Err(_) => eprintln!("roller-hil: the zenoh thread panicked"),
         }
     }
-    let (history, lines, recorded, live) = recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("recording")?;
+    let (history, lines, recorded, live) =
+        recorder.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?.context("recording")?;
     let logged = launch.can.as_ref().and_then(|c| c.candump_log.as_ref()).map(|_| lines);
     if let (Some(p), Some(n)) = (&launch.mcap, recorded) {
         let drops = report.dropped_records + counters.log_dropped.load(std::sync::atomic::Ordering::Relaxed);
@@ -478,7 +504,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         })
         .collect();
     if !clipped.is_empty() {
-        eprintln!("warning: measured samples at full scale (a saturated accelerometer: RMS and PSD there read low): {}", clipped.join(", "));
+        eprintln!(
+            "warning: measured samples at full scale (a saturated accelerometer: RMS and PSD there read low): {}",
+            clipped.join(", ")
+        );
     }
     if let Some(p) = &launch.status {
         let doc = json!({
@@ -539,7 +568,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         rig_summary(&g, m, launch.shaker.as_ref().and_then(|s| s.report.as_deref()), &params, scenario.dt_tick_s);
     }
     if let Some(p) = &launch.mcap {
-        eprintln!("recording: {} (open it in Foxglove or with `mcap`; replay it with `roller-hil replay`)", p.display());
+        eprintln!(
+            "recording: {} (open it in Foxglove or with `mcap`; replay it with `roller-hil replay`)",
+            p.display()
+        );
     }
     Ok(match report.state {
         BridgeState::SafeStop => ExitCode::from(3),
@@ -551,24 +583,46 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 /// The rig's end of a session: state history, fault-to-neutral time, the
 /// live comparison and the compare report. Reported, not returned: the run
 /// itself is over.
-fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_dir: Option<&std::path::Path>, params: &roller_hil::model::Params, dt_s: f64) {
+fn rig_summary(
+    g: &roller_hil::rig::controller::RigTick,
+    m: &RigMonitor,
+    report_dir: Option<&std::path::Path>,
+    params: &roller_hil::model::Params,
+    dt_s: f64,
+) {
     let history: Vec<String> = m
         .changes
         .iter()
-        .map(|c| format!("{}{} @ {:.3} s", c.state.name(), c.cause.map(|x| format!(" ({})", x.name())).unwrap_or_default(), c.tick as f64 * dt_s))
+        .map(|c| {
+            format!(
+                "{}{} @ {:.3} s",
+                c.state.name(),
+                c.cause.map(|x| format!(" ({})", x.name())).unwrap_or_default(),
+                c.tick as f64 * dt_s
+            )
+        })
         .collect();
     eprintln!("shaker rig: {}; setpoint steps limited {}", history.join(" → "), g.limited_steps);
     if let Some(s) = m.fault_to_neutral_s() {
         eprintln!("shaker rig: FAULT ({}) to neutral in {:.3} s", g.cause.map(|c| c.name()).unwrap_or("?"), s);
         if let Some((arrival, echo)) = g.fault_feedback_ages {
-            eprintln!("shaker rig: at the fault, oldest feedback arrived {arrival} ticks ago; floor frames echoed a setpoint {echo} ticks old");
+            eprintln!(
+                "shaker rig: at the fault, oldest feedback arrived {arrival} ticks ago; floor frames echoed a setpoint {echo} ticks old"
+            );
         }
     }
     let live = m.summary();
     if live.samples > 0 {
         eprintln!("live comparison over {:.1} s at full gain (measured vs simulated weighted RMS):", live.window_s);
         for s in &live.signals {
-            eprintln!("  {:<24} {} {:.4} vs {:.4} ({:+.2} %)", s.name, s.weighting.name(), s.measured_weighted_rms, s.simulated_weighted_rms, s.deviation_pct);
+            eprintln!(
+                "  {:<24} {} {:.4} vs {:.4} ({:+.2} %)",
+                s.name,
+                s.weighting.name(),
+                s.measured_weighted_rms,
+                s.simulated_weighted_rms,
+                s.deviation_pct
+            );
         }
         if m.gaps.count > 0 {
             eprintln!(
@@ -586,8 +640,13 @@ fn rig_summary(g: &roller_hil::rig::controller::RigTick, m: &RigMonitor, report_
     let peaks = roller_hil::analysis::peaks::PeakOptions { f_max_hz: 20.0, ..Default::default() };
     let opt = end_of_run_options(params, 0.0, (window_s / 2.0).clamp(1.0, 10.0), peaks);
     let tol = roller_hil::analysis::compare::Tolerances::default();
-    match super::analyze::compare_and_report(&meas, "rig (measured)", &sim, "model (simulated)", &opt, &tol, None, dir) {
-        Ok(c) => eprintln!("compare report ({}): {}", if c.pass() { "PASS" } else { "FAIL" }, dir.join("index.html").display()),
+    match super::analyze::compare_and_report(&meas, "rig (measured)", &sim, "model (simulated)", &opt, &tol, None, dir)
+    {
+        Ok(c) => eprintln!(
+            "compare report ({}): {}",
+            if c.pass() { "PASS" } else { "FAIL" },
+            dir.join("index.html").display()
+        ),
         Err(e) => eprintln!("compare report not written: {e:#}"),
     }
 }
@@ -636,7 +695,13 @@ fn iso_summary(csv: &std::path::Path, params: &roller_hil::model::Params, durati
     for name in ["seat_accel_m_s2", "cab_pitch_accel_rad_s2", "cab_roll_accel_rad_s2"] {
         let Some(s) = an.signal(name) else { continue };
         let band = s.band_max.map(|b| format!("{:.3e} @ {:.2} Hz", b.psd, b.f_hz)).unwrap_or_default();
-        eprintln!("  {name:<24} {} a_w {:.4}  VDV {:.4}  MTVV {:.4}  max PSD 0.79–2.6 Hz {band}", s.weighting.name(), s.weighted_rms, s.vdv, s.mtvv);
+        eprintln!(
+            "  {name:<24} {} a_w {:.4}  VDV {:.4}  MTVV {:.4}  max PSD 0.79–2.6 Hz {band}",
+            s.weighting.name(),
+            s.weighted_rms,
+            s.vdv,
+            s.mtvv
+        );
         let plot = roller_hil::report::plot::PsdPlot {
             title: name.to_string(),
             y_label: roller_hil::report::compare::psd_unit(name).into(),

@@ -59,7 +59,10 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
     let duration_s = a.duration.unwrap_or(scenario.duration_s);
     anyhow::ensure!(duration_s.is_finite() && duration_s > 0.0, "--duration must be a positive number of seconds");
     if let Some(n) = a.seeds {
-        anyhow::ensure!(a.terrain_file.is_none() && a.export_terrain.is_none(), "--seeds runs synthetic terrains: it takes no --terrain-file or --export-terrain");
+        anyhow::ensure!(
+            a.terrain_file.is_none() && a.export_terrain.is_none(),
+            "--seeds runs synthetic terrains: it takes no --terrain-file or --export-terrain"
+        );
         return ensemble::run(&params, &scenario, mount, duration_s, &a, n as usize);
     }
     let source = match &a.terrain_file {

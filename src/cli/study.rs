@@ -55,8 +55,10 @@ pub struct StudyArgs {
     pub analysis: AnalysisArgs,
 }
 
-const SIGNALS: [(&str, &str); 3] = [("seat_accel_m_s2", "seat"), ("cab_pitch_accel_rad_s2", "pitch"), ("cab_roll_accel_rad_s2", "roll")];
-const MOUNTS: [(MountKind, &str); 3] = [(MountKind::Rubber, "R"), (MountKind::Hydraulic, "H"), (MountKind::Pneumatic, "P")];
+const SIGNALS: [(&str, &str); 3] =
+    [("seat_accel_m_s2", "seat"), ("cab_pitch_accel_rad_s2", "pitch"), ("cab_roll_accel_rad_s2", "roll")];
+const MOUNTS: [(MountKind, &str); 3] =
+    [(MountKind::Rubber, "R"), (MountKind::Hydraulic, "H"), (MountKind::Pneumatic, "P")];
 /// The mount pairs whose weighted-RMS change the paper reports: (a, b) is "a vs b".
 const CHANGES: [(usize, usize, &str); 3] = [(1, 0, "H vs R"), (2, 0, "P vs R"), (1, 2, "H vs P")];
 
@@ -110,7 +112,8 @@ pub fn run(a: StudyArgs) -> Result<ExitCode> {
         "window_s": [window.0, window.1], "wall_s": wall_s,
         "band_max": json_band, "weighted_rms": json_rms, "changes": json_changes,
     });
-    std::fs::write(out.join("study.json"), format!("{doc:#}\n")).with_context(|| format!("writing {}/study.json", out.display()))?;
+    std::fs::write(out.join("study.json"), format!("{doc:#}\n"))
+        .with_context(|| format!("writing {}/study.json", out.display()))?;
     if a.json {
         println!("{doc:#}");
     } else {
@@ -171,7 +174,10 @@ fn inside(s: &Spread, paper: f64) -> &'static str {
 /// The paper-band maximum per signal and mount (paper Tables 5 and 8).
 fn band_table(t: &mut String, mounts: &[MountEnsemble], paper: Option<&PaperResults>) -> Result<Vec<Value>> {
     let _ = writeln!(t, "Maximum PSD in {}–{} Hz (paper Tables 5 and 8):", PAPER_BAND_HZ.0, PAPER_BAND_HZ.1);
-    let _ = writeln!(t, "| signal | mount | f [Hz] | f range | paper f [Hz] | max PSD | sd | paper max PSD | ratio | paper in 95 % interval |\n|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        t,
+        "| signal | mount | f [Hz] | f range | paper f [Hz] | max PSD | sd | paper max PSD | ratio | paper in 95 % interval |\n|---|---|---|---|---|---|---|---|---|---|"
+    );
     let mut rows = Vec::new();
     for (si, (sig, short)) in SIGNALS.iter().enumerate() {
         for (mi, (_, m)) in MOUNTS.iter().enumerate() {
@@ -203,16 +209,34 @@ fn band_table(t: &mut String, mounts: &[MountEnsemble], paper: Option<&PaperResu
 /// Weighted RMS and VDV per signal and mount.
 fn rms_table(t: &mut String, mounts: &[MountEnsemble]) -> Result<Vec<Value>> {
     let _ = writeln!(t, "\nWeighted RMS (seat Wk, pitch and roll We) and VDV:");
-    let _ = writeln!(t, "| signal | mount | a_w | a_w sd | a_w range | sd / mean | VDV | VDV sd |\n|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        t,
+        "| signal | mount | a_w | a_w sd | a_w range | sd / mean | VDV | VDV sd |\n|---|---|---|---|---|---|---|---|"
+    );
     let mut rows = Vec::new();
     for (sig, short) in SIGNALS {
         let mut by_mount = serde_json::Map::new();
         for (mi, (_, m)) in MOUNTS.iter().enumerate() {
             let s = spread(&mounts[mi], sig)?;
-            let rel = if s.weighted_rms.n >= 2 { format!("{:.1} %", 100.0 * s.weighted_rms.relative_sd()) } else { "–".into() };
+            let rel = if s.weighted_rms.n >= 2 {
+                format!("{:.1} %", 100.0 * s.weighted_rms.relative_sd())
+            } else {
+                "–".into()
+            };
             let (w, v) = (&s.weighted_rms, &s.vdv);
-            let _ = writeln!(t, "| {short} | {m} | {} | {} | {} | {rel} | {} | {} |", mean_ci(w), sig4(w.sd), range(w), mean_ci(v), sig4(v.sd));
-            by_mount.insert(m.to_string(), json!({"weighted_rms": spread_json(&s.weighted_rms), "vdv": spread_json(&s.vdv)}));
+            let _ = writeln!(
+                t,
+                "| {short} | {m} | {} | {} | {} | {rel} | {} | {} |",
+                mean_ci(w),
+                sig4(w.sd),
+                range(w),
+                mean_ci(v),
+                sig4(v.sd)
+            );
+            by_mount.insert(
+                m.to_string(),
+                json!({"weighted_rms": spread_json(&s.weighted_rms), "vdv": spread_json(&s.vdv)}),
+            );
         }
         let mean = |mi: usize| spread(&mounts[mi], sig).map(|s| s.weighted_rms.mean);
         rows.push(json!({
@@ -225,7 +249,10 @@ fn rms_table(t: &mut String, mounts: &[MountEnsemble]) -> Result<Vec<Value>> {
 /// Weighted-RMS change between mounts, paired per seed (same terrain).
 fn change_table(t: &mut String, mounts: &[MountEnsemble], paper: Option<&PaperResults>) -> Result<Vec<Value>> {
     let _ = writeln!(t, "\nWeighted RMS change between mounts, per seed on the same terrain, %:");
-    let _ = writeln!(t, "| signal | change | ours | sd | range | paper | paper in 95 % interval |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        t,
+        "| signal | change | ours | sd | range | paper | paper in 95 % interval |\n|---|---|---|---|---|---|---|"
+    );
     let mut rows = Vec::new();
     for (si, (sig, short)) in SIGNALS.iter().enumerate() {
         for (ci, &(x, y, name)) in CHANGES.iter().enumerate() {
@@ -234,14 +261,24 @@ fn change_table(t: &mut String, mounts: &[MountEnsemble], paper: Option<&PaperRe
                 .iter()
                 .zip(&mounts[y].members)
                 .map(|(mx, my)| {
-                    let (ax, ay) = (mx.signal(sig).map_or(f64::NAN, |s| s.weighted_rms), my.signal(sig).map_or(f64::NAN, |s| s.weighted_rms));
+                    let (ax, ay) = (
+                        mx.signal(sig).map_or(f64::NAN, |s| s.weighted_rms),
+                        my.signal(sig).map_or(f64::NAN, |s| s.weighted_rms),
+                    );
                     (ax - ay) / ay * 100.0
                 })
                 .collect();
             let s = Spread::of(&pct).context("an ensemble has at least one member")?;
             let p = paper.map_or(f64::NAN, |p| [p.h_vs_r_pct, p.p_vs_r_pct, p.h_vs_p_pct][ci][si]);
             let paper_cell = if p.is_nan() { "–".to_string() } else { format!("{p:+.2}") };
-            let _ = writeln!(t, "| {short} | {name} | {} | {} | {} | {paper_cell} | {} |", mean_ci(&s), sig4(s.sd), range(&s), inside(&s, p));
+            let _ = writeln!(
+                t,
+                "| {short} | {name} | {} | {} | {} | {paper_cell} | {} |",
+                mean_ci(&s),
+                sig4(s.sd),
+                range(&s),
+                inside(&s, p)
+            );
             rows.push(json!({
                 "signal": short, "change": name, "pct": spread_json(&s), "paper_pct": num_or_null(p),
                 "paper_in_ci95": (s.n >= 2 && !p.is_nan()).then(|| s.ci_contains(p)),

@@ -35,9 +35,7 @@ impl Check {
         match self {
             Check::Positive if v <= 0.0 => Some("must be positive".into()),
             Check::NonNegative if v < 0.0 => Some("must not be negative".into()),
-            Check::Within(lo, hi) if !(lo..=hi).contains(&v) => {
-                Some(format!("must lie in [{lo}, {hi}]"))
-            }
+            Check::Within(lo, hi) if !(lo..=hi).contains(&v) => Some(format!("must lie in [{lo}, {hi}]")),
             _ => None,
         }
     }
@@ -58,11 +56,7 @@ impl<'a> TomlDoc<'a> {
             line: e.span().map(|s| line_of(src, s.start)).unwrap_or(0),
             message: e.message().to_string(),
         })?;
-        Ok(Self {
-            file: file.to_string(),
-            src,
-            root,
-        })
+        Ok(Self { file: file.to_string(), src, root })
     }
 
     /// The top-level table.
@@ -83,11 +77,7 @@ impl<'a> TomlDoc<'a> {
 
 /// 1-based line number of a byte offset.
 pub fn line_of(src: &str, offset: usize) -> usize {
-    src.as_bytes()[..offset.min(src.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
+    src.as_bytes()[..offset.min(src.len())].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
 /// One table of a document; remembers which keys were read.
@@ -101,27 +91,16 @@ pub struct Section<'d, 'a> {
 
 impl<'d, 'a> Section<'d, 'a> {
     fn path(&self, key: &str) -> String {
-        if self.prefix.is_empty() {
-            key.to_string()
-        } else {
-            format!("{}.{key}", self.prefix)
-        }
+        if self.prefix.is_empty() { key.to_string() } else { format!("{}.{key}", self.prefix) }
     }
 
     fn lookup(&self, key: &str) -> Option<&'d Spanned<DeValue<'a>>> {
         self.used.borrow_mut().insert(key.to_string());
-        self.table
-            .iter()
-            .find(|(k, _)| k.get_ref().as_ref() == key)
-            .map(|(_, v)| v)
+        self.table.iter().find(|(k, _)| k.get_ref().as_ref() == key).map(|(_, v)| v)
     }
 
     fn missing(&self, key: &str) -> ConfigError {
-        ConfigError::Missing {
-            file: self.doc.file.clone(),
-            line: self.doc.line(&self.span),
-            key: self.path(key),
-        }
+        ConfigError::Missing { file: self.doc.file.clone(), line: self.doc.line(&self.span), key: self.path(key) }
     }
 
     fn wrong_type(&self, key: &str, span: &Range<usize>, expected: &str, found: &DeValue) -> ConfigError {
@@ -186,7 +165,13 @@ impl<'d, 'a> Section<'d, 'a> {
                 let n = u64::from_str_radix(&i.as_str().replace('_', ""), i.radix()).ok();
                 match n {
                     Some(n) if n >= 1 && n <= max => Ok(n),
-                    _ => Err(self.non_physical(key, &v.span(), i.as_str(), "", &format!("must be an integer in [1, {max}]"))),
+                    _ => Err(self.non_physical(
+                        key,
+                        &v.span(),
+                        i.as_str(),
+                        "",
+                        &format!("must be an integer in [1, {max}]"),
+                    )),
                 }
             }
             other => Err(self.wrong_type(key, &v.span(), "an integer", other)),
@@ -303,9 +288,7 @@ impl<'d, 'a> Section<'d, 'a> {
         let v = self.lookup(key).ok_or_else(|| self.missing(key))?;
         let parsed = match v.get_ref() {
             DeValue::Float(f) => f.as_str().replace('_', "").parse::<f64>().ok(),
-            DeValue::Integer(i) => i64::from_str_radix(&i.as_str().replace('_', ""), i.radix())
-                .ok()
-                .map(|n| n as f64),
+            DeValue::Integer(i) => i64::from_str_radix(&i.as_str().replace('_', ""), i.radix()).ok().map(|n| n as f64),
             other => return Err(self.wrong_type(key, &v.span(), "a number", other)),
         };
         parsed.ok_or_else(|| self.non_physical(key, &v.span(), "?", "", "not a representable number"))

@@ -18,5 +18,9 @@ pub enum ConfigError {
     #[error("{file}:{line}: `{key}`: \"{name}\" is not one of: {choices}")]
     UnknownName { file: String, line: usize, key: String, name: String, choices: String },
     #[error("{file}: cannot read: {source}")]
-    Io { file: String, #[source] source: std::io::Error },
+    Io {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
 }

@@ -113,9 +113,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         let p = PathBuf::from(p);
         if p.is_absolute() { p } else { base.join(p) }
     };
-    let scenario_path = |s: String| -> String {
-        if s.ends_with(".toml") { path(s).display().to_string() } else { s }
-    };
+    let scenario_path = |s: String| -> String { if s.ends_with(".toml") { path(s).display().to_string() } else { s } };
 
     let s = root.table("session")?;
     let scenario = scenario_path(s.string("scenario")?);
@@ -147,7 +145,9 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         if l.has("overrun_policy") {
             policy = match l.choice("overrun_policy", &["skip", "catch-up", "safe-stop"])?.as_str() {
                 "catch-up" => OverrunPolicy::CatchUp,
-                "safe-stop" => OverrunPolicy::SafeStop { after: if l.has("safe_stop_after") { l.count("safe_stop_after", 1_000_000)? as u32 } else { 10 } },
+                "safe-stop" => OverrunPolicy::SafeStop {
+                    after: if l.has("safe_stop_after") { l.count("safe_stop_after", 1_000_000)? as u32 } else { 10 },
+                },
                 _ => OverrunPolicy::Skip,
             };
         }
@@ -189,7 +189,16 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         let tls_listen_certificate = z.opt_string("tls_listen_certificate")?.map(path);
         let tls_listen_private_key = z.opt_string("tls_listen_private_key")?.map(path);
         z.finish()?;
-        Some(ZenohSettings { mode, listen, connect, rig_id, binary, tls_root_ca, tls_listen_certificate, tls_listen_private_key })
+        Some(ZenohSettings {
+            mode,
+            listen,
+            connect,
+            rig_id,
+            binary,
+            tls_root_ca,
+            tls_listen_certificate,
+            tls_listen_private_key,
+        })
     } else {
         None
     };
@@ -214,7 +223,23 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         o.finish()?;
     }
     root.finish()?;
-    Ok(Launch { file: file.to_path_buf(), scenario, mount, seed, duration_s, rig, rate_hz, policy, rt, can, zenoh, shaker, csv, status, mcap })
+    Ok(Launch {
+        file: file.to_path_buf(),
+        scenario,
+        mount,
+        seed,
+        duration_s,
+        rig,
+        rate_hz,
+        policy,
+        rt,
+        can,
+        zenoh,
+        shaker,
+        csv,
+        status,
+        mcap,
+    })
 }
 
 #[cfg(test)]
@@ -236,11 +261,17 @@ mod tests {
         let p = Path::new("/x/l.toml");
         let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"steel\"\n").unwrap_err().to_string();
         assert!(e.contains("session.mount") && e.contains("steel"), "{e}");
-        let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[loop]\noverrun_policy = \"pray\"\n").unwrap_err().to_string();
+        let e = parse_launch(
+            p,
+            "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[loop]\noverrun_policy = \"pray\"\n",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("loop.overrun_policy"), "{e}");
         let e = parse_launch(p, "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[can]\ninterface = \"vcan0\"\nsend = [\"A\"]\nbitrate = 5\n").unwrap_err().to_string();
         assert!(e.contains("unknown key `can.bitrate`"), "{e}");
-        let l = parse_launch(p, "[session]\nscenario = \"s.toml\"\nmount = \"rubber\"\n[outputs]\ncsv = \"o/r.csv\"\n").unwrap();
+        let l = parse_launch(p, "[session]\nscenario = \"s.toml\"\nmount = \"rubber\"\n[outputs]\ncsv = \"o/r.csv\"\n")
+            .unwrap();
         assert_eq!(l.scenario, "/x/s.toml");
         assert_eq!(l.csv, Some(PathBuf::from("/x/o/r.csv")));
     }

@@ -21,10 +21,7 @@ pub const EMBEDDED_SCENARIOS: [(&str, &str); 3] = [
 
 /// Reads a file to a string, naming it on failure.
 pub fn read_file(path: &std::path::Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        file: path.display().to_string(),
-        source,
-    })
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io { file: path.display().to_string(), source })
 }
 
 const KG: &str = "kg";
@@ -36,10 +33,7 @@ const NS2_M2: &str = "N*s^2/m^2";
 const ONE: &str = "1";
 
 fn spring(s: &Section, k: &str, c: &str) -> Result<SpringDamper, ConfigError> {
-    Ok(SpringDamper {
-        k_n_m: s.quantity(k, N_M, Check::Positive)?,
-        c_n_s_m: s.quantity(c, NS_M, Check::NonNegative)?,
-    })
+    Ok(SpringDamper { k_n_m: s.quantity(k, N_M, Check::Positive)?, c_n_s_m: s.quantity(c, NS_M, Check::NonNegative)? })
 }
 
 fn roll(s: &Section) -> Result<Roll, ConfigError> {
@@ -241,12 +235,7 @@ fn pick<T: Clone>(s: &Section, key: &str, list: &[(String, T)], extra: &[&str]) 
 
 /// Parses a scenario preset against a rig and a terrain catalogue, so that
 /// soil, terrain-class and exciter names are checked where they are written.
-pub fn parse_scenario(
-    file: &str,
-    text: &str,
-    rig: &Params,
-    terrain: &TerrainCatalog,
-) -> Result<Scenario, ConfigError> {
+pub fn parse_scenario(file: &str, text: &str, rig: &Params, terrain: &TerrainCatalog) -> Result<Scenario, ConfigError> {
     let doc = TomlDoc::parse(file, text)?;
     let root = doc.root();
     let sc = root.table("scenario")?;
@@ -265,14 +254,15 @@ pub fn parse_scenario(
     let drum_ground = if drum_kind == "bekker" {
         DrumGround::Bekker(pick(&gr, "drum_soil", &rig.bekker_soils, &[])?.ok_or_else(|| unreachable_name(file))?)
     } else {
-        DrumGround::AdamKopf(pick(&gr, "drum_soil", &rig.elastoplastic_soils, &[])?.ok_or_else(|| unreachable_name(file))?)
+        DrumGround::AdamKopf(
+            pick(&gr, "drum_soil", &rig.elastoplastic_soils, &[])?.ok_or_else(|| unreachable_name(file))?,
+        )
     };
     let tyre_soil = pick(&gr, "tyre_soil", &rig.bekker_soils, &[])?.ok_or_else(|| unreachable_name(file))?;
     gr.finish()?;
 
     let te = root.table("terrain")?;
-    let classes: Vec<(String, (f64, f64))> =
-        terrain.classes.iter().map(|(n, w, s)| (n.clone(), (*w, *s))).collect();
+    let classes: Vec<(String, (f64, f64))> = terrain.classes.iter().map(|(n, w, s)| (n.clone(), (*w, *s))).collect();
     let (w0, s0) = pick(&te, "class", &classes, &[])?.ok_or_else(|| unreachable_name(file))?;
     let scale = te.quantity("roughness_scale", ONE, Check::NonNegative)?;
     te.finish()?;
@@ -316,17 +306,15 @@ fn unreachable_name(file: &str) -> ConfigError {
 pub fn embedded(scenario: &str) -> Result<(Params, TerrainCatalog, Scenario), ConfigError> {
     let rig = parse_rig("rig/xs120.toml (embedded)", EMBEDDED_RIG)?;
     let terrain = parse_terrain("rig/terrain.toml (embedded)", EMBEDDED_TERRAIN)?;
-    let text = EMBEDDED_SCENARIOS
-        .iter()
-        .find(|(n, _)| *n == scenario)
-        .map(|(_, t)| *t)
-        .ok_or_else(|| ConfigError::UnknownName {
+    let text = EMBEDDED_SCENARIOS.iter().find(|(n, _)| *n == scenario).map(|(_, t)| *t).ok_or_else(|| {
+        ConfigError::UnknownName {
             file: "<command line>".into(),
             line: 0,
             key: "scenario".into(),
             name: scenario.into(),
             choices: EMBEDDED_SCENARIOS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "),
-        })?;
+        }
+    })?;
     let sc = parse_scenario(&format!("rig/scenarios/{scenario}.toml (embedded)"), text, &rig, &terrain)?;
     Ok((rig, terrain, sc))
 }
@@ -358,7 +346,12 @@ mod tests {
         let cases = [
             ("m_s  = { value = 85,", "m_s  = { value = -85,", "masses.m_s", "positive"),
             ("k_s = { value = 1.2e4,", "k_s = { value = 0,", "seat.k_s", "positive"),
-            ("unit = \"kg\", source = \"paper Table 2\" }\nm_c", "unit = \"g\", source = \"paper Table 2\" }\nm_c", "masses.m_s", "unit"),
+            (
+                "unit = \"kg\", source = \"paper Table 2\" }\nm_c",
+                "unit = \"g\", source = \"paper Table 2\" }\nm_c",
+                "masses.m_s",
+                "unit",
+            ),
             ("m_d  = { value = 4378, unit = \"kg\", source = \"paper Table 2\" }\n", "", "masses.m_d", "missing"),
             ("[seat]\n", "[seat]\nk_z = 3\n", "seat.k_z", "unknown"),
             ("l1 = { value = 0.383,", "l1 = { value = \"x\",", "lengths.l1.value", "a number"),

@@ -81,7 +81,11 @@ impl ShakerRig {
                 let l = a.limits;
                 let t_acc = l.max_velocity_m_s / l.max_accel_m_s2;
                 let d_acc = l.max_velocity_m_s * t_acc;
-                if d_acc >= l.stroke_m { 2.0 * (l.stroke_m / l.max_accel_m_s2).sqrt() } else { 2.0 * t_acc + (l.stroke_m - d_acc) / l.max_velocity_m_s }
+                if d_acc >= l.stroke_m {
+                    2.0 * (l.stroke_m / l.max_accel_m_s2).sqrt()
+                } else {
+                    2.0 * t_acc + (l.stroke_m - d_acc) / l.max_velocity_m_s
+                }
             })
             .fold(0.0, f64::max)
     }
@@ -98,11 +102,18 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
         _ => SetpointMode::DisplacementFeedforward,
     };
     let heartbeat_timeout_s = r.checked("heartbeat_timeout_s", "s", Check::Within(0.002, 10.0))?;
-    let fault_ramp_s = if r.has("fault_ramp_s") { r.checked("fault_ramp_s", "s", Check::Within(0.01, 10.0))? } else { 0.5 };
+    let fault_ramp_s =
+        if r.has("fault_ramp_s") { r.checked("fault_ramp_s", "s", Check::Within(0.01, 10.0))? } else { 0.5 };
     let fade_s = if r.has("fade_s") { r.checked("fade_s", "s", Check::Within(0.0, 60.0))? } else { 2.0 };
-    let max_consecutive_rig_errors = if r.has("max_consecutive_rig_errors") { r.count("max_consecutive_rig_errors", 1000)? as u32 } else { 5 };
-    let feedback_timeout_s = if r.has("feedback_timeout_s") { r.checked("feedback_timeout_s", "s", Check::Within(0.002, 10.0))? } else { 0.05 };
-    let max_consecutive_overruns = if r.has("max_consecutive_overruns") { r.count("max_consecutive_overruns", 1_000_000)? as u32 } else { 10 };
+    let max_consecutive_rig_errors =
+        if r.has("max_consecutive_rig_errors") { r.count("max_consecutive_rig_errors", 1000)? as u32 } else { 5 };
+    let feedback_timeout_s = if r.has("feedback_timeout_s") {
+        r.checked("feedback_timeout_s", "s", Check::Within(0.002, 10.0))?
+    } else {
+        0.05
+    };
+    let max_consecutive_overruns =
+        if r.has("max_consecutive_overruns") { r.count("max_consecutive_overruns", 1_000_000)? as u32 } else { 10 };
     r.finish()?;
 
     let sections = root.tables("actuator")?;
@@ -112,7 +123,8 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
             line: sections.last().map(|s| s.line()).unwrap_or(1),
             key: "actuator".into(),
             value: sections.len().to_string(),
-            why: "a four-poster rig has exactly four [[actuator]] tables, one under each cab mount, in mount order".into(),
+            why: "a four-poster rig has exactly four [[actuator]] tables, one under each cab mount, in mount order"
+                .into(),
         });
     }
     let mut actuators = Vec::with_capacity(4);
@@ -125,11 +137,23 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
         let max_force_n = a.checked("max_force_n", "N", Check::Positive)?;
         let bandwidth_hz = a.checked("bandwidth_hz", "Hz", Check::Within(0.1, 500.0))?;
         a.finish()?;
-        actuators.push(Actuator { x_m, y_m, limits: Limits { stroke_m, max_velocity_m_s, max_accel_m_s2 }, max_force_n, bandwidth_hz });
+        actuators.push(Actuator {
+            x_m,
+            y_m,
+            limits: Limits { stroke_m, max_velocity_m_s, max_accel_m_s2 },
+            max_force_n,
+            bandwidth_hz,
+        });
     }
 
-    let mut emulator =
-        EmulatorSettings { transport_delay_s: 0.002, damping_ratio: 0.7, sensor_noise_m_s2: 0.02, seed: 7, heartbeat_period_s: 0.02, feedback_period_s: 0.01 };
+    let mut emulator = EmulatorSettings {
+        transport_delay_s: 0.002,
+        damping_ratio: 0.7,
+        sensor_noise_m_s2: 0.02,
+        seed: 7,
+        heartbeat_period_s: 0.02,
+        feedback_period_s: 0.01,
+    };
     if root.has("emulator") {
         let e = root.table("emulator")?;
         if e.has("transport_delay_s") {
@@ -176,7 +200,10 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
             line: 1,
             key: "rig.fault_ramp_s".into(),
             value: format!("{fault_ramp_s} s"),
-            why: format!("a full half stroke needs {need:.3} s to return to neutral at the actuator limits; fault_ramp_s must be at least {:.3} s", need / 0.8),
+            why: format!(
+                "a full half stroke needs {need:.3} s to return to neutral at the actuator limits; fault_ramp_s must be at least {:.3} s",
+                need / 0.8
+            ),
         });
     }
     // The feedback age is also read from the echoed 8-bit SetpointTick,

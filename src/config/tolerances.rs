@@ -74,9 +74,15 @@ mod tests {
 
     #[test]
     fn parses_and_refuses_typos() {
-        let (t, p) = parse_tolerances("t.toml", "[tolerances]\nweighted_rms_pct = 10\npeak_frequency_hz = 0.3\n[peaks]\nmax_peaks = 4\n").unwrap();
+        let (t, p) = parse_tolerances(
+            "t.toml",
+            "[tolerances]\nweighted_rms_pct = 10\npeak_frequency_hz = 0.3\n[peaks]\nmax_peaks = 4\n",
+        )
+        .unwrap();
         assert_eq!((t.weighted_rms_pct, t.peak_frequency_hz, p.max_peaks), (10.0, 0.3, 4));
-        let e = parse_tolerances("t.toml", "[tolerances]\nweighted_rms_pct = 10\npeak_frequency_hz = 0.3\npeak_freq = 1\n").unwrap_err();
+        let e =
+            parse_tolerances("t.toml", "[tolerances]\nweighted_rms_pct = 10\npeak_frequency_hz = 0.3\npeak_freq = 1\n")
+                .unwrap_err();
         assert!(e.to_string().contains("unknown key `tolerances.peak_freq`"), "{e}");
     }
 }

@@ -27,6 +27,9 @@ pub struct ZenohCommand {
 
 /// One input the loop consumed, at the tick it consumed it: what a replay
 /// needs to reproduce a session exactly (the loop's input log).
+/// Not boxed despite the variants' sizes: it travels through a wait-free
+/// ring on the real-time path, where a Box would allocate.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Input {
     /// An accepted CAN frame, decoded.
@@ -140,7 +143,11 @@ impl QueueIo {
             }
             for (j, s) in m.signals.iter().enumerate() {
                 for prefix in ["MeasFloor", "RigFloor"] {
-                    if let Some(n) = s.name.strip_prefix(prefix).and_then(|r| r.strip_suffix("Accel")).and_then(|d| d.parse::<usize>().ok())
+                    if let Some(n) = s
+                        .name
+                        .strip_prefix(prefix)
+                        .and_then(|r| r.strip_suffix("Accel"))
+                        .and_then(|d| d.parse::<usize>().ok())
                         && (1..=4).contains(&n)
                     {
                         slots.push(SensorSlot { message: k, signal: j, sensor: n - 1 });
@@ -300,8 +307,20 @@ impl QueueIo {
         let f = m.fresh;
         let (p24, r12) = self.kin.pairs(&a);
         let (p13, r34) = self.kin.fallback_pairs(&a);
-        m.pitch_pairs_rad_s2 = if f[1] && f[3] { Some(p24) } else if f[0] && f[2] { p13 } else { None };
-        m.roll_pairs_rad_s2 = if f[0] && f[1] { Some(r12) } else if f[2] && f[3] { r34 } else { None };
+        m.pitch_pairs_rad_s2 = if f[1] && f[3] {
+            Some(p24)
+        } else if f[0] && f[2] {
+            p13
+        } else {
+            None
+        };
+        m.roll_pairs_rad_s2 = if f[0] && f[1] {
+            Some(r12)
+        } else if f[2] && f[3] {
+            r34
+        } else {
+            None
+        };
         if f.iter().all(|x| *x) {
             let fit = self.kin.fit(&a);
             m.pitch_lsq_rad_s2 = Some(fit.pitch_rad_s2);
@@ -330,8 +349,7 @@ impl TickIo for QueueIo {
             self.next_scheduled += 1;
         }
         if self.replay.is_some() {
-            loop {
-                let Some(r) = self.replay.as_mut() else { break };
+            while let Some(r) = self.replay.as_mut() {
                 let Some(&li) = r.inputs.get(r.next) else { break };
                 if li.tick > tick {
                     break;
@@ -419,11 +437,19 @@ mod tests {
         let (rx, rx_cons) = rtrb::RingBuffer::new(64);
         let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
         let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
-        let io = QueueIo::new(enc, &db, crate::io::bus::tx_ring(64).0, rx_cons, Arc::new(BusCounters::default()), kin, 5);
+        let io =
+            QueueIo::new(enc, &db, crate::io::bus::tx_ring(64).0, rx_cons, Arc::new(BusCounters::default()), kin, 5);
         (io, rx, db)
     }
 
-    fn floors(db: &Database, dec: &mut InputDecoder, counter: u8, a: [f64; 4], rx: &mut rtrb::Producer<Decoded>, which: &[&str]) {
+    fn floors(
+        db: &Database,
+        dec: &mut InputDecoder,
+        counter: u8,
+        a: [f64; 4],
+        rx: &mut rtrb::Producer<Decoded>,
+        which: &[&str],
+    ) {
         for name in which {
             let m = db.message(name).unwrap();
             let vals = if *name == "MEAS_FLOOR_ACCEL_A" { [0.0, 0.0, a[0], a[1]] } else { [0.0, 0.0, a[2], a[3]] };
@@ -455,7 +481,9 @@ mod tests {
         let m = io.measured();
         assert_eq!(m.fresh, [true; 4]);
         // Within the 1 mm/s² LSB of the CAN signals.
-        assert!((m.pitch_pairs_rad_s2.unwrap() - 2.0).abs() < 0.01 && (m.roll_pairs_rad_s2.unwrap() + 3.0).abs() < 0.01);
+        assert!(
+            (m.pitch_pairs_rad_s2.unwrap() - 2.0).abs() < 0.01 && (m.roll_pairs_rad_s2.unwrap() + 3.0).abs() < 0.01
+        );
         assert!((m.pitch_lsq_rad_s2.unwrap() - 2.0).abs() < 0.01 && m.fit_residual_m_s2.unwrap() < 0.001);
         // Only sensors 3 and 4 keep coming: 1 and 2 go stale after 5 ticks;
         // pitch then has no aligned pair, roll falls back to (3, 4).

@@ -37,7 +37,9 @@ pub enum BusError {
 pub enum RxItem {
     Frame(Frame),
     /// A controller error frame; `bus_off` when it reports bus-off.
-    Error { bus_off: bool },
+    Error {
+        bus_off: bool,
+    },
 }
 
 /// A CAN transport. Implementations are shared by the TX and RX threads.
@@ -71,7 +73,10 @@ pub trait Bus: Send + Sync {
     /// Reports bus-off to every receiver with an error frame, as a CAN
     /// controller does (the rig emulator's `bus-off` fault).
     fn send_bus_off(&self) -> Result<(), BusError> {
-        Err(BusError::Io(std::io::Error::new(std::io::ErrorKind::Unsupported, "this transport cannot send error frames")))
+        Err(BusError::Io(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "this transport cannot send error frames",
+        )))
     }
     /// A name for messages and logs (the interface).
     fn name(&self) -> &str;
@@ -229,7 +234,13 @@ const TX_RETRY_BUDGET: Duration = Duration::from_millis(5);
 const TX_BATCH: usize = 32;
 
 /// TX thread body: drains `queue` onto `bus` until `stop` and the queue is empty.
-pub fn tx_thread(bus: Arc<dyn Bus>, mut queue: TxReceiver, log: Option<Arc<ArrayQueue<LogItem>>>, c: Arc<BusCounters>, stop: Arc<AtomicBool>) {
+pub fn tx_thread(
+    bus: Arc<dyn Bus>,
+    mut queue: TxReceiver,
+    log: Option<Arc<ArrayQueue<LogItem>>>,
+    c: Arc<BusCounters>,
+    stop: Arc<AtomicBool>,
+) {
     let mut batch = [Frame::new(0, false, false, &[]); TX_BATCH];
     let mut n = 0;
     let mut started = std::time::Instant::now();

@@ -20,8 +20,8 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 use super::bridge::{Input, LoggedInput, Replay, ZenohCommand};
 use super::bus::LogItem;
 use super::zenoh_io::MeasuredSample;
-use crate::rig::controller::LoopHealth;
 use crate::model::TickOutputs;
+use crate::rig::controller::LoopHealth;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
 /// Recorder failure, naming the file.
@@ -68,7 +68,9 @@ pub fn rig_json(out: &mut String, r: &crate::rig::controller::RigTick) {
 
 /// One answered command as JSON (MCAP `/rig/events`, zenoh `rig/ack`).
 pub fn ack_json(a: &crate::rig::controller::AckOut, tick: u64) -> String {
-    let cmd = crate::rig::controller::command_of(a.code).map(|c| format!("{c:?}").to_lowercase()).unwrap_or_else(|| format!("code {}", a.code));
+    let cmd = crate::rig::controller::command_of(a.code)
+        .map(|c| format!("{c:?}").to_lowercase())
+        .unwrap_or_else(|| format!("code {}", a.code));
     serde_json::json!({"tick": tick, "event": "ack", "command": cmd, "seq": a.seq, "source": format!("{:?}", a.source).to_lowercase(),
         "result": a.result.name(), "accepted": a.result == crate::rig::controller::AckResult::Accepted, "state": a.state.name()})
     .to_string()
@@ -98,11 +100,16 @@ pub const MEASURED_TOPICS: [&str; 6] = [
 
 /// Topics of the raw ingested samples, at the tick each arrived: what a
 /// replay feeds back to reproduce a run.
-pub const INGEST_TOPICS: [&str; 4] = ["/ingest/floor/1/accel", "/ingest/floor/2/accel", "/ingest/floor/3/accel", "/ingest/floor/4/accel"];
+pub const INGEST_TOPICS: [&str; 4] =
+    ["/ingest/floor/1/accel", "/ingest/floor/2/accel", "/ingest/floor/3/accel", "/ingest/floor/4/accel"];
 
 /// Calls `each(topic, json)` for every message on `topics`, in file order;
 /// an error names the file, the message and its topic.
-fn each_json(path: &Path, topics: &[&str], mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>) -> Result<(), RecordError> {
+fn each_json(
+    path: &Path,
+    topics: &[&str],
+    mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>,
+) -> Result<(), RecordError> {
     let name = path.display().to_string();
     let err = |message: String| RecordError { path: name.clone(), message };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
@@ -111,7 +118,8 @@ fn each_json(path: &Path, topics: &[&str], mut each: impl FnMut(&str, &serde_jso
         let m = m.map_err(|e| err(format!("message {k}: {e}")))?;
         let topic = m.channel.topic.as_str();
         if topics.contains(&topic) {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on {topic}: {e}")))?;
+            let v: serde_json::Value =
+                serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on {topic}: {e}")))?;
             each(topic, &v).map_err(|why| err(format!("message {k} on {topic}: {why}")))?;
         }
     }
@@ -180,7 +188,12 @@ fn parse_input(v: &serde_json::Value, db: &crate::can::dbc::Database) -> Result<
         if !(1..=4).contains(&sensor) {
             return Err(format!("sensor {sensor} is not 1..4"));
         }
-        Input::Sample(MeasuredSample { sensor: sensor - 1, seq: field_u64(v, "seq")?, t_s: field_f64(v, "t_s")?, value_m_s2: field_f64(v, "value")? })
+        Input::Sample(MeasuredSample {
+            sensor: sensor - 1,
+            seq: field_u64(v, "seq")?,
+            t_s: field_f64(v, "t_s")?,
+            value_m_s2: field_f64(v, "value")?,
+        })
     } else {
         Input::Command(ZenohCommand { code: field_u64(v, "command")? as u8, seq: field_u64(v, "seq")? as u8 })
     };
@@ -336,7 +349,8 @@ impl Recorder {
             .map_err(|e| err(&e))?;
         let meta = BTreeMap::new();
         let scalar = w.add_schema("roller_hil.Scalar", "jsonschema", SCALAR_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let outputs = w.add_schema("roller_hil.TickOutputs", "jsonschema", OUTPUTS_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
+        let outputs =
+            w.add_schema("roller_hil.TickOutputs", "jsonschema", OUTPUTS_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
         let stats = w.add_schema("roller_hil.LoopStats", "jsonschema", STATS_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
         let can = w.add_schema("roller_hil.CanFrame", "jsonschema", CAN_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
         let mut scalar_ch = [0u16; 7];
@@ -364,16 +378,44 @@ impl Recorder {
         let schedule_ch = w.add_channel(doc, SCHEDULE_TOPIC, "json", &meta).map_err(|e| err(&e))?;
         let t = now_ns();
         for (n, bytes, media) in attachments {
-            w.attach(&Attachment { log_time: t, create_time: t, name: n.to_string(), media_type: media.to_string(), data: std::borrow::Cow::Borrowed(bytes) })
-                .map_err(|e| err(&e))?;
+            w.attach(&Attachment {
+                log_time: t,
+                create_time: t,
+                name: n.to_string(),
+                media_type: media.to_string(),
+                data: std::borrow::Cow::Borrowed(bytes),
+            })
+            .map_err(|e| err(&e))?;
         }
-        Ok(Self { path: name, w, scalar_ch, outputs_ch, stats_ch, can_tx_ch, can_rx_ch, measured_ch, ingest_ch, rig_ch, rig_events_ch, live_ch, inputs_ch, schedule_ch, last_rig: None, seq: 0, clock: WallClock::now(), buf: String::with_capacity(1024), messages: 0 })
+        Ok(Self {
+            path: name,
+            w,
+            scalar_ch,
+            outputs_ch,
+            stats_ch,
+            can_tx_ch,
+            can_rx_ch,
+            measured_ch,
+            ingest_ch,
+            rig_ch,
+            rig_events_ch,
+            live_ch,
+            inputs_ch,
+            schedule_ch,
+            last_rig: None,
+            seq: 0,
+            clock: WallClock::now(),
+            buf: String::with_capacity(1024),
+            messages: 0,
+        })
     }
 
     fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
         self.seq = self.seq.wrapping_add(1);
         let h = MessageHeader { channel_id: ch, sequence: self.seq, log_time, publish_time };
-        self.w.write_to_known_channel(&h, self.buf.as_bytes()).map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })?;
+        self.w
+            .write_to_known_channel(&h, self.buf.as_bytes())
+            .map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })?;
         self.messages += 1;
         Ok(())
     }
@@ -418,7 +460,14 @@ impl Recorder {
             let _ = write!(
                 self.buf,
                 "{{\"tick\":{},\"slot\":{},\"model_faulted\":{},\"consecutive_overruns\":{},\"overrun_stop\":{},\"interface_down\":{},\"rig_error_streak\":{},\"stop_requested\":{}}}",
-                r.outputs.tick, g.tick, h.model_faulted, h.consecutive_overruns, h.overrun_stop, h.interface_down, h.rig_error_streak, h.stop_requested
+                r.outputs.tick,
+                g.tick,
+                h.model_faulted,
+                h.consecutive_overruns,
+                h.overrun_stop,
+                h.interface_down,
+                h.rig_error_streak,
+                h.stop_requested
             );
             self.put(self.schedule_ch, now, pt)?;
             // State changes and answered commands, as discrete events.
@@ -437,7 +486,13 @@ impl Recorder {
 
     /// Records one input the loop consumed (`names`: the database's
     /// message names, `t_s`: the tick's model time).
-    pub fn input(&mut self, li: &LoggedInput, names: &[String], signals: &[usize], t_s: f64) -> Result<(), RecordError> {
+    pub fn input(
+        &mut self,
+        li: &LoggedInput,
+        names: &[String],
+        signals: &[usize],
+        t_s: f64,
+    ) -> Result<(), RecordError> {
         self.buf = match li.input {
             Input::Frame(d) => {
                 let n = signals.get(d.message).copied().unwrap_or(0).min(d.values.len());
@@ -463,7 +518,18 @@ impl Recorder {
         let _ = write!(
             self.buf,
             "{{\"t_s\":{:?},\"ticks\":{},\"state\":\"{}\",\"overruns\":{},\"skipped_ticks\":{},\"lateness_p50_us\":{},\"lateness_p99_us\":{},\"lateness_max_us\":{},\"compute_p99_us\":{},\"rx_rejected\":{},\"io_errors\":{},\"dropped_records\":{}}}",
-            s.t_s, s.ticks, s.state.name(), s.overruns, s.skipped_ticks, s.lateness_p50_us, s.lateness_p99_us, s.lateness_max_us, s.compute_p99_us, s.rx_rejected, s.io_errors, s.dropped_records
+            s.t_s,
+            s.ticks,
+            s.state.name(),
+            s.overruns,
+            s.skipped_ticks,
+            s.lateness_p50_us,
+            s.lateness_p99_us,
+            s.lateness_max_us,
+            s.compute_p99_us,
+            s.rx_rejected,
+            s.io_errors,
+            s.dropped_records
         );
         let t = now_ns();
         self.put(self.stats_ch, t, (s.t_s * 1e9) as u64)
@@ -473,7 +539,11 @@ impl Recorder {
     pub fn can(&mut self, item: &LogItem) -> Result<(), RecordError> {
         let f = &item.frame;
         self.buf.clear();
-        let _ = write!(self.buf, "{{\"id\":{},\"extended\":{},\"fd\":{},\"len\":{},\"data\":\"", f.id, f.extended, f.fd, f.len);
+        let _ = write!(
+            self.buf,
+            "{{\"id\":{},\"extended\":{},\"fd\":{},\"len\":{},\"data\":\"",
+            f.id, f.extended, f.fd, f.len
+        );
         for b in f.payload() {
             let _ = write!(self.buf, "{b:02X}");
         }
@@ -507,16 +577,28 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     let bytes = std::fs::read(input).map_err(|e| RecordError { path: iname.clone(), message: e.to_string() })?;
     let oerr = |e: &dyn std::fmt::Display| RecordError { path: oname.clone(), message: e.to_string() };
     let file = File::create(output).map_err(|e| oerr(&e))?;
-    let mut w = WriteOptions::new().compression(Some(Compression::Zstd)).profile("").create(BufWriter::new(file)).map_err(|e| oerr(&e))?;
+    let mut w = WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile("")
+        .create(BufWriter::new(file))
+        .map_err(|e| oerr(&e))?;
     let mut stopped_by = None;
     let mut messages = 0;
     let mut attachments = 0;
     // Attachments are top-level records: walk them with the linear reader.
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(&bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic)) {
+    if let Ok(reader) =
+        mcap::read::LinearReader::new_with_options(&bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic))
+    {
         for rec in reader {
             match rec {
                 Ok(mcap::records::Record::Attachment { header, data, .. }) => {
-                    let a = Attachment { log_time: header.log_time, create_time: header.create_time, name: header.name, media_type: header.media_type, data };
+                    let a = Attachment {
+                        log_time: header.log_time,
+                        create_time: header.create_time,
+                        name: header.name,
+                        media_type: header.media_type,
+                        data,
+                    };
                     w.attach(&a).map_err(|e| oerr(&e))?;
                     attachments += 1;
                 }
@@ -562,7 +644,15 @@ mod tests {
         values[..3].copy_from_slice(&[0.1 + 0.2, f64::NAN, -1e-300]);
         let logged = [
             LoggedInput { tick: 3, input: Input::Frame(Decoded { message: k, values, counter: 7 }) },
-            LoggedInput { tick: 3, input: Input::Sample(MeasuredSample { sensor: 2, seq: 9, t_s: 0.003, value_m_s2: std::f64::consts::PI }) },
+            LoggedInput {
+                tick: 3,
+                input: Input::Sample(MeasuredSample {
+                    sensor: 2,
+                    seq: 9,
+                    t_s: 0.003,
+                    value_m_s2: std::f64::consts::PI,
+                }),
+            },
             LoggedInput { tick: 5, input: Input::Command(ZenohCommand { code: 2, seq: 4 }) },
         ];
         let path = std::env::temp_dir().join(format!("roller-hil-inputs-{}.mcap", std::process::id()));
@@ -575,7 +665,10 @@ mod tests {
         let _ = std::fs::remove_file(&path);
         assert_eq!(r.inputs.len(), 3);
         let Input::Frame(d) = r.inputs[0].input else { panic!("{:?}", r.inputs[0]) };
-        assert_eq!((d.message, d.counter, d.values[0].to_bits(), d.values[2].to_bits()), (k, 7, (0.1f64 + 0.2).to_bits(), (-1e-300f64).to_bits()));
+        assert_eq!(
+            (d.message, d.counter, d.values[0].to_bits(), d.values[2].to_bits()),
+            (k, 7, (0.1f64 + 0.2).to_bits(), (-1e-300f64).to_bits())
+        );
         assert!(d.values[1].is_nan(), "SNA stays NaN");
         assert_eq!(&r.inputs[1..], &logged[1..]);
         // A recording without a log replays its samples the old way.

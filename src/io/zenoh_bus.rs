@@ -34,7 +34,11 @@ pub fn bus_name(iface: &str) -> Option<Result<&str, String>> {
     let name = match rest.strip_prefix(':') {
         None if rest.is_empty() => "can0",
         Some(n) if !n.is_empty() && n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-') => n,
-        _ => return Some(Err(format!("interface `{iface}`: expected `zenoh` or `zenoh:<bus>` with a bus name of letters, digits, `_` or `-`"))),
+        _ => {
+            return Some(Err(format!(
+                "interface `{iface}`: expected `zenoh` or `zenoh:<bus>` with a bus name of letters, digits, `_` or `-`"
+            )));
+        }
     };
     Some(Ok(name))
 }

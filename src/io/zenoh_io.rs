@@ -23,8 +23,8 @@ use zenoh::qos::{CongestionControl, Priority};
 
 use super::bridge::ZenohCommand;
 use super::mcap_rec::{ack_json, rig_json, scalar_json, scalars};
-use crate::rig::controller::AckOut;
 use crate::config::launch::ZenohSettings;
+use crate::rig::controller::AckOut;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
 /// Zenoh failure.
@@ -33,7 +33,15 @@ use crate::rt::runloop::{StatusRecord, TickRecord};
 pub struct ZenohError(pub String);
 
 /// The key suffixes of the scalar outputs, in `scalars()` order.
-pub const SCALAR_KEYS: [&str; 7] = ["seat/accel", "cab/pitch_accel", "cab/roll_accel", "cab/floor/1/accel", "cab/floor/2/accel", "cab/floor/3/accel", "cab/floor/4/accel"];
+pub const SCALAR_KEYS: [&str; 7] = [
+    "seat/accel",
+    "cab/pitch_accel",
+    "cab/roll_accel",
+    "cab/floor/1/accel",
+    "cab/floor/2/accel",
+    "cab/floor/3/accel",
+    "cab/floor/4/accel",
+];
 
 /// `roller/<rig-id>`.
 pub fn prefix(s: &ZenohSettings) -> String {
@@ -157,7 +165,8 @@ pub fn parse_command(parameter: Option<&str>, payload: Option<&[u8]>) -> Result<
         }
         (None, None) => return Err("no command: use ?cmd=arm|start|stop|reset or a payload".into()),
     };
-    crate::rig::controller::command_named(&name).ok_or_else(|| format!("unknown command `{}`: expected arm, start, stop or reset", name.to_ascii_lowercase()))
+    crate::rig::controller::command_named(&name)
+        .ok_or_else(|| format!("unknown command `{}`: expected arm, start, stop or reset", name.to_ascii_lowercase()))
 }
 
 /// How long a command query waits for the loop's answer.
@@ -165,6 +174,9 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 
 /// The zenoh side of a run: declares everything, then publishes from the
 /// queues until `stop` and the queues are drained.
+// Eight parameters, one per queue end and setting: the session lifecycle
+// (issue 15) will own them as one part.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     session: zenoh::Session,
     s: ZenohSettings,
@@ -195,7 +207,8 @@ pub fn run(
                 .map_err(e)?,
         );
     }
-    let status_pub = session.declare_publisher(format!("{p}/status")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)?;
+    let status_pub =
+        session.declare_publisher(format!("{p}/status")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)?;
     let mut derived_pubs = Vec::with_capacity(2);
     for k in ["measured/cab/pitch_accel", "measured/cab/roll_accel"] {
         derived_pubs.push(
@@ -229,7 +242,10 @@ pub fn run(
             match (sensor, decode_scalar(&bytes)) {
                 (Some(n), Ok((seq, t_s, value_m_s2))) => {
                     c3.ingested.fetch_add(1, Ordering::Relaxed);
-                    let full = iq.lock().map(|mut q| q.push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 }).is_err()).unwrap_or(true);
+                    let full = iq
+                        .lock()
+                        .map(|mut q| q.push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 }).is_err())
+                        .unwrap_or(true);
                     if full {
                         c3.ingest_full.fetch_add(1, Ordering::Relaxed);
                     }
@@ -238,7 +254,10 @@ pub fn run(
                     // Counted; the first few are named so a broken sender is easy to find.
                     let k = c3.bad_payloads.fetch_add(1, Ordering::Relaxed);
                     if k < 5 {
-                        eprintln!("zenoh: {key}: bad payload ({}), ignored", res.err().unwrap_or_else(|| "sensor number must be 1..4".into()));
+                        eprintln!(
+                            "zenoh: {key}: bad payload ({}), ignored",
+                            res.err().unwrap_or_else(|| "sensor number must be 1..4".into())
+                        );
                     }
                 }
             }
@@ -251,7 +270,9 @@ pub fn run(
     let mut docs = None;
     if let Some(rz) = rig {
         docs = Some(rz.docs);
-        let json_pub = |k: &str| session.declare_publisher(format!("{p}/{k}")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e);
+        let json_pub = |k: &str| {
+            session.declare_publisher(format!("{p}/{k}")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)
+        };
         rig_pubs = Some((json_pub("rig/state")?, json_pub("rig/ack")?, json_pub("compare/live")?));
         let cmds = Mutex::new(rz.commands);
         // The answers and those taken for other queries, which wait here
@@ -296,7 +317,10 @@ pub fn run(
                     };
                     match answer {
                         Some(a) => {
-                            let _ = q.reply(q.key_expr().clone(), ack_json(&a, 0)).encoding(Encoding::APPLICATION_JSON).wait();
+                            let _ = q
+                                .reply(q.key_expr().clone(), ack_json(&a, 0))
+                                .encoding(Encoding::APPLICATION_JSON)
+                                .wait();
                         }
                         None => {
                             let _ = q.reply_err(r#"{"error":"the loop did not answer within 1 s"}"#).wait();

@@ -134,7 +134,10 @@ mod tests {
     use super::*;
 
     fn soil() -> HalfSoil {
-        HalfSoil::new(&ElastoplasticSoil { k_sp_n_m: 283e6, k_se_n_m: 42.3e6, c_se_n_s_m: 37.1e3, renewal_length_m: 0.12 }, 0.83)
+        HalfSoil::new(
+            &ElastoplasticSoil { k_sp_n_m: 283e6, k_se_n_m: 42.3e6, c_se_n_s_m: 37.1e3, renewal_length_m: 0.12 },
+            0.83,
+        )
     }
 
     #[test]

@@ -98,13 +98,7 @@ pub fn tyre_force(
 /// `depth`: drum-half bottom depth `Z_j` (positive down); `q`: that half's
 /// terrain elevation as a function of the distance ahead of the contact.
 #[inline]
-pub fn drum_half_force(
-    gl: &Gl12,
-    soil: &BekkerSoil,
-    drum: &Roll,
-    depth: f64,
-    mut q: impl FnMut(f64) -> f64,
-) -> f64 {
+pub fn drum_half_force(gl: &Gl12, soil: &BekkerSoil, drum: &Roll, depth: f64, mut q: impl FnMut(f64) -> f64) -> f64 {
     let r = drum.radius_m;
     let half_w = 0.5 * drum.width_m;
     let sink0 = (depth + q(0.0)).clamp(0.0, r);
@@ -136,7 +130,14 @@ mod tests {
     use super::*;
 
     pub(crate) fn loam() -> BekkerSoil {
-        BekkerSoil { n: 1.01, k_c: 60.0, k_phi: 5880e3, cohesion_pa: 3.1e3, friction_angle_rad: 29.8f64.to_radians(), shear_modulus_m: 0.025 }
+        BekkerSoil {
+            n: 1.01,
+            k_c: 60.0,
+            k_phi: 5880e3,
+            cohesion_pa: 3.1e3,
+            friction_angle_rad: 29.8f64.to_radians(),
+            shear_modulus_m: 0.025,
+        }
     }
     fn tyre() -> Roll {
         Roll { radius_m: 0.8, width_m: 0.59, slip: 0.1 }
@@ -203,7 +204,15 @@ mod tests {
     /// The shear-only integral `∫ τ·x/√(r²−x²) dx` over `[from, to]` with
     /// `j` clamped as MODEL.md §4.6/§4.7 say, written out independently of
     /// the code under test. `z(x)` is the penetration at `x`.
-    fn clamped_shear_integral(gl: &Gl12, r: f64, slip: f64, edge: f64, from: f64, to: f64, z: impl Fn(f64) -> f64) -> f64 {
+    fn clamped_shear_integral(
+        gl: &Gl12,
+        r: f64,
+        slip: f64,
+        edge: f64,
+        from: f64,
+        to: f64,
+        z: impl Fn(f64) -> f64,
+    ) -> f64 {
         let soil = shear_only_soil();
         let kk = soil.k_c / 1.0 + soil.k_phi;
         gl.integrate(from, to, |x| {
@@ -267,7 +276,14 @@ mod tests {
         // n = 1, no shear: F = (B/2)·kk·∫(z0 − (r − √(r²−x²)))dx over [0, l0]
         // (the 1.15 extension lies beyond the contact and adds nothing).
         let gl = GaussLegendre::<12>::new();
-        let soil = BekkerSoil { n: 1.0, k_c: 0.0, k_phi: 1e6, cohesion_pa: 0.0, friction_angle_rad: 0.0, shear_modulus_m: 0.025 };
+        let soil = BekkerSoil {
+            n: 1.0,
+            k_c: 0.0,
+            k_phi: 1e6,
+            cohesion_pa: 0.0,
+            friction_angle_rad: 0.0,
+            shear_modulus_m: 0.025,
+        };
         let dr = drum();
         let z0 = 0.02;
         let r = dr.radius_m;

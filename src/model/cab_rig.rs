@@ -96,7 +96,13 @@ impl CabOnRig {
             dx[4 + k] = q_gen[k] / self.mass[k];
         }
         let a = &dx[4..8];
-        let mut o = CabOutputs { seat_accel_m_s2: a[0], cab_pitch_accel_rad_s2: a[2], cab_roll_accel_rad_s2: a[3], mount_force_n: fc, ..CabOutputs::default() };
+        let mut o = CabOutputs {
+            seat_accel_m_s2: a[0],
+            cab_pitch_accel_rad_s2: a[2],
+            cab_roll_accel_rad_s2: a[3],
+            mount_force_n: fc,
+            ..CabOutputs::default()
+        };
         for i in 0..4 {
             o.floor_accel_m_s2[i] = a[1] + g.mount_x_cab_m[i] * a[2] + g.mount_y_m[i] * a[3];
         }
@@ -160,7 +166,8 @@ mod tests {
                 }
                 prev = b;
                 if k > 1000 {
-                    err2 += (out.floor_accel_m_s2[2] - o.floor_accel_m_s2[2]).powi(2) + (out.seat_accel_m_s2 - o.seat_accel_m_s2).powi(2);
+                    err2 += (out.floor_accel_m_s2[2] - o.floor_accel_m_s2[2]).powi(2)
+                        + (out.seat_accel_m_s2 - o.seat_accel_m_s2).powi(2);
                     ref2 += o.floor_accel_m_s2[2].powi(2) + o.seat_accel_m_s2.powi(2);
                 }
             }

@@ -17,9 +17,8 @@ pub const Z_D: usize = 9;
 pub const THETA_D: usize = 10;
 
 /// DOF names as MODEL.md §0 writes them (ASCII spelling of the Greek letters).
-pub const DOF_NAMES: [&str; NQ] = [
-    "z_s", "z_c", "phi_c", "theta_c", "z_rf", "phi_rf", "theta_rf", "z_ff", "theta_ff", "z_d", "theta_d",
-];
+pub const DOF_NAMES: [&str; NQ] =
+    ["z_s", "z_c", "phi_c", "theta_c", "z_rf", "phi_rf", "theta_rf", "z_ff", "theta_ff", "z_d", "theta_d"];
 
 /// Heave coordinates carry gravity; rotations do not (MODEL.md §5).
 pub const IS_HEAVE: [bool; NQ] = [true, true, false, false, true, false, false, true, false, true, false];

@@ -46,7 +46,10 @@ impl Geometry {
     /// The four cab-floor sensors at the mount points (MODEL.md §2, §9), in
     /// cab coordinates: where the floor accelerations are taken and measured.
     pub fn floor_sensors(&self) -> [crate::analysis::kinematics::SensorXY; 4] {
-        std::array::from_fn(|i| crate::analysis::kinematics::SensorXY { x_m: self.mount_x_cab_m[i], y_m: self.mount_y_m[i] })
+        std::array::from_fn(|i| crate::analysis::kinematics::SensorXY {
+            x_m: self.mount_x_cab_m[i],
+            y_m: self.mount_y_m[i],
+        })
     }
 
     pub fn new(p: &Params) -> Self {
@@ -113,8 +116,17 @@ impl Model {
         let geometry = Geometry::new(&params);
         let b = &params.bodies;
         let mass = [
-            b.m_s_kg, b.m_c_kg, b.i_cy_kg_m2, b.i_cx_kg_m2, b.m_rf_kg, b.i_rfy_kg_m2, b.i_rfx_kg_m2, b.m_ff_kg,
-            b.i_ffx_kg_m2, b.m_d_kg, b.i_dx_kg_m2,
+            b.m_s_kg,
+            b.m_c_kg,
+            b.i_cy_kg_m2,
+            b.i_cx_kg_m2,
+            b.m_rf_kg,
+            b.i_rfy_kg_m2,
+            b.i_rfx_kg_m2,
+            b.m_ff_kg,
+            b.i_ffx_kg_m2,
+            b.m_d_kg,
+            b.i_dx_kg_m2,
         ];
         let ground = match scenario.drum_ground {
             DrumGround::Bekker(s) => Ground::Bekker(s),
@@ -252,7 +264,8 @@ impl Model {
         *dx = [0.0; slot::N];
 
         // Seat (4.1).
-        let seat = |o: usize| x[o + Z_S] - (x[o + Z_C] + g.seat_xy_m[0] * x[o + PHI_C] + g.seat_xy_m[1] * x[o + THETA_C]);
+        let seat =
+            |o: usize| x[o + Z_S] - (x[o + Z_C] + g.seat_xy_m[0] * x[o + PHI_C] + g.seat_xy_m[1] * x[o + THETA_C]);
         f.seat_n = p.seat.k_n_m * seat(qo) + p.seat.c_n_s_m * seat(vo);
 
         // Cab mounts (4.1–4.3).

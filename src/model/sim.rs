@@ -249,11 +249,11 @@ fn check(x: &State) -> Option<FaultKind> {
         if !v.is_finite() {
             return Some(FaultKind::NonFinite { slot: i });
         }
-        let bound = if i >= slot::QD && i < slot::W {
+        let bound = if (slot::QD..slot::W).contains(&i) {
             MAX_RATE
         } else if i < slot::QD && !IS_HEAVE[i] {
             MAX_ANGLE_RAD
-        } else if i >= slot::WD && i < slot::ZG {
+        } else if (slot::WD..slot::ZG).contains(&i) {
             MAX_RATE
         } else {
             MAX_DISPLACEMENT_M
@@ -304,7 +304,8 @@ mod tests {
                         // starts at k_sp times that. Only the excess is a
                         // discontinuity.
                         let s = sim.model.drum_half_state(t + h, &sim.x, j);
-                        let rate = s.v_m_s.abs() + (k.k_se_n_m * s.z_se_m / k.c_se_n_s_m).abs() + (s.u_m / k.tau_p_s).abs();
+                        let rate =
+                            s.v_m_s.abs() + (k.k_se_n_m * s.z_se_m / k.c_se_n_s_m).abs() + (s.u_m / k.tau_p_s).abs();
                         jump = (jump - 1.2 * k.k_sp_n_m * rate * h).max(0.0);
                     }
                     let e = seen.entry((old[j], sim.phase[j])).or_insert((0, 0.0));

@@ -161,7 +161,8 @@ impl Terrain {
                 return Err(err(ln + 1, format!("expected 3 fields, found {}", fields.len())));
             }
             for (k, f) in fields.iter().enumerate() {
-                let v: f64 = f.parse().map_err(|_| err(ln + 1, format!("column `{}`: `{f}` is not a number", cols[k])))?;
+                let v: f64 =
+                    f.parse().map_err(|_| err(ln + 1, format!("column `{}`: `{f}` is not a number", cols[k])))?;
                 if !v.is_finite() {
                     return Err(err(ln + 1, format!("column `{}`: value `{f}` is not finite", cols[k])));
                 }
@@ -225,7 +226,7 @@ impl Terrain {
     pub fn synthetic(spec: &TerrainSpec, seed: u64) -> Result<Self, TerrainError> {
         let m_f = spec.length_m / spec.grid_m;
         let m = m_f.round() as usize;
-        if (m_f - m as f64).abs() > 1e-6 || m % 2 != 0 {
+        if (m_f - m as f64).abs() > 1e-6 || !m.is_multiple_of(2) {
             return Err(TerrainError::Synthesis(format!(
                 "length {} m is not an even number of {} m grid steps",
                 spec.length_m, spec.grid_m
@@ -264,9 +265,7 @@ impl Terrain {
             c2r.process(spec_k, &mut out).map_err(|e| TerrainError::Synthesis(e.to_string()))?;
             cols.push(out);
         }
-        let points = (0..m)
-            .map(|k| Point { q_m: [cols[0][k], cols[1][k]], dq_ds: [cols[2][k], cols[3][k]] })
-            .collect();
+        let points = (0..m).map(|k| Point { q_m: [cols[0][k], cols[1][k]], dq_ds: [cols[2][k], cols[3][k]] }).collect();
         Ok(Terrain { s0_m: 0.0, ds_m: spec.grid_m, periodic: true, points, origin: format!("synthetic (seed {seed})") })
     }
 }

@@ -52,14 +52,25 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
     let mut md = String::new();
     let mut html = String::new();
     let _ = writeln!(md, "# Validation report: {verdict}\n");
-    let _ = writeln!(md, "- measured: `{}` (window {:.2}–{:.2} s)", r.measured_name, r.measured.window_s.0, r.measured.window_s.1);
-    let _ = writeln!(md, "- simulated: `{}` (window {:.2}–{:.2} s)", r.simulated_name, r.simulated.window_s.0, r.simulated.window_s.1);
+    let _ = writeln!(
+        md,
+        "- measured: `{}` (window {:.2}–{:.2} s)",
+        r.measured_name, r.measured.window_s.0, r.measured.window_s.1
+    );
+    let _ = writeln!(
+        md,
+        "- simulated: `{}` (window {:.2}–{:.2} s)",
+        r.simulated_name, r.simulated.window_s.0, r.simulated.window_s.1
+    );
     let _ = writeln!(
         md,
         "- tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one PSD bin, whichever is wider (search radius {} Hz)\n",
         r.tolerances.weighted_rms_pct, r.tolerances.peak_frequency_hz, r.tolerances.peak_search_radius_hz
     );
-    let _ = writeln!(md, "## Weighted RMS\n\n| signal | weighting | measured | simulated | deviation | result |\n|---|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "## Weighted RMS\n\n| signal | weighting | measured | simulated | deviation | result |\n|---|---|---|---|---|---|"
+    );
     let mut rows_html = String::new();
     for s in &c.signals {
         let ok = if s.rms_pass { "pass" } else { "FAIL" };
@@ -86,7 +97,10 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
     if !c.missing_in_simulated.is_empty() {
         let _ = writeln!(md, "\nNot in the simulated record: {}", c.missing_in_simulated.join(", "));
     }
-    let _ = writeln!(md, "\n## Resonance peaks\n\n| signal | measured f [Hz] | simulated f [Hz] | error [Hz] | result |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "\n## Resonance peaks\n\n| signal | measured f [Hz] | simulated f [Hz] | error [Hz] | result |\n|---|---|---|---|---|"
+    );
     let mut peaks_html = String::new();
     for s in &c.signals {
         for pm in &s.peaks {
@@ -95,7 +109,11 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
                     let ok = df.abs() <= s.peak_tolerance_hz + 1e-9;
                     (format!("{:.2}", o.at.f_hz), format!("{df:+.2}"), if ok { "pass" } else { "FAIL" })
                 }
-                _ => ("–".to_string(), "unmatched".to_string(), if r.tolerances.unmatched_peaks_fail { "FAIL" } else { "note" }),
+                _ => (
+                    "–".to_string(),
+                    "unmatched".to_string(),
+                    if r.tolerances.unmatched_peaks_fail { "FAIL" } else { "note" },
+                ),
             };
             let _ = writeln!(md, "| {} | {:.2} | {sim_f} | {err} | {ok} |", s.name, pm.reference.at.f_hz);
             let _ = writeln!(
@@ -116,8 +134,18 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
             title: s.name.clone(),
             y_label: psd_unit(&s.name).into(),
             curves: vec![
-                Curve { label: format!("measured, a_w = {:.4}", m.weighted_rms), f_hz: &m.psd.f, value: &m.psd.value, color: plot::PALETTE[0] },
-                Curve { label: format!("simulated, a_w = {:.4}", sim.weighted_rms), f_hz: &sim.psd.f, value: &sim.psd.value, color: plot::PALETTE[1] },
+                Curve {
+                    label: format!("measured, a_w = {:.4}", m.weighted_rms),
+                    f_hz: &m.psd.f,
+                    value: &m.psd.value,
+                    color: plot::PALETTE[0],
+                },
+                Curve {
+                    label: format!("simulated, a_w = {:.4}", sim.weighted_rms),
+                    f_hz: &sim.psd.f,
+                    value: &sim.psd.value,
+                    color: plot::PALETTE[1],
+                },
             ],
             f_range_hz: (0.5, 80.0),
             band_hz: Some(PAPER_BAND_HZ),
@@ -162,7 +190,7 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
     write(dir, "summary.json", format!("{summary:#}\n").as_bytes())?;
     write(dir, "report.md", md.as_bytes())?;
 
-    let _ = write!(
+    let _ = writeln!(
         html,
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>roller-hil validation: {verdict}</title><style>\
 body{{font-family:sans-serif;max-width:960px;margin:2em auto;color:#222}}\
@@ -174,7 +202,7 @@ td:first-child{{text-align:left}}tr.bad td{{background:#fde2e2}}figure{{margin:1
 Tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one PSD bin, whichever is wider.</p>\
 <h2>Weighted RMS</h2><table><tr><th>signal</th><th>weighting</th><th>measured</th><th>simulated</th><th>deviation</th><th>result</th></tr>{rows_html}</table>\
 <h2>Resonance peaks</h2><table><tr><th>signal</th><th>measured f [Hz]</th><th>simulated f [Hz]</th><th>error [Hz]</th><th>result</th></tr>{peaks_html}</table>\
-<h2>PSD overlays</h2><p>Unweighted PSDs; the shaded band is the paper's 0.79–2.6 Hz.</p>{figures_html}</body></html>\n",
+<h2>PSD overlays</h2><p>Unweighted PSDs; the shaded band is the paper's 0.79–2.6 Hz.</p>{figures_html}</body></html>",
         if c.pass() { "#2e7d32" } else { "#c62828" },
         esc(r.measured_name),
         r.measured.window_s.0,

@@ -25,7 +25,8 @@ pub struct PsdPlot<'a> {
 }
 
 /// Colours for up to four curves (measured/rubber, simulated/hydraulic, pneumatic, …).
-pub const PALETTE: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+pub const PALETTE: [RGBColor; 4] =
+    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
 
 static FONT: Once = Once::new();
 
@@ -92,11 +93,15 @@ where
         .map_err(|e| e.to_string())?;
     if let Some((b0, b1)) = p.band_hz {
         chart
-            .draw_series(std::iter::once(Rectangle::new([(b0, y0), (b1, y1)], RGBColor(255, 193, 7).mix(0.18).filled())))
+            .draw_series(std::iter::once(Rectangle::new(
+                [(b0, y0), (b1, y1)],
+                RGBColor(255, 193, 7).mix(0.18).filled(),
+            )))
             .map_err(|e| e.to_string())?;
     }
     for c in &p.curves {
-        let pts = c.f_hz.iter().zip(c.value).filter(|(f, v)| **f >= f0 && **f <= f1 && **v >= y0).map(|(f, v)| (*f, *v));
+        let pts =
+            c.f_hz.iter().zip(c.value).filter(|(f, v)| **f >= f0 && **f <= f1 && **v >= y0).map(|(f, v)| (*f, *v));
         let color = c.color;
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(2)))

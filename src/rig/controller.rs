@@ -38,7 +38,9 @@ impl AckResult {
         match self {
             AckResult::Accepted => "accepted",
             AckResult::RefusedState => "refused: not valid in this state",
-            AckResult::RefusedPrecondition => "refused: rig not ready (heartbeat or feedback missing, stale, or rig in FAULT)",
+            AckResult::RefusedPrecondition => {
+                "refused: rig not ready (heartbeat or feedback missing, stale, or rig in FAULT)"
+            }
             AckResult::UnknownCommand => "refused: unknown command",
         }
     }
@@ -403,7 +405,13 @@ impl RigController {
             && self.machine.state != RigState::Fault
         {
             self.machine.fault(c);
-            let arrival = self.fb_last.iter().chain(&self.floor_last).map(|t| t.map_or(u64::MAX, |t| self.tick.saturating_sub(t))).max().unwrap_or(0);
+            let arrival = self
+                .fb_last
+                .iter()
+                .chain(&self.floor_last)
+                .map(|t| t.map_or(u64::MAX, |t| self.tick.saturating_sub(t)))
+                .max()
+                .unwrap_or(0);
             self.out.fault_feedback_ages = Some((arrival, self.echo_age_at_arrival.iter().copied().max().unwrap_or(0)));
         }
     }
@@ -413,7 +421,12 @@ impl RigController {
     pub fn step(&mut self, target_m: &[f64; 4], h: &LoopHealth) -> &RigTick {
         self.out.health = *h;
         self.supervise(h);
-        if self.auto_start && !self.auto_done && !h.stop_requested && self.machine.state == RigState::Idle && self.rig_ready() {
+        if self.auto_start
+            && !self.auto_done
+            && !h.stop_requested
+            && self.machine.state == RigState::Idle
+            && self.rig_ready()
+        {
             self.command(command_code(RigCommand::Arm), 0, CommandSource::Bridge);
             let a = self.command(command_code(RigCommand::Start), 0, CommandSource::Bridge);
             self.auto_done = a.result == AckResult::Accepted;
@@ -495,10 +508,10 @@ mod tests {
     /// A well-behaved rig: heartbeat every 20 ticks, feedback every 10,
     /// floor frames every tick echoing the previous tick.
     fn feed(c: &mut RigController, tick: u64) {
-        if tick % 20 == 0 {
+        if tick.is_multiple_of(20) {
             c.on_heartbeat(2);
         }
-        if tick % 10 == 0 {
+        if tick.is_multiple_of(10) {
             for i in 0..4 {
                 c.on_feedback(i, 0.0, 100.0);
             }
@@ -539,7 +552,10 @@ mod tests {
             c.step(&target(tick), &h);
         }
         assert_eq!(c.command(2, 8, CommandSource::Can).result, AckResult::RefusedState, "start before arm");
-        assert_eq!(c.command(1, 9, CommandSource::Can), AckOut { code: 1, seq: 9, result: AckResult::Accepted, state: RigState::Armed, source: CommandSource::Can });
+        assert_eq!(
+            c.command(1, 9, CommandSource::Can),
+            AckOut { code: 1, seq: 9, result: AckResult::Accepted, state: RigState::Armed, source: CommandSource::Can }
+        );
         assert_eq!(c.command(2, 10, CommandSource::Zenoh).state, RigState::Running);
         let fade_ticks = (r.fade_s / DT) as u64;
         let mut prev = c.last().setpoint;
@@ -609,34 +625,109 @@ mod tests {
         let ramp_limit = (rig().fault_ramp_s / DT) as u64;
         type Case = (&'static str, FaultCause, u64, Box<dyn Fn(&mut RigController, &mut LoopHealth, u64)>);
         let cases: Vec<Case> = vec![
-            ("heartbeat stops", FaultCause::HeartbeatLost, 101, Box::new(|c, _, t| {
-                if t % 10 == 0 { for i in 0..4 { c.on_feedback(i, 0.0, 0.0); } }
-                c.on_floor(0, [0.0; 2], t.wrapping_sub(1) as u8);
-                c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
-            })),
-            ("feedback stops", FaultCause::StaleFeedback, 51, Box::new(|c, _, t| if t % 20 == 0 { c.on_heartbeat(2) })),
-            ("feedback delayed 80 ms", FaultCause::StaleFeedback, 51, Box::new(|c, _, t| {
-                if t % 20 == 0 { c.on_heartbeat(2) }
-                if t % 10 == 0 { for i in 0..4 { c.on_feedback(i, 0.0, 0.0); } }
-                c.on_floor(0, [0.0; 2], t.wrapping_sub(80) as u8);
-                c.on_floor(1, [0.0; 2], t.wrapping_sub(80) as u8);
-            })),
+            (
+                "heartbeat stops",
+                FaultCause::HeartbeatLost,
+                101,
+                Box::new(|c, _, t| {
+                    if t % 10 == 0 {
+                        for i in 0..4 {
+                            c.on_feedback(i, 0.0, 0.0);
+                        }
+                    }
+                    c.on_floor(0, [0.0; 2], t.wrapping_sub(1) as u8);
+                    c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
+                }),
+            ),
+            (
+                "feedback stops",
+                FaultCause::StaleFeedback,
+                51,
+                Box::new(|c, _, t| {
+                    if t % 20 == 0 {
+                        c.on_heartbeat(2)
+                    }
+                }),
+            ),
+            (
+                "feedback delayed 80 ms",
+                FaultCause::StaleFeedback,
+                51,
+                Box::new(|c, _, t| {
+                    if t % 20 == 0 {
+                        c.on_heartbeat(2)
+                    }
+                    if t % 10 == 0 {
+                        for i in 0..4 {
+                            c.on_feedback(i, 0.0, 0.0);
+                        }
+                    }
+                    c.on_floor(0, [0.0; 2], t.wrapping_sub(80) as u8);
+                    c.on_floor(1, [0.0; 2], t.wrapping_sub(80) as u8);
+                }),
+            ),
             ("CRC errors", FaultCause::RigFrameErrors, 5, Box::new(|_, h, t| h.rig_error_streak = (t - 2999) as u32)),
-            ("NaN floor", FaultCause::FeedbackInvalid, 5, Box::new(|c, _, t| {
-                if t % 20 == 0 { c.on_heartbeat(2) }
-                if t % 10 == 0 { for i in 0..4 { c.on_feedback(i, 0.0, 0.0); } }
-                c.on_floor(0, [f64::NAN, 0.0], t.wrapping_sub(1) as u8);
-                c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
-            })),
-            ("stroke out of range", FaultCause::FeedbackOutOfRange, 50, Box::new(|c, _, t| {
-                if t % 20 == 0 { c.on_heartbeat(2) }
-                if t % 10 == 0 { for i in 0..4 { c.on_feedback(i, if i == 2 { 0.2 } else { 0.0 }, 0.0); } }
-                c.on_floor(0, [0.0; 2], t.wrapping_sub(1) as u8);
-                c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
-            })),
-            ("model fault", FaultCause::ModelFault, 1, Box::new(|c, h, t| { feed(c, t); h.model_faulted = true })),
-            ("overruns", FaultCause::Overruns, 10, Box::new(|c, h, t| { feed(c, t); h.consecutive_overruns = (t - 2999) as u32 })),
-            ("interface down", FaultCause::InterfaceDown, 1, Box::new(|c, h, t| { feed(c, t); h.interface_down = true })),
+            (
+                "NaN floor",
+                FaultCause::FeedbackInvalid,
+                5,
+                Box::new(|c, _, t| {
+                    if t % 20 == 0 {
+                        c.on_heartbeat(2)
+                    }
+                    if t % 10 == 0 {
+                        for i in 0..4 {
+                            c.on_feedback(i, 0.0, 0.0);
+                        }
+                    }
+                    c.on_floor(0, [f64::NAN, 0.0], t.wrapping_sub(1) as u8);
+                    c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
+                }),
+            ),
+            (
+                "stroke out of range",
+                FaultCause::FeedbackOutOfRange,
+                50,
+                Box::new(|c, _, t| {
+                    if t % 20 == 0 {
+                        c.on_heartbeat(2)
+                    }
+                    if t % 10 == 0 {
+                        for i in 0..4 {
+                            c.on_feedback(i, if i == 2 { 0.2 } else { 0.0 }, 0.0);
+                        }
+                    }
+                    c.on_floor(0, [0.0; 2], t.wrapping_sub(1) as u8);
+                    c.on_floor(1, [0.0; 2], t.wrapping_sub(1) as u8);
+                }),
+            ),
+            (
+                "model fault",
+                FaultCause::ModelFault,
+                1,
+                Box::new(|c, h, t| {
+                    feed(c, t);
+                    h.model_faulted = true
+                }),
+            ),
+            (
+                "overruns",
+                FaultCause::Overruns,
+                10,
+                Box::new(|c, h, t| {
+                    feed(c, t);
+                    h.consecutive_overruns = (t - 2999) as u32
+                }),
+            ),
+            (
+                "interface down",
+                FaultCause::InterfaceDown,
+                1,
+                Box::new(|c, h, t| {
+                    feed(c, t);
+                    h.interface_down = true
+                }),
+            ),
         ];
         for (name, cause, max_delay, f) in cases {
             let (c, delay, to_neutral) = fault_case(f);

@@ -46,7 +46,11 @@ pub struct FaultAt {
 /// Parses `KIND@T` (`heartbeat-stop@3`, `delay-80@2.5`, …).
 pub fn parse_fault(s: &str) -> Result<FaultAt, String> {
     let (kind, at) = s.split_once('@').ok_or_else(|| format!("--fault `{s}`: expected KIND@T (T in seconds)"))?;
-    let at_s: f64 = at.parse().ok().filter(|t: &f64| t.is_finite() && *t >= 0.0).ok_or_else(|| format!("--fault `{s}`: `{at}` is not a time in seconds"))?;
+    let at_s: f64 = at
+        .parse()
+        .ok()
+        .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+        .ok_or_else(|| format!("--fault `{s}`: `{at}` is not a time in seconds"))?;
     let kind = match kind {
         "heartbeat-stop" => FaultKind::HeartbeatStop,
         "crc-corrupt" => FaultKind::CrcCorrupt,
@@ -112,7 +116,13 @@ const STALE_AFTER_FRAMES: u64 = 64;
 
 impl Default for SetpointAssembler {
     fn default() -> Self {
-        Self { slots: [Slot::default(); 256], ready: std::collections::VecDeque::with_capacity(MAX_BACKLOG), frames: 0, incomplete_sets: 0, overflowed: 0 }
+        Self {
+            slots: [Slot::default(); 256],
+            ready: std::collections::VecDeque::with_capacity(MAX_BACKLOG),
+            frames: 0,
+            incomplete_sets: 0,
+            overflowed: 0,
+        }
     }
 }
 
@@ -205,7 +215,12 @@ pub struct ServoClock {
 impl ServoClock {
     /// The plant steps of tick `tick`: `step(Some(set))` per waiting set,
     /// or `step(None)` once when free-running. Returns whether it stepped.
-    pub fn tick(&mut self, tick: u64, sets: &mut SetpointAssembler, mut step: impl FnMut(Option<[Setpoint; 4]>)) -> bool {
+    pub fn tick(
+        &mut self,
+        tick: u64,
+        sets: &mut SetpointAssembler,
+        mut step: impl FnMut(Option<[Setpoint; 4]>),
+    ) -> bool {
         // A backlog found at the start (the bridge was already sending) is
         // no stall.
         let dropped = sets.take_overflowed();
@@ -323,7 +338,10 @@ impl RigPlant {
                 let (k2y, k2v) = (v + 0.5 * h * k1v, f(y + 0.5 * h * k1y, v + 0.5 * h * k1v));
                 let (k3y, k3v) = (v + 0.5 * h * k2v, f(y + 0.5 * h * k2y, v + 0.5 * h * k2v));
                 let (k4y, k4v) = (v + h * k3v, f(y + h * k3y, v + h * k3v));
-                *a = (y + h / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y), v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v));
+                *a = (
+                    y + h / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y),
+                    v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+                );
             }
             let b1 = BaseMotion { disp_m: self.act.map(|a| a.0), vel_m_s: self.act.map(|a| a.1) };
             out = self.cab.step(&b0, &b1, h);
@@ -434,7 +452,10 @@ pub struct RigTx {
 impl RigTx {
     pub fn new(db: &Database, rig: &ShakerRig, dt_s: f64) -> Result<Self, EmulatorDbError> {
         let out = |name: &str, signals: &[String]| -> Result<Out, EmulatorDbError> {
-            let msg = db.message(name).ok_or_else(|| EmulatorDbError { file: db.origin.clone(), message: name.into() })?.clone();
+            let msg = db
+                .message(name)
+                .ok_or_else(|| EmulatorDbError { file: db.origin.clone(), message: name.into() })?
+                .clone();
             let slots = signals.iter().map(|s| msg.signal_index(s)).collect();
             Ok(Out { values: vec![0.0; msg.signals.len()], msg, counter: 0, slots })
         };
@@ -442,7 +463,12 @@ impl RigTx {
         Ok(Self {
             heartbeat: out("RIG_HEARTBEAT", &names(&["RigState", "RigUptime"]))?,
             feedback: (1..=4)
-                .map(|i| out(&format!("RIG_FEEDBACK_{i}"), &[format!("RigMeasDisp{i}"), format!("RigForce{i}"), format!("RigStatus{i}")]))
+                .map(|i| {
+                    out(
+                        &format!("RIG_FEEDBACK_{i}"),
+                        &[format!("RigMeasDisp{i}"), format!("RigForce{i}"), format!("RigStatus{i}")],
+                    )
+                })
                 .collect::<Result<_, _>>()?,
             floor: [
                 out("RIG_FLOOR_ACCEL_A", &names(&["RigFloor1Accel", "RigFloor2Accel", "RigEchoTick"]))?,
@@ -499,7 +525,11 @@ impl RigTx {
         if tick >= self.next_fb {
             self.next_fb = tick + self.fb_every;
             for (i, o) in self.feedback.iter_mut().enumerate() {
-                let (d, f) = if a.out_of_range { (2.0 * self.stroke_m[i], 1.5 * self.max_force_n[i]) } else { (m.disp_m[i], m.force_n[i]) };
+                let (d, f) = if a.out_of_range {
+                    (2.0 * self.stroke_m[i], 1.5 * self.max_force_n[i])
+                } else {
+                    (m.disp_m[i], m.force_n[i])
+                };
                 o.set(0, meas(d));
                 o.set(1, f);
                 o.set(2, 0.0);
@@ -592,8 +622,8 @@ mod tests {
         assert_eq!((n, clock.sets_skipped), (MAX_STEPS_PER_TICK, 0));
     }
     use crate::can::dbc::EMBEDDED_DBC;
-    use crate::can::inputs::InputDecoder;
     use crate::can::e2e::Reject;
+    use crate::can::inputs::InputDecoder;
     use crate::config::rig::{EMBEDDED_RIG, parse_rig};
     use crate::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
 

@@ -19,9 +19,13 @@ pub enum RigLinkError {
     MissingMessage { file: String, message: String },
     #[error("{file}: message {message} has no signal {signal}")]
     MissingSignal { file: String, message: String, signal: String },
-    #[error("{rig}: actuator {n} sits at ({x:.3}, {y:.3}) m but cab mount {n} of the model is at ({mx:.3}, {my:.3}) m; actuators must stand under the mounts (within 1 mm)")]
+    #[error(
+        "{rig}: actuator {n} sits at ({x:.3}, {y:.3}) m but cab mount {n} of the model is at ({mx:.3}, {my:.3}) m; actuators must stand under the mounts (within 1 mm)"
+    )]
     Misplaced { rig: String, n: usize, x: f64, y: f64, mx: f64, my: f64 },
-    #[error("{file}: {message}.{signal} covers ±{range} but {rig} allows {limit} for actuator {n}; the limit would be clipped on the wire")]
+    #[error(
+        "{file}: {message}.{signal} covers ±{range} but {rig} allows {limit} for actuator {n}; the limit would be clipped on the wire"
+    )]
     RangeTooSmall { file: String, message: String, signal: String, range: f64, rig: String, limit: f64, n: usize },
 }
 
@@ -54,18 +58,37 @@ pub struct RigLink {
 
 impl RigLink {
     /// `mounts`: the model's cab mount points (the floor sensors), which the actuators must stand under.
-    pub fn new(db: &Database, rig: &ShakerRig, mounts: &[SensorXY; 4], dt_s: f64, auto_start: bool) -> Result<Self, RigLinkError> {
+    pub fn new(
+        db: &Database,
+        rig: &ShakerRig,
+        mounts: &[SensorXY; 4],
+        dt_s: f64,
+        auto_start: bool,
+    ) -> Result<Self, RigLinkError> {
         let file = db.origin.clone();
         let msg = |name: &str| -> Result<(usize, &MessageDef), RigLinkError> {
-            let k = db.index_of(name).ok_or_else(|| RigLinkError::MissingMessage { file: file.clone(), message: name.into() })?;
+            let k = db
+                .index_of(name)
+                .ok_or_else(|| RigLinkError::MissingMessage { file: file.clone(), message: name.into() })?;
             Ok((k, &db.messages[k]))
         };
         let sig = |m: &MessageDef, name: &str| {
-            m.signal_index(name).ok_or_else(|| RigLinkError::MissingSignal { file: file.clone(), message: m.name.clone(), signal: name.into() })
+            m.signal_index(name).ok_or_else(|| RigLinkError::MissingSignal {
+                file: file.clone(),
+                message: m.name.clone(),
+                signal: name.into(),
+            })
         };
         for (n, (a, m)) in rig.actuators.iter().zip(mounts).enumerate() {
             if (a.x_m - m.x_m).abs() > 1e-3 || (a.y_m - m.y_m).abs() > 1e-3 {
-                return Err(RigLinkError::Misplaced { rig: rig.file.clone(), n: n + 1, x: a.x_m, y: a.y_m, mx: m.x_m, my: m.y_m });
+                return Err(RigLinkError::Misplaced {
+                    rig: rig.file.clone(),
+                    n: n + 1,
+                    x: a.x_m,
+                    y: a.y_m,
+                    mx: m.x_m,
+                    my: m.y_m,
+                });
             }
             let (_, sp) = msg(&format!("RIG_SETPOINT_{}", n + 1))?;
             for (signal, limit) in [
@@ -76,7 +99,15 @@ impl RigLink {
                 let s = &sp.signals[sig(sp, &signal)?];
                 let range = s.max.min(-s.min);
                 if range < limit {
-                    return Err(RigLinkError::RangeTooSmall { file: file.clone(), message: sp.name.clone(), signal, range, rig: rig.file.clone(), limit, n: n + 1 });
+                    return Err(RigLinkError::RangeTooSmall {
+                        file: file.clone(),
+                        message: sp.name.clone(),
+                        signal,
+                        range,
+                        rig: rig.file.clone(),
+                        limit,
+                        n: n + 1,
+                    });
                 }
             }
         }
@@ -85,11 +116,19 @@ impl RigLink {
         let mut feedback = [Feedback { msg: 0, disp: 0, force: 0 }; 4];
         for (i, f) in feedback.iter_mut().enumerate() {
             let (k, m) = msg(&format!("RIG_FEEDBACK_{}", i + 1))?;
-            *f = Feedback { msg: k, disp: sig(m, &format!("RigMeasDisp{}", i + 1))?, force: sig(m, &format!("RigForce{}", i + 1))? };
+            *f = Feedback {
+                msg: k,
+                disp: sig(m, &format!("RigMeasDisp{}", i + 1))?,
+                force: sig(m, &format!("RigForce{}", i + 1))?,
+            };
         }
         let floor_of = |name: &str, a: usize| -> Result<Floor, RigLinkError> {
             let (k, m) = msg(name)?;
-            Ok(Floor { msg: k, accel: [sig(m, &format!("RigFloor{a}Accel"))?, sig(m, &format!("RigFloor{}Accel", a + 1))?], echo: sig(m, "RigEchoTick")? })
+            Ok(Floor {
+                msg: k,
+                accel: [sig(m, &format!("RigFloor{a}Accel"))?, sig(m, &format!("RigFloor{}Accel", a + 1))?],
+                echo: sig(m, "RigEchoTick")?,
+            })
         };
         let floor = [floor_of("RIG_FLOOR_ACCEL_A", 1)?, floor_of("RIG_FLOOR_ACCEL_B", 3)?];
         let seat = match db.index_of("RIG_SEAT_ACCEL") {

@@ -99,7 +99,15 @@ impl RigMonitor {
         let o = &r.outputs;
         let f = m.floor_m_s2;
         let meas = [g.meas_seat_m_s2, pitch, roll, f[0], f[1], f[2], f[3]];
-        let sim = [o.seat_accel_m_s2, o.cab_pitch_accel_rad_s2, o.cab_roll_accel_rad_s2, o.floor_accel_m_s2[0], o.floor_accel_m_s2[1], o.floor_accel_m_s2[2], o.floor_accel_m_s2[3]];
+        let sim = [
+            o.seat_accel_m_s2,
+            o.cab_pitch_accel_rad_s2,
+            o.cab_roll_accel_rad_s2,
+            o.floor_accel_m_s2[0],
+            o.floor_accel_m_s2[1],
+            o.floor_accel_m_s2[2],
+            o.floor_accel_m_s2[3],
+        ];
         if meas.iter().chain(&sim).any(|v| !v.is_finite()) {
             return None;
         }
@@ -136,7 +144,11 @@ impl RigMonitor {
             origin: origin.into(),
             fs_hz: self.fs_hz,
             t_s: t_s.clone(),
-            columns: LIVE_SIGNALS.iter().enumerate().map(|(k, n)| (n.to_string(), rows.iter().map(|r| r[k]).collect())).collect(),
+            columns: LIVE_SIGNALS
+                .iter()
+                .enumerate()
+                .map(|(k, n)| (n.to_string(), rows.iter().map(|r| r[k]).collect()))
+                .collect(),
         };
         Some((rec("rig (measured)", &self.measured), rec("model (simulated)", &self.simulated)))
     }

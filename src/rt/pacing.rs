@@ -38,7 +38,14 @@ pub struct Pacer {
 impl Pacer {
     /// The first tick is due at `start_ns`.
     pub fn new(start_ns: u64, period_ns: u64, policy: OverrunPolicy) -> Self {
-        Self { period_ns: period_ns.max(1), deadline_ns: start_ns, policy, consecutive: 0, overruns: 0, skipped_ticks: 0 }
+        Self {
+            period_ns: period_ns.max(1),
+            deadline_ns: start_ns,
+            policy,
+            consecutive: 0,
+            overruns: 0,
+            skipped_ticks: 0,
+        }
     }
 
     /// Deadline of the tick about to run.

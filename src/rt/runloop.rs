@@ -240,22 +240,21 @@ pub fn run(
         ticks += 1;
         if ticks % every == 0
             && let Some(q) = statuses.as_deref_mut()
-            && q
-                .push(StatusRecord {
-                    t_s: (end - start_ns) as f64 * 1e-9,
-                    ticks,
-                    state: status.state,
-                    overruns: pacer.overruns,
-                    skipped_ticks: pacer.skipped_ticks,
-                    lateness_p50_us: lateness.quantile_us(0.5),
-                    lateness_p99_us: lateness.quantile_us(0.99),
-                    lateness_max_us: lateness.max_us(),
-                    compute_p99_us: compute.quantile_us(0.99),
-                    rx_rejected: status.rx_rejected,
-                    io_errors: io.io_errors(),
-                    dropped_records: dropped,
-                })
-                .is_err()
+            && q.push(StatusRecord {
+                t_s: (end - start_ns) as f64 * 1e-9,
+                ticks,
+                state: status.state,
+                overruns: pacer.overruns,
+                skipped_ticks: pacer.skipped_ticks,
+                lateness_p50_us: lateness.quantile_us(0.5),
+                lateness_p99_us: lateness.quantile_us(0.99),
+                lateness_max_us: lateness.max_us(),
+                compute_p99_us: compute.quantile_us(0.99),
+                rx_rejected: status.rx_rejected,
+                io_errors: io.io_errors(),
+                dropped_records: dropped,
+            })
+            .is_err()
         {
             dropped += 1;
         }

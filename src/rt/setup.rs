@@ -29,7 +29,13 @@ pub fn apply(s: &RtSettings) -> Vec<(bool, String)> {
         notes.push(if r == 0 {
             (true, format!("SCHED_FIFO priority {prio}"))
         } else {
-            (false, format!("SCHED_FIFO priority {prio} refused ({}); running with normal scheduling", std::io::Error::from_raw_os_error(r)))
+            (
+                false,
+                format!(
+                    "SCHED_FIFO priority {prio} refused ({}); running with normal scheduling",
+                    std::io::Error::from_raw_os_error(r)
+                ),
+            )
         });
     }
     if s.fifo_priority.is_some() {
@@ -73,7 +79,11 @@ fn hold_cpu_dma_latency_zero() -> (bool, String) {
     if HELD.get().is_some() {
         return (true, "cpu_dma_latency already held at 0 µs".into());
     }
-    match std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency").and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|_| f)) {
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|_| f))
+    {
         Ok(f) => {
             let _ = HELD.set(f);
             (true, "cpu_dma_latency set to 0 µs".into())

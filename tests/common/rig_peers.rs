@@ -37,7 +37,9 @@ impl Link {
     fn launch_sections(&self) -> String {
         match self {
             Link::Vcan(i) => format!("[can]\ninterface = \"{i}\"\n"),
-            Link::Zenoh(p) => format!("[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{p}\"]\nrig_id = \"t\"\n[can]\ninterface = \"zenoh:can0\"\n"),
+            Link::Zenoh(p) => format!(
+                "[zenoh]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{p}\"]\nrig_id = \"t\"\n[can]\ninterface = \"zenoh:can0\"\n"
+            ),
         }
     }
 
@@ -73,11 +75,16 @@ impl Link {
                 Capturer::Candump(c)
             }
             Link::Zenoh(port) => {
-                let (on, on2, out) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)), out.to_path_buf());
+                let (on, on2, out) =
+                    (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)), out.to_path_buf());
                 let (run, seen) = (Arc::clone(&on), Arc::clone(&on2));
                 let h = std::thread::spawn(move || {
                     let s = common::zenoh_peer(None, Some(port));
-                    let sub = s.declare_subscriber(ZENOH_KEY).with(zenoh::handlers::FifoChannel::new(1 << 16)).wait().unwrap();
+                    let sub = s
+                        .declare_subscriber(ZENOH_KEY)
+                        .with(zenoh::handlers::FifoChannel::new(1 << 16))
+                        .wait()
+                        .unwrap();
                     let mut text = String::new();
                     while run.load(Ordering::Relaxed) {
                         while let Ok(Some(sample)) = sub.try_recv() {
@@ -87,7 +94,14 @@ impl Link {
                                     && ((0x100..=0x101).contains(&f.id) || (0x120..=0x123).contains(&f.id))
                                 {
                                     seen.store(true, Ordering::Relaxed);
-                                    candump::format_line(&mut text, d.as_secs(), d.subsec_micros(), "zenoh:can0", &f, 0);
+                                    candump::format_line(
+                                        &mut text,
+                                        d.as_secs(),
+                                        d.subsec_micros(),
+                                        "zenoh:can0",
+                                        &f,
+                                        0,
+                                    );
                                 }
                             });
                         }
@@ -122,7 +136,10 @@ impl Injector {
                 for f in frames {
                     let hex: String = f.payload().iter().map(|b| format!("{b:02X}")).collect();
                     let line = if f.extended { format!("{:08X}#{hex}", f.id) } else { format!("{:03X}#{hex}", f.id) };
-                    assert!(Command::new("cansend").args([*iface, line.as_str()]).status().unwrap().success(), "cansend {line}");
+                    assert!(
+                        Command::new("cansend").args([*iface, line.as_str()]).status().unwrap().success(),
+                        "cansend {line}"
+                    );
                 }
             }
             Injector::Zenoh(s) => {
@@ -147,7 +164,11 @@ impl Capturer {
     fn wait_for_bridge(&self, link: &Link) {
         match (self, link) {
             (Capturer::Candump(_), Link::Vcan(iface)) => {
-                let s = Command::new("timeout").args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")]).stdout(Stdio::null()).status().unwrap();
+                let s = Command::new("timeout")
+                    .args(["20", "candump", "-n", "1", &format!("{iface},100:7FF")])
+                    .stdout(Stdio::null())
+                    .status()
+                    .unwrap();
                 assert!(s.success(), "the bridge never came up on {iface}");
             }
             (Capturer::Zenoh { seen, .. }, _) => {
@@ -230,11 +251,22 @@ fn bounded(limit_s: f64) -> Command {
 }
 
 fn bridge(launch: &Path) -> Child {
-    bounded(40.0).args(["run", "-q", launch.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+    bounded(40.0)
+        .args(["run", "-q", launch.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
-    let mut args = vec!["rig-emulator".to_string(), "-q".into(), launch.display().to_string(), "--duration".into(), duration.to_string()];
+    let mut args = vec![
+        "rig-emulator".to_string(),
+        "-q".into(),
+        launch.display().to_string(),
+        "--duration".into(),
+        duration.to_string(),
+    ];
     args.push("--status".into());
     args.push(dir.join("emulator.json").display().to_string());
     args.extend(extra.iter().map(|s| s.to_string()));
@@ -245,7 +277,8 @@ fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
 /// through a setpoint gap, or dropped late sets (a jump), for more than 10
 /// ticks; the held and dropped counts.
 fn rig_held_or_jumped(emu: &serde_json::Value) -> (bool, u64, u64) {
-    let (hold, dropped) = (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
+    let (hold, dropped) =
+        (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
     (hold > 10 || dropped > 10, hold, dropped)
 }
 
@@ -286,7 +319,11 @@ fn read_capture(path: &Path) -> Capture {
     // puts on the ack ID has none).
     let all = std::fs::read_to_string(path).unwrap();
     // `DROPCOUNT: dropped N CAN frames on 'vcan3' socket (total drops M)`
-    let dropped = all.lines().filter(|l| l.starts_with("DROPCOUNT")).filter_map(|l| l.split_whitespace().nth(2)?.parse::<u64>().ok()).sum();
+    let dropped = all
+        .lines()
+        .filter(|l| l.starts_with("DROPCOUNT"))
+        .filter_map(|l| l.split_whitespace().nth(2)?.parse::<u64>().ok())
+        .sum();
     let text: String = all.lines().filter(|l| !l.starts_with("DROPCOUNT")).map(|l| format!("{l}\n")).collect();
     let entries = candump::parse("capture", &text).unwrap();
     let mut c = Capture { status: Vec::new(), setpoints: Vec::new(), acks: Vec::new(), dropped };
@@ -305,7 +342,14 @@ fn read_capture(path: &Path) -> Capture {
             }
             name if name.starts_with("RIG_SETPOINT_") => {
                 let n: usize = name["RIG_SETPOINT_".len()..].parse().unwrap();
-                c.setpoints.push((e.t_s(), s("SetpointTick") as u8, n - 1, s(&format!("RigDisp{n}")), s(&format!("RigVel{n}")), s(&format!("RigAccel{n}"))));
+                c.setpoints.push((
+                    e.t_s(),
+                    s("SetpointTick") as u8,
+                    n - 1,
+                    s(&format!("RigDisp{n}")),
+                    s(&format!("RigVel{n}")),
+                    s(&format!("RigAccel{n}")),
+                ));
             }
             _ => {}
         }
@@ -361,12 +405,16 @@ pub fn closed_loop(link: Link, name: &str) {
         let emu = json(&dir.join("emulator.json"));
         let (disturbed, hold, dropped) = rig_held_or_jumped(&emu);
         if disturbed && attempt < ATTEMPTS {
-            eprintln!("attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks and dropped {dropped} late sets; bridge gaps {}), retaken", rig["live"]["setpoint_gaps"]);
+            eprintln!(
+                "attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks and dropped {dropped} late sets; bridge gaps {}), retaken",
+                rig["live"]["setpoint_gaps"]
+            );
             continue;
         }
         assert!(o.status.success(), "the bridge ends cleanly after its fade-out");
         assert_eq!(rig["state"], "IDLE", "faded out and back to IDLE: {rig}");
-        let mut states: Vec<&str> = rig["history"].as_array().unwrap().iter().map(|h| h["state"].as_str().unwrap()).collect();
+        let mut states: Vec<&str> =
+            rig["history"].as_array().unwrap().iter().map(|h| h["state"].as_str().unwrap()).collect();
         // IDLE first when the first heartbeat came after the first tick
         // (a zenoh peer connects within a retry period).
         if states.first() == Some(&"IDLE") {
@@ -377,7 +425,10 @@ pub fn closed_loop(link: Link, name: &str) {
         assert!(live["window_s"].as_f64().unwrap() > 6.0, "compared at full gain for most of the run: {live}");
         for s in live["signals"].as_array().unwrap() {
             let d = s["deviation_pct"].as_f64().unwrap();
-            eprintln!("CLOSED-LOOP {:<24} measured {:.4} simulated {:.4} ({d:+.2} %)", s["name"], s["measured_weighted_rms"], s["simulated_weighted_rms"]);
+            eprintln!(
+                "CLOSED-LOOP {:<24} measured {:.4} simulated {:.4} ({d:+.2} %)",
+                s["name"], s["measured_weighted_rms"], s["simulated_weighted_rms"]
+            );
             assert!(d.abs() < 10.0, "{}: weighted RMS off by {d:+.2} %", s["name"]);
         }
         assert!(dir.join("report/index.html").exists(), "the compare report is written at stop");
@@ -428,11 +479,17 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
     // nothing about the flag.
     // (No report: the emulator was killed, which is no evidence either.)
     let emu = report_if_any(&dir.join("emulator.json"));
-    let stalled = emu.is_null() || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty()) || rig_held_or_jumped(&emu).0;
+    let stalled = emu.is_null()
+        || emu["stalls_over_10ms"].as_array().is_some_and(|s| !s.is_empty())
+        || rig_held_or_jumped(&emu).0;
     let wrong_cause_in_a_stall = fault.is_some_and(|f| f.2 != cause) && stalled;
     if (early || wrong_cause_in_a_stall || killed(&o)) && !last {
         if wrong_cause_in_a_stall {
-            eprintln!("{name}: cause {} in a stalled run ({}), inconclusive", fault.map_or(0, |f| f.2), emu["stalls_over_10ms"]);
+            eprintln!(
+                "{name}: cause {} in a stalled run ({}), inconclusive",
+                fault.map_or(0, |f| f.2),
+                emu["stalls_over_10ms"]
+            );
         }
         return false;
     }
@@ -463,7 +520,8 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
         }
     }
     // Neutral: every actuator's last nonzero setpoint after the fault.
-    let last_moving = c.setpoints.iter().filter(|s| s.0 >= fault.0 && s.3.abs() > 0.0).map(|s| s.0).fold(fault.0, f64::max);
+    let last_moving =
+        c.setpoints.iter().filter(|s| s.0 >= fault.0 && s.3.abs() > 0.0).map(|s| s.0).fold(fault.0, f64::max);
     let to_neutral = last_moving - fault.0;
     eprintln!("FAULT-TO-NEUTRAL {name}: {to_neutral:.3} s (cause {cause})");
     let st = json(&dir.join("status.json"));
@@ -476,8 +534,13 @@ fn fault_attempt(link: Link, name: &str, flag: &str, cause: u8, last: bool) -> b
         eprintln!("{name}: the loop overran {ramp_overruns} times during the ramp, which stretched it: inconclusive");
         return false;
     }
-    assert!(to_neutral <= rig.fault_ramp_s, "{name}: neutral after {to_neutral:.3} s > fault_ramp_s {}", rig.fault_ramp_s);
-    let moving_before = c.setpoints.iter().filter(|s| s.0 < fault.0 && s.0 > fault.0 - 0.5).map(|s| s.3.abs()).fold(0.0, f64::max);
+    assert!(
+        to_neutral <= rig.fault_ramp_s,
+        "{name}: neutral after {to_neutral:.3} s > fault_ramp_s {}",
+        rig.fault_ramp_s
+    );
+    let moving_before =
+        c.setpoints.iter().filter(|s| s.0 < fault.0 && s.0 > fault.0 - 0.5).map(|s| s.3.abs()).fold(0.0, f64::max);
     assert!(moving_before > 1e-3, "{name}: the rig was moving before the fault ({moving_before} m)");
     assert!(st["rig"]["fault_to_neutral_s"].as_f64().unwrap() <= rig.fault_ramp_s);
     true
@@ -508,7 +571,9 @@ pub fn commands(link: Link) {
         if commands_attempt(link, attempt == COMMAND_ATTEMPTS) {
             return;
         }
-        eprintln!("commands: attempt {attempt} inconclusive (a stall faulted the rig, or the capture lost frames), retaken");
+        eprintln!(
+            "commands: attempt {attempt} inconclusive (a stall faulted the rig, or the capture lost frames), retaken"
+        );
     }
 }
 
@@ -613,7 +678,8 @@ fn commands_attempt(link: Link, last: bool) -> bool {
 pub fn replay_reproduces_the_session(link: Link, flag: &str) {
     for attempt in 1..=ATTEMPTS {
         let dir = common::tmpdir(&format!("rig-replay-{attempt}"));
-        let launch = write_launch_with(&link, &dir, 4.0, true, "mcap = \"a.mcap\"\n", &root().join("tests/data/shaker-vm.toml"));
+        let launch =
+            write_launch_with(&link, &dir, 4.0, true, "mcap = \"a.mcap\"\n", &root().join("tests/data/shaker-vm.toml"));
         let run = bridge(&launch);
         let emu = emulator(&launch, &dir, 8.0, &["--fault", &format!("{flag}@2.5")]);
         let o = finish(run, "bridge");
@@ -635,17 +701,35 @@ pub fn replay_reproduces_the_session(link: Link, flag: &str) {
         assert_eq!(b.status.code(), Some(4), "the replay ends in FAULT too: {}", String::from_utf8_lossy(&b.stderr));
         let (a, b) = (common::topic_payloads(&dir.join("a.mcap")), common::topic_payloads(&dir.join("b.mcap")));
         let mut compared = 0;
-        for topic in a.keys().filter(|t| ["/rig/", "/loop/inputs", "/loop/schedule", "/seat", "/cab", "/measured", "/ingest", "/compare"].iter().any(|p| t.starts_with(p))) {
+        for topic in a.keys().filter(|t| {
+            ["/rig/", "/loop/inputs", "/loop/schedule", "/seat", "/cab", "/measured", "/ingest", "/compare"]
+                .iter()
+                .any(|p| t.starts_with(p))
+        }) {
             assert_eq!(a[topic].len(), b.get(topic).map_or(0, Vec::len), "{topic}: message count");
             assert!(a[topic] == b[topic], "{topic}: payloads differ");
             compared += a[topic].len();
         }
         // The setpoint frames as sent (BRIDGE_STATUS carries lateness, so it differs).
         let setpoints = |m: &std::collections::BTreeMap<String, Vec<Vec<u8>>>| -> Vec<Vec<u8>> {
-            m["/can/tx"].iter().filter(|p| serde_json::from_slice::<serde_json::Value>(p).unwrap()["id"].as_u64().is_some_and(|id| (0x120..=0x123).contains(&id))).cloned().collect()
+            m["/can/tx"]
+                .iter()
+                .filter(|p| {
+                    serde_json::from_slice::<serde_json::Value>(p).unwrap()["id"]
+                        .as_u64()
+                        .is_some_and(|id| (0x120..=0x123).contains(&id))
+                })
+                .cloned()
+                .collect()
         };
         let (sa, sb) = (setpoints(&a), setpoints(&b));
-        assert!(sa.len() > 10_000 && sa == sb, "setpoint frames: {} recorded, {} replayed, equal {}", sa.len(), sb.len(), sa == sb);
+        assert!(
+            sa.len() > 10_000 && sa == sb,
+            "setpoint frames: {} recorded, {} replayed, equal {}",
+            sa.len(),
+            sb.len(),
+            sa == sb
+        );
         assert!(a["/loop/inputs"].len() > 5_000, "the rig's frames were logged: {}", a["/loop/inputs"].len());
         eprintln!("REPLAY {flag}: {compared} messages and {} setpoint frames identical", sa.len());
         return;

@@ -26,7 +26,14 @@ pub fn member_path(dir: &Path, scenario: &str, mount: MountKind, seed: u64) -> P
     dir.join(format!("{scenario}-{}-seed{seed}.csv", mount.name()))
 }
 
-pub fn run(params: &Params, scenario: &Scenario, mount: MountKind, duration_s: f64, a: &SimulateArgs, n: usize) -> Result<ExitCode> {
+pub fn run(
+    params: &Params,
+    scenario: &Scenario,
+    mount: MountKind,
+    duration_s: f64,
+    a: &SimulateArgs,
+    n: usize,
+) -> Result<ExitCode> {
     let dir = &a.out;
     anyhow::ensure!(dir.as_os_str() != "-", "--seeds writes one CSV per member: --out must be a directory");
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -37,7 +44,8 @@ pub fn run(params: &Params, scenario: &Scenario, mount: MountKind, duration_s: f
     let results = batch::par_members(&seeds, a.jobs, |&seed| -> Result<Record> {
         let path = member_path(dir, &scenario.name, mount, seed);
         let origin = path.display().to_string();
-        let mut sim = session::build(params, scenario, mount, TerrainSource::Synthetic { seed }, duration_s).with_context(|| origin.clone())?;
+        let mut sim = session::build(params, scenario, mount, TerrainSource::Synthetic { seed }, duration_s)
+            .with_context(|| origin.clone())?;
         let file = File::create(&path).with_context(|| format!("creating {origin}"))?;
         let mut w = BufWriter::with_capacity(1 << 20, file);
         writeln!(w, "{}", csvout::header()).with_context(|| format!("writing {origin}"))?;
@@ -91,7 +99,8 @@ fn summarize(params: &Params, records: &[Record], dir: &Path, quiet: bool) -> Re
     };
     let e = ensemble::summarize(&analyses, &opt.peaks)?;
     let path = dir.join("ensemble.json");
-    std::fs::write(&path, format!("{:#}\n", report::json::ensemble_json(&e))).with_context(|| format!("writing {}", path.display()))?;
+    std::fs::write(&path, format!("{:#}\n", report::json::ensemble_json(&e)))
+        .with_context(|| format!("writing {}", path.display()))?;
     if !quiet {
         print!("{}", report::ensemble::table(&dir.display().to_string(), &e));
         eprintln!("statistics in {}", path.display());
