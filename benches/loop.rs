@@ -1,7 +1,7 @@
 //! Loop benchmark: wake-up lateness of the 1 kHz loop (p50, p99, max) over
 //! 60 s on the host, next to cyclictest run in the same session with the same
 //! priority; tick compute time including the codec and queue pushes; and the
-//! codec's cost per frame. Writes `bench/results/loop.json`.
+//! codec's cost per frame. Writes `benches/results/loop.json`.
 //!
 //! `cargo bench --bench loop` (root, or CAP_SYS_NICE, for SCHED_FIFO).
 //! `ROLLER_BENCH_SECONDS` shortens the runs.
@@ -193,7 +193,7 @@ fn main() {
     });
     let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);
     if let Err(e) = std::fs::write(dir.join("loop.json"), format!("{doc:#}\n")) {
         eprintln!("writing loop.json: {e}");

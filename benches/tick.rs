@@ -1,7 +1,7 @@
 //! Tick-cost benchmark: median / p99 / max of one 1 ms control tick for each
 //! scenario × mount, and the real-time factor of a full 55 s offline run.
 //!
-//! Run with `cargo bench --bench tick`; results go to `bench/results/tick.json`.
+//! Run with `cargo bench --bench tick`; results go to `benches/results/tick.json`.
 //! Timing is per tick with a monotonic clock after a warm-up past the
 //! start-up ramp. Travel/rubber is measured first and again last so the
 //! machine's drift during the run is visible in the same file.
@@ -120,7 +120,7 @@ fn main() {
         "noise": {"travel_rubber_median_start_us": first.median_us, "travel_rubber_median_end_us": last.median_us, "relative_drift": drift},
         "targets": {"travel_p99_us": 50.0, "compaction_p99_us": 100.0, "offline_real_time_factor": 50.0},
     });
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let path = dir.join("tick.json");
     if let Err(e) = std::fs::create_dir_all(&dir).and_then(|_| std::fs::write(&path, format!("{out:#}\n"))) {
         eprintln!("could not write {}: {e}", path.display());

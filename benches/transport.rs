@@ -2,7 +2,7 @@
 //! 1 kHz (p50/p99), the same for CAN over zenoh (a tick's four setpoint
 //! frames as one batch, sent and received through `ZenohBus` as the TX and
 //! RX threads do), MCAP recorder throughput, and replay timing error over a
-//! long log. Writes `bench/results/transport.json`.
+//! long log. Writes `benches/results/transport.json`.
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
 //! the zenoh and replay durations).
@@ -169,7 +169,7 @@ fn main() {
     let rp = replay_timing(seconds);
     let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "can_over_zenoh_latency": cz,
         "can_over_zenoh_vs_raw_p50_ratio": ratio, "recorder": rec, "replay": rp});
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/results");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);
     std::fs::write(dir.join("transport.json"), format!("{doc:#}\n")).unwrap();
 }

@@ -3,7 +3,7 @@
 //! harness:
 //!
 //! ```sh
-//! ROLLER_VM_IFACES=vcan0,vcan1,vcan2 CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER=launch/vcan-vm.sh \
+//! ROLLER_VM_IFACES=vcan0,vcan1,vcan2 CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER=tools/vcan-vm.sh \
 //!   cargo test --release --features vcan-tests --test vcan
 //! ```
 //!

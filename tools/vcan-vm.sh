@@ -11,7 +11,7 @@
 #   - CMD's stdout, stderr and exit status come back; 125 means the VM itself
 #     failed (missing packages, boot failure, timeout).
 #   - Usable as a cargo runner:
-#       CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER=launch/vcan-vm.sh \
+#       CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER=tools/vcan-vm.sh \
 #         cargo test --release --features vcan-tests --test vcan
 #
 # Environment: ROLLER_VM_IFACES (comma list, default vcan0), ROLLER_VM_RW,

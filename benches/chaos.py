@@ -18,8 +18,8 @@ round-off.
    member k > 0 with it perturbed by 1e-6 m (seed k); the spread (sample sd / mean) of the weighted RMS
    over 5-55 s, from `roller-hil analyze --json DIR`.
 
-Usage: python3 bench/chaos.py [--bin target/release/roller-hil]
-       [--scenarios travel,compact-28] [--members 7] [--out bench/results/chaos.md]
+Usage: python3 benches/chaos.py [--bin target/release/roller-hil]
+       [--scenarios travel,compact-28] [--members 7] [--out benches/results/chaos.md]
 Needs only the Python standard library.
 """
 
@@ -85,10 +85,10 @@ def main():
     ap.add_argument("--bin", default="target/release/roller-hil")
     ap.add_argument("--scenarios", default="travel,compact-28")
     ap.add_argument("--members", type=int, default=7)
-    ap.add_argument("--out", default="bench/results/chaos.md")
+    ap.add_argument("--out", default="benches/results/chaos.md")
     a = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="chaos-")
-    md = ["# Chaos in the ride model (bench/chaos.py)", ""]
+    md = ["# Chaos in the ride model (benches/chaos.py)", ""]
     md.append(f"One terrain file (seed 1) per scenario. Per window: normalised RMS difference rms(a - b)/rms(a) between the run "
               f"and the run on the profile perturbed by {EPS_FLOOR:g} m (uniform noise per grid point). a_w spread: sample sd / mean "
               f"of the weighted RMS over 5-55 s of {a.members} runs, {a.members - 1} of them perturbed by {EPS_ENSEMBLE:g} m. "
