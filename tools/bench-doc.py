@@ -1,0 +1,430 @@
+#!/usr/bin/env python3
+"""Writes docs/benchmarks.md from the benchmark results in benches/results/.
+
+    python3 tools/bench-doc.py            # (re)write docs/benchmarks.md
+    python3 tools/bench-doc.py --check    # exit 1 if docs/benchmarks.md is out of date
+
+Reads tick.json, loop.json and transport.json (written by `cargo bench`),
+chaos.md (written by `python3 benches/chaos.py`) and study-*.md (the
+`study.md` of `roller-hil study`). A missing file gives a "not measured"
+note instead of a table. The explanations come from the benches' `//!`
+headers and the README. Python 3 standard library only; the output depends
+on the input files alone, so running it twice gives the same bytes.
+"""
+
+import argparse
+import glob
+import json
+import os
+from math import floor, log10
+import re
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "benches", "results")
+OUT = os.path.join(ROOT, "docs", "benchmarks.md")
+
+# Targets stated in the README that are not stored in a results file.
+LOOP_P99_RATIO_TARGET = 1.5
+
+
+def load_json(name):
+    path = os.path.join(RESULTS, name)
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def read_text(path):
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
+def sig(x, digits=3):
+    """x to `digits` significant figures, without exponent or trailing zeros
+    beyond what the precision gives (17.64 -> 17.6, 56.0 -> 56.0, 0.8182 -> 0.818)."""
+    if x is None:
+        return "–"
+    if x == 0:
+        return "0"
+    decimals = max(0, digits - 1 - int(floor(log10(abs(x)))))
+    return f"{x:.{decimals}f}"
+
+
+def group(n):
+    """An integer with thin groups of three: 300602 -> 300 602."""
+    s = f"{int(round(n)):d}"
+    neg = s.startswith("-")
+    s = s.lstrip("-")
+    parts = []
+    while len(s) > 3:
+        parts.insert(0, s[-3:])
+        s = s[:-3]
+    parts.insert(0, s)
+    return ("-" if neg else "") + " ".join(parts)
+
+
+def us(x):
+    """A duration given in µs, in µs below 1 ms and in ms above."""
+    if x is None:
+        return "–"
+    if abs(x) >= 1000:
+        return f"{sig(x / 1000)} ms"
+    if float(x).is_integer():
+        return f"{x:.0f} µs"
+    return f"{sig(x)} µs"
+
+
+def ns(x):
+    if x is None or x != x:  # None or NaN
+        return "–"
+    return f"{x:.0f} ns"
+
+
+def table(header, rows):
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def met(ok):
+    return "met" if ok else "**not met**"
+
+
+def not_measured(what, command):
+    return f"_Not measured: `benches/results/{what}` is missing. Run `{command}`, then this script._\n"
+
+
+# ---------------------------------------------------------------- sections
+
+
+def tick_section():
+    d = load_json("tick.json")
+    s = ["## Tick cost", ""]
+    s.append(
+        "`cargo bench --bench tick` measures the cost of one 1 ms control tick "
+        "(median, p99, max) for each scenario × mount, the RK4 substeps included "
+        "(4 per tick in compaction), and the real-time factor of a full 55 s "
+        "offline run. Timing is per tick with a monotonic clock after a warm-up "
+        "past the start-up ramp. Travel/rubber is measured first and again last, "
+        "so the machine's drift during the run is visible in the same file. "
+        "Results: `benches/results/tick.json`."
+    )
+    s.append("")
+    if d is None:
+        return "\n".join(s) + "\n" + not_measured("tick.json", "cargo bench --bench tick")
+    t = d.get("targets", {})
+    ticks = d.get("ticks", [])
+    travel = [r for r in ticks if r["scenario"] == "travel"]
+    compact = [r for r in ticks if r["scenario"].startswith("compact")]
+    summary = []
+    if travel:
+        p = max(r["p99_us"] for r in travel)
+        tgt = t.get("travel_p99_us")
+        summary.append(
+            f"- Travel, worst p99: {sig(p)} µs per tick"
+            + (f" (target ≤ {tgt:g} µs: {met(p <= tgt)})" if tgt is not None else "")
+        )
+    if compact:
+        p = max(r["p99_us"] for r in compact)
+        tgt = t.get("compaction_p99_us")
+        summary.append(
+            f"- Compaction, worst p99: {sig(p)} µs per tick"
+            + (f" (target ≤ {tgt:g} µs: {met(p <= tgt)})" if tgt is not None else "")
+        )
+    tgt = t.get("offline_real_time_factor")
+    for r in d.get("offline", []):
+        line = (
+            f"- A {r['duration_s']:g} s offline run, {r['scenario']} / {r['mount']}: "
+            f"{r['real_time_factor']:.0f}× real time"
+        )
+        if r["scenario"] == "travel" and tgt is not None:
+            line += f" (target ≥ {tgt:.0f}×: {met(r['real_time_factor'] >= tgt)})"
+        summary.append(line)
+    s += summary
+    s.append("")
+    s.append(
+        f"Measured on: {d.get('cpu', '?')}, {d.get('threads_available', '?')} threads; "
+        f"{group(d.get('warmup_ticks', 0))} warm-up ticks, "
+        f"{group(d.get('measured_ticks', 0))} measured ticks per combination."
+    )
+    s.append("")
+    s.append(
+        table(
+            ["scenario", "mount", "median", "p99", "max", "mean"],
+            [
+                [r["scenario"], r["mount"], us(r["median_us"]), us(r["p99_us"]), us(r["max_us"]), us(r["mean_us"])]
+                for r in ticks
+            ],
+        )
+    )
+    s.append("")
+    s.append(
+        table(
+            ["offline run", "mount", "simulated", "real-time factor"],
+            [
+                [r["scenario"], r["mount"], f"{r['duration_s']:g} s", f"{r['real_time_factor']:.1f}×"]
+                for r in d.get("offline", [])
+            ],
+        )
+    )
+    n = d.get("noise")
+    if n:
+        s.append("")
+        s.append(
+            f"Drift: the travel/rubber median was {n['travel_rubber_median_start_us']} µs at the start "
+            f"and {n['travel_rubber_median_end_us']} µs at the end "
+            f"({100 * n['relative_drift']:.2f} %)."
+        )
+    return "\n".join(s) + "\n"
+
+
+def loop_section():
+    d = load_json("loop.json")
+    s = ["## Loop timing", ""]
+    s.append(
+        "`cargo bench --bench loop` (as root, or with `CAP_SYS_NICE`, for "
+        "`SCHED_FIFO`) runs the loop for 60 s at 1 kHz on the host with the full "
+        "encoder and a TX thread on the null bus, then `cyclictest` (Debian "
+        "`rt-tests`) with the same period and priority in the same session. It "
+        "measures the loop's wake-up lateness (p50, p99, max) next to "
+        "cyclictest's, the tick compute time including the codec and ring "
+        "pushes, and the codec's cost per frame. `ROLLER_BENCH_SECONDS` shortens "
+        "the runs. Results: `benches/results/loop.json` (the stored run was "
+        "taken after every loop queue became an `rtrb` ring)."
+    )
+    s.append("")
+    if d is None:
+        return "\n".join(s) + "\n" + not_measured("loop.json", "cargo bench --bench loop")
+    lp, ct = d.get("loop", {}), d.get("cyclictest", {})
+    lat, comp = lp.get("lateness_us", {}), lp.get("compute_us", {})
+    s.append(
+        table(
+            ["", "p50", "p99", "max"],
+            [
+                ["loop wake-up lateness", us(lat.get("p50")), us(lat.get("p99")), us(lat.get("max"))],
+                ["cyclictest", us(ct.get("p50_us")), us(ct.get("p99_us")), us(ct.get("max_us"))],
+                ["tick compute (codec and ring pushes included)", us(comp.get("p50")), us(comp.get("p99")), us(comp.get("max"))],
+            ],
+        )
+    )
+    s.append("")
+    ratio = d.get("p99_ratio")
+    if ratio is not None:
+        s.append(
+            f"- p99 ratio, loop / cyclictest: {ratio:.2f} "
+            f"(target ≤ {LOOP_P99_RATIO_TARGET}: {met(ratio <= LOOP_P99_RATIO_TARGET)})."
+        )
+    s.append(
+        f"- The maxima are the shared VM's hypervisor stalls, which cyclictest sees too."
+    )
+    s.append(
+        f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "
+        f"{lp.get('overruns', '?')} overruns, {lp.get('skipped_ticks', '?')} skipped ticks, "
+        f"{group(lp.get('tx_frames', 0))} frames sent, mean lateness {sig(lat.get('mean'))} µs; "
+        f"cyclictest {group(ct.get('samples', 0))} samples."
+    )
+    setup = lp.get("rt_setup", [])
+    if setup:
+        s.append(
+            "- Real-time setup: "
+            + "; ".join(f"{x['note']} ({'granted' if x.get('granted') else 'refused'})" for x in setup)
+            + "."
+        )
+    s.append(f"- CPU: {d.get('cpu', '?')}.")
+    if d.get("note"):
+        s.append(f"- Conditions: {d['note']}.")
+    codec = d.get("codec")
+    if codec:
+        s.append("")
+        s.append("Codec cost per frame. Validate + decode is the full receive path (length and E2E check, then decode), measured for the messages the bridge receives; – for those it only sends:")
+        s.append("")
+        s.append(
+            table(
+                ["message", "signals", "encode", "decode", "validate + decode"],
+                [
+                    [f"`{r['message']}`", r["signals"], ns(r["encode_ns"]), ns(r["decode_ns"]), ns(r["validate_decode_ns"])]
+                    for r in codec.get("per_message", [])
+                ],
+            )
+        )
+        if codec.get("tick_encode_ns") is not None:
+            s.append("")
+            s.append(
+                f"One whole tick's frames (the five 1 kHz messages and the status) encode in "
+                f"{ns(codec['tick_encode_ns'])}."
+            )
+    return "\n".join(s) + "\n"
+
+
+def transport_section():
+    d = load_json("transport.json")
+    s = ["## Transport", ""]
+    s.append(
+        "`cargo bench --bench transport` measures zenoh publish-to-receive latency "
+        "on loopback at 1 kHz (p50, p99), the same for CAN over zenoh (a tick's "
+        "four setpoint frames as one batch, sent and received through `ZenohBus` "
+        "as the TX and RX threads do), MCAP recorder throughput, and replay "
+        "timing error over a long log (a 1 kHz candump log replayed at 1× with "
+        "`--sched-fifo 80` onto the null bus). `ROLLER_BENCH_SECONDS` (default 60) "
+        "sets the zenoh and replay durations. Results: `benches/results/transport.json`."
+    )
+    s.append("")
+    if d is None:
+        return "\n".join(s) + "\n" + not_measured("transport.json", "cargo bench --bench transport")
+    z, c = d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {})
+    rows = []
+    if z:
+        rows.append(["zenoh, one sample per tick", us(z.get("p50_us")), us(z.get("p99_us")), us(z.get("max_us")),
+                     f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
+    if c:
+        rows.append(["CAN over zenoh, four setpoint frames per batch", us(c.get("p50_us")), us(c.get("p99_us")),
+                     us(c.get("max_us")),
+                     f"{group(c.get('sets', 0))} of {group(c.get('sent_sets', 0))} sets, {group(c.get('frames_received', 0))} frames"])
+    if rows:
+        s.append(table(["loopback latency at 1 kHz", "p50", "p99", "max", "received"], rows))
+        s.append("")
+    r = d.get("can_over_zenoh_vs_raw_p50_ratio")
+    if r is not None:
+        s.append(f"- CAN over zenoh at p50: {r:.2f} × raw zenoh, same run.")
+    rec = d.get("recorder")
+    if rec:
+        s.append(
+            f"- MCAP recorder: {group(rec['ticks'])} ticks ({group(rec['messages'])} messages) in "
+            f"{sig(rec['seconds'])} s: {group(rec['ticks_per_s'])} ticks/s, "
+            f"{group(rec['messages_per_s'])} messages/s, {rec['headroom_vs_1khz']:.0f} × the 1 kHz need, "
+            f"{rec['bytes_per_tick']:.0f} bytes per tick."
+        )
+    rp = d.get("replay")
+    if rp and "error" in rp:
+        s.append(f"- Replay: not measured ({rp['error'].strip()}).")
+    elif rp:
+        lat = rp.get("lateness_us", {})
+        s.append(
+            f"- Replay: {group(rp['events'])} frames over {sig(rp['span_s'])} s at {rp['speed']:g}×: "
+            f"duration error {us(rp['duration_error_s'] * 1e6)}, lateness p50 {us(lat.get('p50'))}, "
+            f"p99 {us(lat.get('p99'))}, max {us(lat.get('max'))}; "
+            f"{group(rp.get('can_sent', 0))} frames sent, {rp.get('can_errors', 0)} errors."
+        )
+    return "\n".join(s) + "\n"
+
+
+def embed(md):
+    """An embedded Markdown file: headings two levels down (# -> ###), so they
+    nest under this page's sections, and a blank line before every table that
+    follows a line of text (some renderers need it)."""
+    out = []
+    for line in md.splitlines():
+        if line.startswith("#"):
+            line = "##" + line
+        if line.startswith("|") and out and out[-1].strip() and not out[-1].startswith("|"):
+            out.append("")
+        out.append(line)
+    return "\n".join(out)
+
+
+def chaos_section():
+    path = os.path.join(RESULTS, "chaos.md")
+    s = ["## Chaos", ""]
+    s.append(
+        "`python3 benches/chaos.py` measures how chaotic each scenario is "
+        "(MODEL.md §12) on one shared terrain file (seed 1): the normalised RMS "
+        "difference `rms(a − b)/rms(a)` per time window between a run and the run "
+        "on the road perturbed by 1e-9 m of uniform noise per grid point, the "
+        "spread (sample sd / mean) of the weighted RMS over 7 runs perturbed by "
+        "1e-6 m, and the drum-hop ticks. What the figures mean for comparing "
+        "runs: [chaos.md](chaos.md). Results: `benches/results/chaos.md`, "
+        "reproduced here."
+    )
+    s.append("")
+    if not os.path.exists(path):
+        return "\n".join(s) + "\n" + not_measured("chaos.md", "python3 benches/chaos.py")
+    body = read_text(path).strip().splitlines()
+    if body and body[0].startswith("# "):
+        body = body[1:]  # its own title; this section has one
+    s.append(embed("\n".join(body)).strip())
+    return "\n".join(s) + "\n"
+
+
+def study_section():
+    files = sorted(glob.glob(os.path.join(RESULTS, "study-*.md")))
+    s = ["## Mount study", ""]
+    s.append(
+        "`roller-hil study --scenario S --seeds 16` runs rubber (R), hydraulic "
+        "(H) and pneumatic (P) mounts on 16 terrains (the three mounts of a seed "
+        "share its road), analyses the last 50 s and compares with the paper "
+        "(`rig/paper_results.toml`). Each cell is the ensemble mean with its "
+        "95 % interval; mount-to-mount changes are paired per seed. How to read "
+        "it: [`study`](commands.md#study). Results: "
+        "`benches/results/study-*-seeds16.md` (the `study.md` that `study` "
+        "writes), reproduced here."
+    )
+    s.append("")
+    if not files:
+        return "\n".join(s) + "\n" + not_measured("study-*.md", "roller-hil study --scenario travel --seeds 16")
+    for f in files:
+        name = os.path.basename(f)[len("study-"):-len(".md")]
+        m = re.fullmatch(r"(.+)-seeds(\d+)", name)
+        s.append(f"### {m.group(1)}, {m.group(2)} seeds" if m else f"### {name}")
+        s.append("")
+        s.append(embed(read_text(f)).strip())
+        s.append("")
+    return "\n".join(s)
+
+
+def document():
+    parts = [
+        "<!-- Generated by `python3 tools/bench-doc.py` from benches/results/. Do not edit by hand. -->",
+        "",
+        "# Benchmarks",
+        "",
+        "**Generated by `python3 tools/bench-doc.py` from `benches/results/`; do "
+        "not edit by hand.** To update: re-run a benchmark (it rewrites its file "
+        "in `benches/results/`), then `python3 tools/bench-doc.py`.",
+        "",
+        "Back to the [README](../README.md). The figures were measured on this "
+        "project's 2-core build machine, a shared Xeon VM, unless a section "
+        "says otherwise.",
+        "",
+        table(
+            ["section", "command", "results file"],
+            [
+                ["[Tick cost](#tick-cost)", "`cargo bench --bench tick`", "`tick.json`"],
+                ["[Loop timing](#loop-timing)", "`cargo bench --bench loop`", "`loop.json`"],
+                ["[Transport](#transport)", "`cargo bench --bench transport`", "`transport.json`"],
+                ["[Chaos](#chaos)", "`python3 benches/chaos.py`", "`chaos.md`"],
+                ["[Mount study](#mount-study)", "`roller-hil study --seeds 16`", "`study-*-seeds16.md`"],
+            ],
+        ),
+        "",
+        tick_section(),
+        loop_section(),
+        transport_section(),
+        chaos_section(),
+        study_section(),
+    ]
+    text = "\n".join(parts)
+    return text.rstrip() + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 if the file is out of date; write nothing")
+    ap.add_argument("--out", default=OUT, help="where to write (default docs/benchmarks.md)")
+    a = ap.parse_args()
+    text = document()
+    if a.check:
+        old = read_text(a.out) if os.path.exists(a.out) else ""
+        if old != text:
+            print(f"{os.path.relpath(a.out, ROOT)} is out of date: run python3 tools/bench-doc.py", file=sys.stderr)
+            return 1
+        return 0
+    with open(a.out, "w", encoding="utf-8") as f:
+        f.write(text)
+    print(f"wrote {os.path.relpath(a.out, ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
