@@ -203,8 +203,8 @@ fn main() {
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
     let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
-    roller_hil::analysis::kinematics::FloorKinematics::new(
-        roller_hil::model::dynamics::Geometry::new(&p).floor_sensors(),
-    )
+    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(
+        roller_hil::model::dynamics::Geometry::new(&p).floor_sensor_xy_m(),
+    ))
     .unwrap()
 }

@@ -12,7 +12,8 @@
 //!
 //! Configuration and wiring:
 //! - [`config`]: rig, scenario, launch and shaker files into typed parameters.
-//! - [`session`]: builds a ready-to-step simulator from configuration.
+//! - [`session`]: builds simulators, and the real-time session's lifecycle
+//!   (open → start → run → stop) over its parts.
 //!
 //! Edges:
 //! - [`rt`]: the fixed-rate loop, its pacing and real-time setup.

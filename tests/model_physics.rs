@@ -66,7 +66,9 @@ fn pneumatic_statics_have_w_equal_d() {
 #[test]
 fn eq37_recovers_pitch_and_roll_from_the_model_floor_accelerations() {
     let mut s = sim("travel", MountKind::Hydraulic, 2, 8.0);
-    let kin = FloorKinematics::new(s.model().geometry.floor_sensors()).unwrap();
+    let kin =
+        FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(s.model().geometry.floor_sensor_xy_m()))
+            .unwrap();
     let out = run(&mut s, 8000);
     let mut checked = 0;
     for o in out.iter().skip(2500) {
@@ -201,7 +203,9 @@ fn exploding_state_is_reported_and_quarantined() {
 #[test]
 fn rigid_plane_fit_flags_a_biased_or_noisy_floor_sensor() {
     let mut s = sim("travel", MountKind::Rubber, 6, 8.0);
-    let kin = FloorKinematics::new(s.model().geometry.floor_sensors()).unwrap();
+    let kin =
+        FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(s.model().geometry.floor_sensor_xy_m()))
+            .unwrap();
     let out = run(&mut s, 8000);
     let floor_rms = (out.iter().map(|o| o.floor_accel_m_s2[0].powi(2)).sum::<f64>() / out.len() as f64).sqrt();
     let residual = |corrupt: &dyn Fn(usize, &mut [f64; 4])| {

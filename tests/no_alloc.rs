@@ -77,7 +77,9 @@ mod loop_thread {
             let rig =
                 roller_hil::config::shaker::parse_shaker("r", roller_hil::config::shaker::EMBEDDED_SHAKER).unwrap();
             let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
-            let mounts = roller_hil::model::dynamics::Geometry::new(&p).floor_sensors();
+            let mounts = roller_hil::analysis::kinematics::sensors_at(
+                roller_hil::model::dynamics::Geometry::new(&p).floor_sensor_xy_m(),
+            );
             io = io.with_rig(roller_hil::rig::link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
             // With the input log of a recording session, which fills and overflows too.
             // (Nobody reads it: pushes beyond 256 take the counted-drop path.)
@@ -166,8 +168,8 @@ mod loop_thread {
 
 fn kin() -> roller_hil::analysis::kinematics::FloorKinematics {
     let (p, _, _) = roller_hil::config::rig::embedded("travel").unwrap();
-    roller_hil::analysis::kinematics::FloorKinematics::new(
-        roller_hil::model::dynamics::Geometry::new(&p).floor_sensors(),
-    )
+    roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(
+        roller_hil::model::dynamics::Geometry::new(&p).floor_sensor_xy_m(),
+    ))
     .unwrap()
 }

@@ -32,9 +32,9 @@ fn closed_loop_with_stall(
     let dt = 1e-3;
     let mut ctl = RigController::new(&rig, dt, true);
     let mut plant = RigPlant::new(&rig, &params, mount, dt);
-    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(
-        roller_hil::model::dynamics::Geometry::new(&params).floor_sensors(),
-    )
+    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(
+        roller_hil::model::dynamics::Geometry::new(&params).floor_sensor_xy_m(),
+    ))
     .unwrap();
     let mut live = LiveCompare::new(1000.0);
     let mut last = plant.step();

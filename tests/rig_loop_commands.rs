@@ -32,13 +32,23 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
     let (rx, rx_cons) = rtrb::RingBuffer::new(1024);
     let (params, _) = common::preset("travel");
     let geo = roller_hil::model::dynamics::Geometry::new(&params);
-    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(geo.floor_sensors()).unwrap();
+    let kin = roller_hil::analysis::kinematics::FloorKinematics::new(roller_hil::analysis::kinematics::sensors_at(
+        geo.floor_sensor_xy_m(),
+    ))
+    .unwrap();
     // The test rig's wider watchdogs (heartbeat 0.3 s, feedback 0.12 s): the
     // feeder is an ordinary thread on a shared machine, and one 50 ms
     // hiccup of it faulted the shipped rig's 0.05 s feedback watchdog in CI.
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/shaker-vm.toml")).unwrap();
     let rig = roller_hil::config::shaker::parse_shaker("tests/data/shaker-vm.toml", &text).unwrap();
-    let link = roller_hil::rig::link::RigLink::new(&db, &rig, &geo.floor_sensors(), 1e-3, false).unwrap();
+    let link = roller_hil::rig::link::RigLink::new(
+        &db,
+        &rig,
+        &roller_hil::analysis::kinematics::sensors_at(geo.floor_sensor_xy_m()),
+        1e-3,
+        false,
+    )
+    .unwrap();
     let mut io = QueueIo::new(enc, &db, tx, rx_cons, Arc::new(BusCounters::default()), kin, 50).with_rig(link);
     let on = Arc::new(AtomicBool::new(true));
     let (mut rxq, on2, db2) = (rx, Arc::clone(&on), db.clone());

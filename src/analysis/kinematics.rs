@@ -12,6 +12,12 @@ pub struct SensorXY {
     pub y_m: f64,
 }
 
+/// The layout of four sensors from their `[x, y]` positions, m (as
+/// `model::dynamics::Geometry::floor_sensor_xy_m` gives them).
+pub fn sensors_at(xy_m: [[f64; 2]; 4]) -> [SensorXY; 4] {
+    xy_m.map(|[x_m, y_m]| SensorXY { x_m, y_m })
+}
+
 /// Why a sensor layout cannot resolve pitch and roll.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum KinematicsError {

@@ -1,6 +1,7 @@
-//! CAN: the DBC codec and E2E protection (pure), the fixed-size frame, the
-//! candump log format and the frame tunnel layout (pure), and the SocketCAN
-//! transport (feature `socketcan`).
+//! CAN, pure: the DBC codec and E2E protection, the fixed-size frame, the
+//! candump log format, the frame tunnel layout, input validation and the
+//! bridge's frame schedule. The transports (SocketCAN, CAN over zenoh) are
+//! adapters in `io`.
 
 pub mod candump;
 pub mod dbc;
@@ -8,8 +9,6 @@ pub mod e2e;
 pub mod frame;
 pub mod inputs;
 pub mod outputs;
-#[cfg(feature = "socketcan")]
-pub mod socketcan_io;
 pub mod tunnel;
 
 pub use frame::Frame;

@@ -75,7 +75,9 @@ impl AnalysisArgs {
                 KinematicsArg::Pairs => Kinematics::Pairs,
                 KinematicsArg::Lsq => Kinematics::LeastSquares,
             },
-            ..AnalyzeOptions::standard(Geometry::new(&params).floor_sensors())
+            ..AnalyzeOptions::standard(roller_hil::analysis::kinematics::sensors_at(
+                Geometry::new(&params).floor_sensor_xy_m(),
+            ))
         })
     }
 }

@@ -83,32 +83,12 @@ pub struct TransportArgs {
     pub zenoh_connect: Vec<String>,
 }
 
-/// Opens a CAN transport by interface name; `null` is the discarding bus.
+/// Opens a CAN transport by interface name (see `session::transport::open_bus`).
 pub fn open_bus(
     iface: &str,
     zenoh: Option<(&zenoh::Session, &str)>,
 ) -> Result<std::sync::Arc<dyn roller_hil::io::bus::Bus>> {
-    if iface == "null" {
-        return Ok(std::sync::Arc::new(roller_hil::io::bus::NullBus));
-    }
-    if let Some(name) = roller_hil::io::zenoh_bus::bus_name(iface) {
-        let name = name.map_err(anyhow::Error::msg)?;
-        let (session, prefix) = zenoh.with_context(|| {
-            format!("CAN interface {iface}: CAN over zenoh needs the launch file's [zenoh] section (its endpoints)")
-        })?;
-        return Ok(std::sync::Arc::new(roller_hil::io::zenoh_bus::ZenohBus::open(session, prefix, name)?));
-    }
-    #[cfg(feature = "socketcan")]
-    {
-        let b = roller_hil::can::socketcan_io::SocketCanBus::open(iface).with_context(|| {
-            format!(
-                "opening CAN interface {iface} (is it up? `ip link add {iface} type vcan && ip link set {iface} up`)"
-            )
-        })?;
-        Ok(std::sync::Arc::new(b))
-    }
-    #[cfg(not(feature = "socketcan"))]
-    anyhow::bail!("CAN interface {iface}: this build has no SocketCAN support (feature `socketcan`)")
+    Ok(roller_hil::session::transport::open_bus(iface, zenoh)?)
 }
 
 /// Options shared by every command that builds a model.

@@ -50,7 +50,7 @@ pub struct LoggedInput {
 /// the schedule slot and the loop health the rig controller saw (a replay
 /// runs without pacing, so it cannot have the original's slots or overruns).
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Replay {
+pub struct InputReplay {
     /// Ascending by tick, in consumption order within a tick.
     pub inputs: Vec<LoggedInput>,
     /// Indexed by tick.
@@ -58,7 +58,7 @@ pub struct Replay {
     next: usize,
 }
 
-impl Replay {
+impl InputReplay {
     pub fn new(inputs: Vec<LoggedInput>, ticks: Vec<(u64, LoopHealth)>) -> Self {
         Self { inputs, ticks, next: 0 }
     }
@@ -121,7 +121,7 @@ pub struct QueueIo {
     down_events: u64,
     /// Every consumed input, to the recorder (`/loop/inputs`).
     input_log: Option<rtrb::Producer<LoggedInput>>,
-    replay: Option<Replay>,
+    replay: Option<InputReplay>,
 }
 
 impl QueueIo {
@@ -228,7 +228,7 @@ impl QueueIo {
 
     /// Reproduces a recorded session: its inputs at their ticks instead of
     /// live ones, and its slots and loop health for the rig controller.
-    pub fn with_replay(mut self, r: Replay) -> Self {
+    pub fn with_replay(mut self, r: InputReplay) -> Self {
         self.replay = Some(r);
         self
     }

@@ -17,7 +17,7 @@ use std::time::SystemTime;
 use mcap::records::MessageHeader;
 use mcap::{Attachment, Compression, WriteOptions, Writer};
 
-use super::bridge::{Input, LoggedInput, Replay, ZenohCommand};
+use super::bridge::{Input, InputReplay, LoggedInput, ZenohCommand};
 use super::bus::LogItem;
 use super::zenoh_io::MeasuredSample;
 use crate::model::TickOutputs;
@@ -27,7 +27,7 @@ use crate::rt::runloop::{StatusRecord, TickRecord};
 /// Recorder failure, naming the file.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {message}")]
-pub struct RecordError {
+pub struct McapError {
     pub path: String,
     pub message: String,
 }
@@ -109,9 +109,9 @@ fn each_json(
     path: &Path,
     topics: &[&str],
     mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>,
-) -> Result<(), RecordError> {
+) -> Result<(), McapError> {
     let name = path.display().to_string();
-    let err = |message: String| RecordError { path: name.clone(), message };
+    let err = |message: String| McapError { path: name.clone(), message };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| err(e.to_string()))?;
     for (k, m) in stream.enumerate() {
@@ -127,7 +127,7 @@ fn each_json(
 }
 
 /// Recorded ingest samples `(tick, sensor, value)` of a recording.
-pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, RecordError> {
+pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, McapError> {
     let mut out = Vec::new();
     each_json(path, &INGEST_TOPICS, |topic, v| {
         let sensor = INGEST_TOPICS.iter().position(|t| *t == topic).unwrap_or(0);
@@ -203,7 +203,7 @@ fn parse_input(v: &serde_json::Value, db: &crate::can::dbc::Database) -> Result<
 /// The loop's input log and schedule of a recording, for an exact replay;
 /// `None` for a recording made before the log existed (replay its
 /// `/ingest` samples instead).
-pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<Replay>, RecordError> {
+pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<InputReplay>, McapError> {
     let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
     each_json(path, &[INPUTS_TOPIC, SCHEDULE_TOPIC], |topic, v| {
         if topic == INPUTS_TOPIC {
@@ -224,7 +224,7 @@ pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option
     }
     // Stable: consumption order within a tick stays.
     inputs.sort_by_key(|i| i.tick);
-    Ok(Some(Replay::new(inputs, ticks)))
+    Ok(Some(InputReplay::new(inputs, ticks)))
 }
 
 /// The scalar outputs, in [`SCALAR_TOPICS`] order.
@@ -332,9 +332,9 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path` and writes the attachments (name, bytes, media type).
-    pub fn create(path: &Path, attachments: &[(&str, &[u8], &str)]) -> Result<Self, RecordError> {
+    pub fn create(path: &Path, attachments: &[(&str, &[u8], &str)]) -> Result<Self, McapError> {
         let name = path.display().to_string();
-        let err = |e: &dyn std::fmt::Display| RecordError { path: name.clone(), message: e.to_string() };
+        let err = |e: &dyn std::fmt::Display| McapError { path: name.clone(), message: e.to_string() };
         if let Some(d) = path.parent() {
             std::fs::create_dir_all(d).map_err(|e| err(&e))?;
         }
@@ -410,18 +410,18 @@ impl Recorder {
         })
     }
 
-    fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), RecordError> {
+    fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), McapError> {
         self.seq = self.seq.wrapping_add(1);
         let h = MessageHeader { channel_id: ch, sequence: self.seq, log_time, publish_time };
         self.w
             .write_to_known_channel(&h, self.buf.as_bytes())
-            .map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })?;
+            .map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
         self.messages += 1;
         Ok(())
     }
 
     /// Records one tick on every output channel.
-    pub fn tick(&mut self, r: &TickRecord) -> Result<(), RecordError> {
+    pub fn tick(&mut self, r: &TickRecord) -> Result<(), McapError> {
         let (now, pt) = (self.clock.at(r.wake_ns), (r.outputs.t_s * 1e9).round() as u64);
         let vals = scalars(&r.outputs);
         for k in 0..vals.len() {
@@ -486,13 +486,7 @@ impl Recorder {
 
     /// Records one input the loop consumed (`names`: the database's
     /// message names, `t_s`: the tick's model time).
-    pub fn input(
-        &mut self,
-        li: &LoggedInput,
-        names: &[String],
-        signals: &[usize],
-        t_s: f64,
-    ) -> Result<(), RecordError> {
+    pub fn input(&mut self, li: &LoggedInput, names: &[String], signals: &[usize], t_s: f64) -> Result<(), McapError> {
         self.buf = match li.input {
             Input::Frame(d) => {
                 let n = signals.get(d.message).copied().unwrap_or(0).min(d.values.len());
@@ -506,14 +500,14 @@ impl Recorder {
     }
 
     /// Records the live comparison document.
-    pub fn live(&mut self, doc: &str, t_s: f64) -> Result<(), RecordError> {
+    pub fn live(&mut self, doc: &str, t_s: f64) -> Result<(), McapError> {
         self.buf.clear();
         self.buf.push_str(doc);
         self.put(self.live_ch, now_ns(), (t_s * 1e9) as u64)
     }
 
     /// Records a loop statistics record.
-    pub fn stats(&mut self, s: &StatusRecord) -> Result<(), RecordError> {
+    pub fn stats(&mut self, s: &StatusRecord) -> Result<(), McapError> {
         self.buf.clear();
         let _ = write!(
             self.buf,
@@ -536,7 +530,7 @@ impl Recorder {
     }
 
     /// Records a raw CAN frame.
-    pub fn can(&mut self, item: &LogItem) -> Result<(), RecordError> {
+    pub fn can(&mut self, item: &LogItem) -> Result<(), McapError> {
         let f = &item.frame;
         self.buf.clear();
         let _ = write!(
@@ -554,8 +548,8 @@ impl Recorder {
     }
 
     /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<u64, RecordError> {
-        self.w.finish().map_err(|e| RecordError { path: self.path.clone(), message: e.to_string() })?;
+    pub fn finish(mut self) -> Result<u64, McapError> {
+        self.w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
         Ok(self.messages)
     }
 }
@@ -571,11 +565,11 @@ pub struct Recovered {
 
 /// Copies every readable message (and attachment) of a possibly truncated
 /// or damaged MCAP into a new, finished file.
-pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, McapError> {
     let iname = input.display().to_string();
     let oname = output.display().to_string();
-    let bytes = std::fs::read(input).map_err(|e| RecordError { path: iname.clone(), message: e.to_string() })?;
-    let oerr = |e: &dyn std::fmt::Display| RecordError { path: oname.clone(), message: e.to_string() };
+    let bytes = std::fs::read(input).map_err(|e| McapError { path: iname.clone(), message: e.to_string() })?;
+    let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.clone(), message: e.to_string() };
     let file = File::create(output).map_err(|e| oerr(&e))?;
     let mut w = WriteOptions::new()
         .compression(Some(Compression::Zstd))

@@ -5,5 +5,7 @@
 pub mod bridge;
 pub mod bus;
 pub mod mcap_rec;
+#[cfg(feature = "socketcan")]
+pub mod socketcan;
 pub mod zenoh_bus;
 pub mod zenoh_io;

@@ -45,11 +45,10 @@ pub struct Geometry {
 impl Geometry {
     /// The four cab-floor sensors at the mount points (MODEL.md §2, §9), in
     /// cab coordinates: where the floor accelerations are taken and measured.
-    pub fn floor_sensors(&self) -> [crate::analysis::kinematics::SensorXY; 4] {
-        std::array::from_fn(|i| crate::analysis::kinematics::SensorXY {
-            x_m: self.mount_x_cab_m[i],
-            y_m: self.mount_y_m[i],
-        })
+    /// `[x, y]` per sensor, m; `analysis::kinematics::sensors_at` makes
+    /// them a sensor layout (the model does not depend on the analysis).
+    pub fn floor_sensor_xy_m(&self) -> [[f64; 2]; 4] {
+        std::array::from_fn(|i| [self.mount_x_cab_m[i], self.mount_y_m[i]])
     }
 
     pub fn new(p: &Params) -> Self {

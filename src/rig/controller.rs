@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 
 use super::limiter::{Command, Limiter};
 use super::state::{Ack, FaultCause, Machine, RigCommand, RigState};
-use crate::config::shaker::{SetpointMode, ShakerRig};
+use crate::rig::description::{SetpointMode, ShakerRig};
 
 /// Where a command came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

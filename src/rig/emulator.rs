@@ -11,13 +11,13 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::can::Frame;
 use crate::can::dbc::{Database, MessageDef};
-use crate::config::shaker::ShakerRig;
 use crate::model::cab_rig::{BaseMotion, CabOnRig};
 use crate::model::{MountKind, Params};
+use crate::rig::description::ShakerRig;
 
 /// A fault the emulator can inject (`--fault KIND@T`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FaultKind {
+pub enum InjectedFault {
     /// No more heartbeats.
     HeartbeatStop,
     /// Every frame's CRC byte inverted.
@@ -39,7 +39,7 @@ pub enum FaultKind {
 /// A fault and when it starts, s from the emulator's start.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultAt {
-    pub kind: FaultKind,
+    pub kind: InjectedFault,
     pub at_s: f64,
 }
 
@@ -52,15 +52,15 @@ pub fn parse_fault(s: &str) -> Result<FaultAt, String> {
         .filter(|t: &f64| t.is_finite() && *t >= 0.0)
         .ok_or_else(|| format!("--fault `{s}`: `{at}` is not a time in seconds"))?;
     let kind = match kind {
-        "heartbeat-stop" => FaultKind::HeartbeatStop,
-        "crc-corrupt" => FaultKind::CrcCorrupt,
-        "counter-freeze" => FaultKind::CounterFreeze,
-        "drop" => FaultKind::Drop,
-        "nan" => FaultKind::Nan,
-        "out-of-range" => FaultKind::OutOfRange,
-        "bus-off" => FaultKind::BusOff,
+        "heartbeat-stop" => InjectedFault::HeartbeatStop,
+        "crc-corrupt" => InjectedFault::CrcCorrupt,
+        "counter-freeze" => InjectedFault::CounterFreeze,
+        "drop" => InjectedFault::Drop,
+        "nan" => InjectedFault::Nan,
+        "out-of-range" => InjectedFault::OutOfRange,
+        "bus-off" => InjectedFault::BusOff,
         k => match k.strip_prefix("delay-").and_then(|ms| ms.parse::<u32>().ok()) {
-            Some(ms) if (1..=10_000).contains(&ms) => FaultKind::Delay(ms),
+            Some(ms) if (1..=10_000).contains(&ms) => InjectedFault::Delay(ms),
             _ => {
                 return Err(format!(
                     "--fault `{s}`: `{k}` is not one of heartbeat-stop, crc-corrupt, counter-freeze, drop, delay-<ms> (1..10000), nan, out-of-range, bus-off"
@@ -382,14 +382,14 @@ impl Active {
         let mut a = Active::default();
         for f in plan.iter().filter(|f| t_s >= f.at_s) {
             match f.kind {
-                FaultKind::HeartbeatStop => a.heartbeat_stop = true,
-                FaultKind::CrcCorrupt => a.crc_corrupt = true,
-                FaultKind::CounterFreeze => a.counter_freeze = true,
-                FaultKind::Drop => a.drop = true,
-                FaultKind::Delay(ms) => a.delay_ms = a.delay_ms.max(ms),
-                FaultKind::Nan => a.nan = true,
-                FaultKind::OutOfRange => a.out_of_range = true,
-                FaultKind::BusOff => a.bus_off = true,
+                InjectedFault::HeartbeatStop => a.heartbeat_stop = true,
+                InjectedFault::CrcCorrupt => a.crc_corrupt = true,
+                InjectedFault::CounterFreeze => a.counter_freeze = true,
+                InjectedFault::Drop => a.drop = true,
+                InjectedFault::Delay(ms) => a.delay_ms = a.delay_ms.max(ms),
+                InjectedFault::Nan => a.nan = true,
+                InjectedFault::OutOfRange => a.out_of_range = true,
+                InjectedFault::BusOff => a.bus_off = true,
             }
         }
         a
@@ -673,8 +673,8 @@ mod tests {
 
     #[test]
     fn fault_flags_parse_and_bad_ones_are_named() {
-        assert_eq!(parse_fault("delay-80@2.5"), Ok(FaultAt { kind: FaultKind::Delay(80), at_s: 2.5 }));
-        assert_eq!(parse_fault("bus-off@0").map(|f| f.kind), Ok(FaultKind::BusOff));
+        assert_eq!(parse_fault("delay-80@2.5"), Ok(FaultAt { kind: InjectedFault::Delay(80), at_s: 2.5 }));
+        assert_eq!(parse_fault("bus-off@0").map(|f| f.kind), Ok(InjectedFault::BusOff));
         assert!(parse_fault("melt@1").unwrap_err().contains("`melt` is not one of"));
         assert!(parse_fault("drop").unwrap_err().contains("KIND@T"));
         assert!(parse_fault("drop@-1").is_err());

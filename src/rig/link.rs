@@ -10,7 +10,7 @@ use crate::analysis::kinematics::SensorXY;
 use crate::can::Frame;
 use crate::can::dbc::{Database, MessageDef};
 use crate::can::inputs::Decoded;
-use crate::config::shaker::ShakerRig;
+use crate::rig::description::ShakerRig;
 
 /// Why the rig cannot be driven with this database or layout.
 #[derive(Debug, thiserror::Error, PartialEq)]

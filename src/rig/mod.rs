@@ -4,6 +4,7 @@
 //! emulator's plant. All pure: no clock, no socket.
 
 pub mod controller;
+pub mod description;
 pub mod emulator;
 pub mod limiter;
 pub mod link;

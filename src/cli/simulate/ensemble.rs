@@ -88,7 +88,9 @@ pub fn run(
 /// The default analysis (5 s skipped, 10 s Welch segments) of every member,
 /// summarised; a run too short for it still keeps its CSVs.
 fn summarize(params: &Params, records: &[Record], dir: &Path, quiet: bool) -> Result<ExitCode> {
-    let opt = AnalyzeOptions::standard(Geometry::new(params).floor_sensors());
+    let opt = AnalyzeOptions::standard(roller_hil::analysis::kinematics::sensors_at(
+        Geometry::new(params).floor_sensor_xy_m(),
+    ));
     let analyses: Result<Vec<_>, _> = records.iter().map(|r| rec_analysis::analyze(r, &opt)).collect();
     let analyses = match analyses {
         Ok(a) => a,

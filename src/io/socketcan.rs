@@ -11,8 +11,8 @@ use socketcan::{
     SocketOptions, StandardId,
 };
 
-use super::Frame;
-use crate::io::bus::{Bus, BusError, RxItem};
+use super::bus::{Bus, BusError, RxItem};
+use crate::can::Frame;
 
 /// A raw CAN FD socket on one interface.
 pub struct SocketCanBus {

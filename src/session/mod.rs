@@ -1,8 +1,20 @@
-//! Builds a ready-to-step [`Simulator`] from parsed configuration.
+//! Sessions: where configuration, the model and the adapters meet.
+//!
+//! - [`build`]: a ready-to-step [`Simulator`] from parsed configuration
+//!   (offline runs and the real-time session alike).
+//! - [`realtime`]: the real-time session's lifecycle, open → start → run →
+//!   stop, over its parts: [`transport`] (the CAN bus and its threads),
+//!   [`zenoh_part`], [`recorder`] and the [`status`] document.
 //!
 //! This is where a scenario, a mount type, a seed and a terrain source meet.
 //! It checks, before any step is taken, that a measured profile covers the
 //! distance the run will read.
+
+pub mod realtime;
+pub mod recorder;
+pub mod status;
+pub mod transport;
+pub mod zenoh_part;
 
 use crate::model::equilibrium::EquilibriumError;
 use crate::model::terrain::TerrainError;

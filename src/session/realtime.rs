@@ -1,0 +1,572 @@
+//! The real-time session of a launch file, as one lifecycle:
+//!
+//! 1. [`Session::open`]: parse the rig and DBC, settle the model, open the
+//!    transports and files, build the loop's I/O; nothing runs yet.
+//! 2. [`Session::start`]: start the I/O threads (CAN TX/RX, zenoh, recorder).
+//! 3. [`Session::run`]: the 1 kHz loop on its own thread until its ticks are
+//!    done, a signal, a model fault or the overrun policy ends it.
+//! 4. [`Session::stop`]: stop the I/O threads, wait for each to drain and end
+//!    (no sleeps), write the status document, and return what happened.
+//!
+//! The parts (bus, zenoh, recorder) are small types of their own; this
+//! module only orders them. It prints nothing but warnings the parts
+//! raise; the summary is the caller's to show.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::analysis::kinematics::{self, FloorKinematics};
+use crate::can::dbc::{Database, EMBEDDED_DBC};
+use crate::can::inputs::{Decoded, InputDecoder};
+use crate::can::outputs::{BridgeState, OutputEncoder};
+use crate::config::launch::Launch;
+use crate::config::rig::read_file;
+use crate::config::shaker::{EMBEDDED_SHAKER, ShakerRig, parse_shaker};
+use crate::io::bridge::{LoggedInput, QueueIo, ZenohCommand};
+use crate::io::bus::{self, BusCounters, LogItem};
+use crate::io::mcap_rec::Recorder;
+use crate::io::zenoh_io::{MeasuredSample, RigZenoh, ZenohCounters, ZenohError};
+use crate::model::dynamics::Geometry;
+use crate::model::{Params, Scenario, Simulator};
+use crate::rig::controller::{AckOut, RigTick};
+use crate::rig::link::RigLink;
+use crate::rig::monitor::RigMonitor;
+use crate::rt::runloop::{self, LoopConfig, LoopReport, NoIo, StatusRecord, TickIo, TickRecord};
+use crate::rt::setup;
+
+use super::recorder::{self, Progress, Recorded, RecorderPart};
+use super::transport::{BusPart, OpenBusError, open_bus};
+use super::zenoh_part::ZenohPart;
+use super::{SessionError, TerrainSource};
+
+/// Why a session could not open, run or stop.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Config(#[from] crate::config::error::ConfigError),
+    #[error(transparent)]
+    Dbc(#[from] crate::can::dbc::DbcError),
+    #[error(transparent)]
+    Outputs(#[from] crate::can::outputs::OutputMapError),
+    #[error(transparent)]
+    RigLink(#[from] crate::rig::link::RigLinkError),
+    #[error("floor sensor layout of the rig: {0}")]
+    Sensors(#[from] crate::analysis::kinematics::KinematicsError),
+    #[error(transparent)]
+    Build(#[from] SessionError),
+    #[error(transparent)]
+    Bus(#[from] OpenBusError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error("recording: {0}")]
+    Record(#[from] crate::io::mcap_rec::McapError),
+    #[error("{}: {source}", path.display())]
+    File { path: PathBuf, source: std::io::Error },
+    #[error("starting the {thread} thread: {source}")]
+    Spawn { thread: &'static str, source: std::io::Error },
+    #[error("installing the {signal} handler: {source}")]
+    Signal { signal: &'static str, source: std::io::Error },
+    #[error("the {0} thread panicked")]
+    Panicked(&'static str),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// How to run, beyond the launch file.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Simulated time; `None`: the launch file's, else the scenario's.
+    pub duration_s: Option<f64>,
+    /// Feed the inputs recorded in this MCAP at their ticks (a replay).
+    pub inputs: Option<PathBuf>,
+    /// Ticks back to back, no pacing.
+    pub fast: bool,
+    /// Arm and start the shaker rig on its first valid heartbeat.
+    pub auto_start: bool,
+}
+
+/// What a finished session did; the caller reports it.
+pub struct Outcome {
+    pub report: LoopReport,
+    /// Real-time setup: (granted, note).
+    pub rt_notes: Vec<(bool, String)>,
+    pub bus_name: String,
+    pub counters: Arc<BusCounters>,
+    pub zenoh: Option<Arc<ZenohCounters>>,
+    pub decoder: Option<InputDecoder>,
+    pub recorded: Recorded,
+    /// The rig's last tick and description, when one was driven.
+    pub rig: Option<(RigTick, ShakerRig)>,
+    pub dt_tick_s: f64,
+}
+
+impl Outcome {
+    /// 3: the loop ended in SAFE_STOP; 4: the rig ended in FAULT; else 0.
+    pub fn exit_code(&self) -> u8 {
+        let rig_faulted = self.rig.as_ref().is_some_and(|(g, _)| g.state == crate::rig::state::RigState::Fault);
+        match self.report.state {
+            BridgeState::SafeStop => 3,
+            _ if rig_faulted => 4,
+            _ => 0,
+        }
+    }
+}
+
+/// The default progress sink: says nothing.
+struct Silent;
+
+impl Progress for Silent {
+    fn status(&mut self, _: &StatusRecord) {}
+}
+
+/// The loop's side, moved onto its thread by [`Session::run`].
+struct LoopSide {
+    sim: Simulator,
+    io: Box<dyn TickIo + Send>,
+    rings: Vec<rtrb::Producer<TickRecord>>,
+    statuses: rtrb::Producer<StatusRecord>,
+    cfg: LoopConfig,
+}
+
+/// What the loop thread hands back: its report, the real-time setup notes
+/// and the rig's last tick.
+type Finished = (LoopReport, Vec<(bool, String)>, Option<RigTick>);
+
+/// An open session; see the module doc for its lifecycle.
+pub struct Session {
+    ticks: u64,
+    duration_s: f64,
+    launch: Launch,
+    bus_name: String,
+    shaker: Option<ShakerRig>,
+    dt_tick_s: f64,
+    stop_loop: Arc<AtomicBool>,
+    stop_io: Arc<AtomicBool>,
+    counters: Arc<BusCounters>,
+    bus: Option<BusPart>,
+    zenoh: Option<ZenohPart>,
+    recorder: Option<RecorderPart>,
+    recorder_thread: Option<JoinHandle<Result<Recorded, RunError>>>,
+    looped: Option<LoopSide>,
+    finished: Option<Finished>,
+}
+
+/// The scenario at the launch file's loop rate: the rate sets the control
+/// tick, and the RK4 step never grows (more substeps instead).
+pub fn at_rate(mut scenario: Scenario, rate_hz: f64) -> Scenario {
+    let h_s = scenario.dt_tick_s / f64::from(scenario.substeps);
+    scenario.dt_tick_s = 1.0 / rate_hz;
+    scenario.substeps = (scenario.dt_tick_s / h_s - 1e-9).ceil().max(1.0) as u32;
+    scenario
+}
+
+impl Session {
+    /// Opens everything `launch` names; `scenario` must already be at the
+    /// launch file's rate ([`at_rate`]). `launch_text` and the rig file are
+    /// attached to the recording.
+    pub fn open(
+        launch: Launch,
+        launch_text: &str,
+        params: &Params,
+        scenario: &Scenario,
+        opts: &RunOptions,
+    ) -> Result<Self, RunError> {
+        let duration_s = opts.duration_s.or(launch.duration_s).unwrap_or(scenario.duration_s);
+        if !(duration_s > 0.0 && duration_s.is_finite()) {
+            return Err(RunError::Invalid("--duration must be positive".into()));
+        }
+        let sim =
+            super::build(params, scenario, launch.mount, TerrainSource::Synthetic { seed: launch.seed }, duration_s)?;
+        let ticks = super::ticks_for(duration_s, scenario.dt_tick_s);
+        let stop_loop = stop_on_signals()?;
+        let stop_io = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(BusCounters::default());
+        let db = database_of(&launch)?;
+        let shaker = shaker_of(&launch)?;
+        let bus_log: Arc<ArrayQueue<LogItem>> = Arc::new(ArrayQueue::new(1 << 16));
+        let mut w = Wiring::new(&launch, &db, params, scenario, &counters, shaker.as_ref(), opts)?;
+        // One zenoh session serves the publisher thread and a CAN-over-zenoh bus.
+        let mut zenoh = match &launch.zenoh {
+            Some(z) => Some(ZenohPart::open(z, Arc::clone(&stop_io))?),
+            None => None,
+        };
+        let ends = w.bus_ends.take().ok_or(RunError::Invalid("bus rings taken twice".into()))?;
+        let bus = match &launch.can {
+            Some(can) => {
+                let b = open_bus(&can.interface, zenoh.as_ref().and_then(|z| z.bus_session()))?;
+                let log = (launch.mcap.is_some() || can.candump_log.is_some()).then(|| Arc::clone(&bus_log));
+                let decoder = InputDecoder::new(db.clone());
+                Some(BusPart::new(b, ends, decoder, log, Arc::clone(&counters), Arc::clone(&stop_io)))
+            }
+            None => None,
+        };
+        let bus_name = bus.as_ref().map_or("none", |b| b.name()).to_string();
+        let taken = || RunError::Invalid("loop rings taken twice".into());
+        let mut rings = vec![w.records_tx.take().ok_or_else(taken)?];
+        if let Some(z) = zenoh.as_mut() {
+            rings.push(w.attach_zenoh(z, shaker.is_some()));
+        }
+        w.attach_replay(opts.inputs.as_deref(), &db)?;
+        let input_log = w.attach_input_log(launch.mcap.is_some());
+        let (records, statuses_rx) = (w.records_rx.take().ok_or_else(taken)?, w.statuses_rx.take().ok_or_else(taken)?);
+        let recorder = recorder_part(
+            &launch,
+            launch_text,
+            &db,
+            &bus_name,
+            scenario,
+            records,
+            statuses_rx,
+            input_log,
+            bus_log,
+            zenoh.as_ref(),
+            shaker.is_some(),
+            Box::new(Silent),
+            Arc::clone(&stop_io),
+        )?;
+        let statuses = w.statuses_tx.take().ok_or_else(taken)?;
+        let qio = w.qio.take().ok_or_else(taken)?;
+        let io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() || opts.inputs.is_some() {
+            Box::new(qio)
+        } else {
+            Box::new(NoIo)
+        };
+        let cfg = LoopConfig {
+            period_ns: (1e9 / launch.rate_hz).round() as u64,
+            policy: launch.policy,
+            max_ticks: Some(ticks),
+            status_every_ticks: launch.rate_hz.round() as u64,
+            // Start-up work does not count as lateness.
+            start_delay_ns: 20_000_000,
+            fast: opts.fast,
+        };
+        Ok(Self {
+            ticks,
+            duration_s,
+            dt_tick_s: scenario.dt_tick_s,
+            bus_name,
+            launch,
+            shaker,
+            stop_loop,
+            stop_io,
+            counters,
+            bus,
+            zenoh,
+            recorder: Some(recorder),
+            recorder_thread: None,
+            looped: Some(LoopSide { sim, io, rings, statuses, cfg }),
+            finished: None,
+        })
+    }
+
+    /// The bus the session sends on (`none` without a `[can]` section).
+    pub fn bus_name(&self) -> &str {
+        &self.bus_name
+    }
+
+    pub fn shaker(&self) -> Option<&ShakerRig> {
+        self.shaker.as_ref()
+    }
+
+    /// Ticks the loop will run (fewer if stopped early).
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Simulated time the loop will run, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Where the per-second statistics go (default: nowhere); before `start`.
+    pub fn set_progress(&mut self, p: Box<dyn Progress>) {
+        if let Some(r) = self.recorder.as_mut() {
+            r.progress = p;
+        }
+    }
+
+    /// Starts the I/O threads: bus, zenoh, recorder.
+    pub fn start(&mut self) -> Result<(), RunError> {
+        if let Some(b) = self.bus.as_mut() {
+            b.start(self.launch.rt.fifo_priority).map_err(|source| RunError::Spawn { thread: "CAN", source })?;
+        }
+        if let Some(z) = self.zenoh.as_mut() {
+            z.start().map_err(|source| RunError::Spawn { thread: "zenoh", source })?;
+        }
+        if let Some(r) = self.recorder.take() {
+            let h = std::thread::Builder::new()
+                .name("recorder".into())
+                .spawn(move || r.run())
+                .map_err(|source| RunError::Spawn { thread: "recorder", source })?;
+            self.recorder_thread = Some(h);
+        }
+        Ok(())
+    }
+
+    /// Runs the loop on its own (real-time) thread until it ends.
+    pub fn run(&mut self) -> Result<(), RunError> {
+        let Some(mut side) = self.looped.take() else { return Ok(()) };
+        let (rt, stop) = (self.launch.rt, Arc::clone(&self.stop_loop));
+        let looper = std::thread::Builder::new()
+            .name("rt-loop".into())
+            .spawn(move || {
+                let notes = setup::apply(&rt);
+                let report = runloop::run(
+                    &mut side.sim,
+                    &side.cfg,
+                    side.io.as_mut(),
+                    &mut side.rings,
+                    Some(&mut side.statuses),
+                    &stop,
+                );
+                (report, notes, side.io.rig())
+            })
+            .map_err(|source| RunError::Spawn { thread: "rt-loop", source })?;
+        self.finished = Some(looper.join().map_err(|_| RunError::Panicked("loop"))?);
+        Ok(())
+    }
+
+    /// Stops the I/O threads, waits for each, writes the status document.
+    pub fn stop(mut self) -> Result<Outcome, RunError> {
+        // Without run(), stop the loop's side unstarted.
+        self.looped = None;
+        self.stop_io.store(true, Ordering::Relaxed);
+        let decoder = self.bus.take().and_then(BusPart::join);
+        let zenoh = self.zenoh.take().map(ZenohPart::join);
+        let recorded = match self.recorder_thread.take() {
+            Some(h) => h.join().map_err(|_| RunError::Panicked("recorder"))??,
+            None => Recorded { history: Vec::new(), candump_lines: 0, mcap_messages: None, monitor: None },
+        };
+        let (report, rt_notes, rig_last) =
+            self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;
+        let outcome = Outcome {
+            report,
+            rt_notes,
+            bus_name: self.bus_name().to_string(),
+            counters: Arc::clone(&self.counters),
+            zenoh,
+            decoder,
+            recorded,
+            rig: rig_last.zip(self.shaker.clone()),
+            dt_tick_s: self.dt_tick_s,
+        };
+        if let Some(p) = &self.launch.status {
+            let doc = super::status::document(&self.launch, &outcome);
+            let mut w = recorder::create(p)?;
+            std::io::Write::write_all(&mut w, format!("{doc:#}\n").as_bytes())
+                .and_then(|()| std::io::Write::flush(&mut w))
+                .map_err(|source| RunError::File { path: p.clone(), source })?;
+        }
+        Ok(outcome)
+    }
+}
+
+/// A stop flag that SIGINT and SIGTERM raise: the loop winds down and the
+/// session stops in order.
+fn stop_on_signals() -> Result<Arc<AtomicBool>, RunError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for (signal, n) in [("SIGINT", signal_hook::consts::SIGINT), ("SIGTERM", signal_hook::consts::SIGTERM)] {
+        signal_hook::flag::register(n, Arc::clone(&stop)).map_err(|source| RunError::Signal { signal, source })?;
+    }
+    Ok(stop)
+}
+
+/// The launch file's DBC (`[can] dbc`), or the shipped one.
+fn database_of(launch: &Launch) -> Result<Database, RunError> {
+    Ok(match launch.can.as_ref().and_then(|c| c.dbc.as_ref()) {
+        Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
+        None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
+    })
+}
+
+/// The shaker rig a launch file's `[shaker_rig]` names (the embedded
+/// four-poster when it names no file).
+fn shaker_of(launch: &Launch) -> Result<Option<ShakerRig>, RunError> {
+    Ok(match &launch.shaker {
+        Some(s) => Some(match &s.file {
+            Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
+            None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER)?,
+        }),
+        None => None,
+    })
+}
+
+/// The loop's I/O and the rings around it, assembled before any thread
+/// runs; every ring is wait-free SPSC with the loop at one end.
+struct Wiring {
+    /// `None` only for the moment a builder method holds it.
+    qio: Option<QueueIo>,
+    bus_ends: Option<(bus::TxReceiver, rtrb::Producer<Decoded>)>,
+    records_tx: Option<rtrb::Producer<TickRecord>>,
+    records_rx: Option<rtrb::Consumer<TickRecord>>,
+    statuses_tx: Option<rtrb::Producer<StatusRecord>>,
+    statuses_rx: Option<rtrb::Consumer<StatusRecord>>,
+}
+
+impl Wiring {
+    fn new(
+        launch: &Launch,
+        db: &Database,
+        params: &Params,
+        scenario: &Scenario,
+        counters: &Arc<BusCounters>,
+        shaker: Option<&ShakerRig>,
+        opts: &RunOptions,
+    ) -> Result<Self, RunError> {
+        let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
+        let encoder = OutputEncoder::new(db, &send, 1000.0 / launch.rate_hz)?;
+        if encoder.sends_setpoints() && shaker.is_none() {
+            return Err(RunError::Invalid(format!(
+                "{}: [can] send lists RIG_SETPOINT messages but there is no [shaker_rig] section: setpoints only come from the rig controller (limits, fades, watchdogs)",
+                launch.file.display()
+            )));
+        }
+        let (tx, tx_rx) = bus::tx_ring(8_192);
+        let (rx_producer, rx_consumer) = rtrb::RingBuffer::<Decoded>::new(1_024);
+        let sensors = kinematics::sensors_at(Geometry::new(params).floor_sensor_xy_m());
+        let kin = FloorKinematics::new(sensors)?;
+        let mut qio = QueueIo::new(encoder, db, tx, rx_consumer, Arc::clone(counters), kin, 50);
+        if let Some(rig) = shaker {
+            let auto = opts.auto_start || launch.shaker.as_ref().is_some_and(|s| s.auto_start);
+            qio = qio.with_rig(RigLink::new(db, rig, &sensors, scenario.dt_tick_s, auto)?);
+        }
+        let (records_tx, records_rx) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        let (statuses_tx, statuses_rx) = rtrb::RingBuffer::<StatusRecord>::new(256);
+        Ok(Self {
+            qio: Some(qio),
+            bus_ends: Some((tx_rx, rx_producer)),
+            records_tx: Some(records_tx),
+            records_rx: Some(records_rx),
+            statuses_tx: Some(statuses_tx),
+            statuses_rx: Some(statuses_rx),
+        })
+    }
+
+    /// Gives zenoh its ends (ticks, ingest, rig commands); returns the
+    /// loop's producer of zenoh's tick ring.
+    fn attach_zenoh(&mut self, z: &mut ZenohPart, rig: bool) -> rtrb::Producer<TickRecord> {
+        let (ingest, ingest_rx) = rtrb::RingBuffer::<MeasuredSample>::new(1_024);
+        self.with(|q| q.with_zenoh_ingest(ingest_rx));
+        let rig = rig.then(|| {
+            let (commands, commands_rx) = rtrb::RingBuffer::<ZenohCommand>::new(64);
+            let (acks_tx, acks) = rtrb::RingBuffer::<AckOut>::new(64);
+            self.with(|q| q.with_zenoh_commands(commands_rx, acks_tx));
+            RigZenoh { commands, acks, docs: Arc::clone(&z.docs) }
+        });
+        let (zt, ticks) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        z.attach(super::zenoh_part::ZenohEnds { ticks, ingest, rig });
+        zt
+    }
+}
+
+impl Wiring {
+    /// Applies one of `QueueIo`'s by-value builder methods in place.
+    fn with(&mut self, f: impl FnOnce(QueueIo) -> QueueIo) {
+        self.qio = self.qio.take().map(f);
+    }
+
+    /// Feeds a recording's inputs at their ticks: its input log when it has
+    /// one (the session is reproduced exactly, rig included), else the
+    /// measured samples of an older recording.
+    fn attach_replay(&mut self, inputs: Option<&std::path::Path>, db: &Database) -> Result<(), RunError> {
+        let Some(p) = inputs else { return Ok(()) };
+        match crate::io::mcap_rec::read_replay(p, db)? {
+            Some(r) => {
+                eprintln!(
+                    "replaying {} recorded inputs over {} rig ticks from {}",
+                    r.inputs.len(),
+                    r.ticks.len(),
+                    p.display()
+                );
+                self.with(|q| q.with_replay(r));
+            }
+            None => {
+                let inputs = crate::io::mcap_rec::read_ingest(p)?;
+                eprintln!("replaying {} recorded input samples from {}", inputs.len(), p.display());
+                self.with(|q| q.with_scheduled_inputs(inputs));
+            }
+        }
+        Ok(())
+    }
+
+    /// The loop's input log (for an exact replay of the recording), when recording.
+    fn attach_input_log(&mut self, recording: bool) -> Option<rtrb::Consumer<LoggedInput>> {
+        recording.then(|| {
+            let (tx, rx) = rtrb::RingBuffer::<LoggedInput>::new(16_384);
+            self.with(|q| q.with_input_log(tx));
+            rx
+        })
+    }
+}
+
+/// The recorder's files and queues, opened (and created) now so that a bad
+/// path fails before anything runs.
+#[allow(clippy::too_many_arguments)] // each is one distinct input of the recorder; grouping them would only rename them
+fn recorder_part(
+    launch: &Launch,
+    launch_text: &str,
+    db: &Database,
+    bus_name: &str,
+    scenario: &Scenario,
+    records: rtrb::Consumer<TickRecord>,
+    statuses: rtrb::Consumer<StatusRecord>,
+    input_log: Option<rtrb::Consumer<LoggedInput>>,
+    bus_log: Arc<ArrayQueue<LogItem>>,
+    zenoh: Option<&ZenohPart>,
+    rig: bool,
+    progress: Box<dyn Progress>,
+    stop: Arc<AtomicBool>,
+) -> Result<RecorderPart, RunError> {
+    let csv = match &launch.csv {
+        Some(p) => {
+            let mut w = recorder::create(p)?;
+            std::io::Write::write_all(&mut w, format!("{}\n", crate::csvout::header()).as_bytes())
+                .map_err(|source| RunError::File { path: p.clone(), source })?;
+            Some((w, p.clone()))
+        }
+        None => None,
+    };
+    let candump = match launch.can.as_ref().and_then(|c| c.candump_log.as_ref()) {
+        Some(p) => Some((recorder::create(p)?, p.clone(), bus_name.to_string())),
+        None => None,
+    };
+    let mcap = match &launch.mcap {
+        Some(p) => {
+            let rig_text = match &launch.rig {
+                Some(r) => read_file(r)?,
+                None => crate::config::rig::EMBEDDED_RIG.to_string(),
+            };
+            let attachments: [(&str, &[u8], &str); 3] = [
+                ("launch.toml", launch_text.as_bytes(), "application/toml"),
+                ("rig.toml", rig_text.as_bytes(), "application/toml"),
+                ("roller_hil.dbc", EMBEDDED_DBC.as_bytes(), "text/plain"),
+            ];
+            Some(Recorder::create(p, &attachments)?)
+        }
+        None => None,
+    };
+    Ok(RecorderPart {
+        records,
+        statuses,
+        input_log,
+        bus_log,
+        csv,
+        candump,
+        mcap,
+        monitor: rig.then(|| RigMonitor::new(launch.rate_hz)),
+        zenoh_docs: zenoh.map(|z| Arc::clone(&z.docs)),
+        zenoh_status: zenoh.map(|z| Arc::clone(&z.status)),
+        progress,
+        messages: (
+            db.messages.iter().map(|m| m.name.clone()).collect(),
+            db.messages.iter().map(|m| m.signals.len()).collect(),
+        ),
+        t_decimals: crate::csvout::time_decimals(scenario.dt_tick_s),
+        rate_hz: launch.rate_hz,
+        stop,
+    })
+}

@@ -1,0 +1,191 @@
+//! The recorder part of a session: one thread that drains the loop's rings
+//! (tick records, statuses, the input log) and the bus log into the CSV,
+//! the MCAP, the candump log, the live rig comparison and a progress sink,
+//! until the session stops and every ring is empty.
+//!
+//! It never blocks the loop: the rings are wait-free and, when full, the
+//! loop drops and counts (see `rt::runloop`).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::csvout;
+use crate::io::bridge::LoggedInput;
+use crate::io::bus::{self, LogItem};
+use crate::io::mcap_rec::Recorder;
+use crate::rig::monitor::RigMonitor;
+use crate::rt::runloop::{StatusRecord, TickRecord};
+
+use super::realtime::RunError;
+
+/// Where the per-second loop statistics go while the session runs (a
+/// progress bar, status lines, or nothing); the CLI decides.
+pub trait Progress: Send {
+    fn status(&mut self, s: &StatusRecord);
+    /// The session has drained its rings: clear what was drawn.
+    fn finish(&mut self) {}
+}
+
+/// Recorder files are written in 64 KiB pieces: on a kernel without
+/// preemption (the UML test guest) one large write holds the CPU long
+/// enough to stall the loop (1 MiB writes stalled it by ~55 ms there).
+pub fn create(path: &Path) -> Result<BufWriter<File>, RunError> {
+    let io = |source| RunError::File { path: path.to_path_buf(), source };
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(io)?;
+    }
+    Ok(BufWriter::with_capacity(64 << 10, File::create(path).map_err(io)?))
+}
+
+/// What the recorder hands back at the end.
+pub struct Recorded {
+    /// Every status record, in order.
+    pub history: Vec<StatusRecord>,
+    /// candump lines written.
+    pub candump_lines: u64,
+    /// MCAP messages written, when recording.
+    pub mcap_messages: Option<u64>,
+    /// The live rig comparison, when a rig is driven.
+    pub monitor: Option<RigMonitor>,
+}
+
+/// Everything the recorder thread owns.
+pub struct RecorderPart {
+    pub records: rtrb::Consumer<TickRecord>,
+    pub statuses: rtrb::Consumer<StatusRecord>,
+    pub input_log: Option<rtrb::Consumer<LoggedInput>>,
+    pub bus_log: Arc<ArrayQueue<LogItem>>,
+    pub csv: Option<(BufWriter<File>, std::path::PathBuf)>,
+    pub candump: Option<(BufWriter<File>, std::path::PathBuf, String)>,
+    pub mcap: Option<Recorder>,
+    pub monitor: Option<RigMonitor>,
+    /// Live comparison documents and statuses forwarded to zenoh.
+    pub zenoh_docs: Option<Arc<ArrayQueue<(&'static str, String)>>>,
+    pub zenoh_status: Option<Arc<ArrayQueue<StatusRecord>>>,
+    pub progress: Box<dyn Progress>,
+    /// DBC message names and signal counts, for the input log's schema.
+    pub messages: (Vec<String>, Vec<usize>),
+    pub t_decimals: usize,
+    pub rate_hz: f64,
+    pub stop: Arc<AtomicBool>,
+}
+
+impl RecorderPart {
+    /// The thread body: drains until stopped and empty, then finishes the files.
+    pub fn run(mut self) -> Result<Recorded, RunError> {
+        let mut buf = String::with_capacity(512);
+        let mut history = Vec::new();
+        let mut lines = 0u64;
+        loop {
+            let any = self.drain_ticks(&mut buf)?
+                | self.drain_inputs()?
+                | self.drain_bus_log(&mut buf, &mut lines)?
+                | self.drain_statuses(&mut history)?;
+            if !any {
+                if self.stop.load(Ordering::Relaxed) && self.all_empty() {
+                    return self.finish(history, lines);
+                }
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+        }
+    }
+
+    fn all_empty(&self) -> bool {
+        self.records.is_empty()
+            && self.statuses.is_empty()
+            && self.bus_log.is_empty()
+            && self.input_log.as_ref().is_none_or(|q| q.is_empty())
+    }
+
+    fn drain_ticks(&mut self, buf: &mut String) -> Result<bool, RunError> {
+        let mut any = false;
+        while let Ok(r) = self.records.pop() {
+            any = true;
+            if let Some(l) = self.monitor.as_mut()
+                && let Some(doc) = l.push(&r)
+            {
+                if let Some(m) = self.mcap.as_mut() {
+                    m.live(&doc, r.outputs.t_s)?;
+                }
+                if let Some(q) = &self.zenoh_docs {
+                    // A full queue drops its oldest document: zenoh gets the newest.
+                    let _ = q.force_push(("compare/live", doc));
+                }
+            }
+            if let Some((w, path)) = self.csv.as_mut() {
+                buf.clear();
+                csvout::push_row(buf, &r.outputs, self.t_decimals);
+                w.write_all(buf.as_bytes()).map_err(|source| RunError::File { path: path.clone(), source })?;
+            }
+            if let Some(m) = self.mcap.as_mut() {
+                m.tick(&r)?;
+            }
+        }
+        Ok(any)
+    }
+
+    fn drain_inputs(&mut self) -> Result<bool, RunError> {
+        let mut any = false;
+        if let (Some(q), Some(m)) = (self.input_log.as_mut(), self.mcap.as_mut()) {
+            while let Ok(li) = q.pop() {
+                any = true;
+                m.input(&li, &self.messages.0, &self.messages.1, li.tick as f64 / self.rate_hz)?;
+            }
+        }
+        Ok(any)
+    }
+
+    fn drain_bus_log(&mut self, buf: &mut String, lines: &mut u64) -> Result<bool, RunError> {
+        let mut any = false;
+        while let Some(item) = self.bus_log.pop() {
+            any = true;
+            if let Some((w, path, iface)) = self.candump.as_mut() {
+                buf.clear();
+                bus::candump_line(buf, iface, &item);
+                w.write_all(buf.as_bytes()).map_err(|source| RunError::File { path: path.clone(), source })?;
+                *lines += 1;
+            }
+            if let Some(m) = self.mcap.as_mut() {
+                m.can(&item)?;
+            }
+        }
+        Ok(any)
+    }
+
+    fn drain_statuses(&mut self, history: &mut Vec<StatusRecord>) -> Result<bool, RunError> {
+        let mut any = false;
+        while let Ok(s) = self.statuses.pop() {
+            any = true;
+            self.progress.status(&s);
+            if let Some(m) = self.mcap.as_mut() {
+                m.stats(&s)?;
+            }
+            if let Some(z) = &self.zenoh_status {
+                // As above: zenoh gets the newest statuses.
+                let _ = z.force_push(s);
+            }
+            history.push(s);
+        }
+        Ok(any)
+    }
+
+    fn finish(mut self, history: Vec<StatusRecord>, candump_lines: u64) -> Result<Recorded, RunError> {
+        if let Some((w, path)) = self.csv.as_mut() {
+            w.flush().map_err(|source| RunError::File { path: path.clone(), source })?;
+        }
+        if let Some((w, path, _)) = self.candump.as_mut() {
+            w.flush().map_err(|source| RunError::File { path: path.clone(), source })?;
+        }
+        self.progress.finish();
+        let mcap_messages = match self.mcap.take() {
+            Some(m) => Some(m.finish()?),
+            None => None,
+        };
+        Ok(Recorded { history, candump_lines, mcap_messages, monitor: self.monitor })
+    }
+}

@@ -1,0 +1,134 @@
+//! The CAN side of a session: opening a bus by interface name (SocketCAN,
+//! CAN over zenoh, or the discarding null bus) and its TX and RX threads as
+//! one part with a start and a stop.
+//!
+//! It owns no queue the loop writes: the loop's TX ring and RX ring are
+//! made by the session and their far ends handed in here.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::thread::JoinHandle;
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::can::inputs::{Decoded, InputDecoder};
+use crate::io::bus::{self, Bus, BusCounters, BusError, LogItem, NullBus, TxReceiver};
+use crate::rt::setup::{self, RtSettings};
+
+/// Why a CAN interface could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenBusError {
+    #[error("{0}")]
+    BadZenohName(String),
+    #[error("CAN interface {iface}: CAN over zenoh needs the launch file's [zenoh] section (its endpoints)")]
+    NeedsZenoh { iface: String },
+    #[error("CAN interface {iface}: {source}")]
+    Zenoh { iface: String, source: BusError },
+    #[error(
+        "opening CAN interface {iface} (is it up? `ip link add {iface} type vcan && ip link set {iface} up`): {source}"
+    )]
+    SocketCan { iface: String, source: std::io::Error },
+    #[error("CAN interface {iface}: this build has no SocketCAN support (feature `socketcan`)")]
+    NoSocketCan { iface: String },
+}
+
+/// Opens a CAN transport by interface name: `null` discards frames,
+/// `zenoh` / `zenoh:<bus>` is CAN over zenoh on `zenoh`'s session and key
+/// prefix, anything else a SocketCAN interface.
+pub fn open_bus(iface: &str, zenoh: Option<(&zenoh::Session, &str)>) -> Result<Arc<dyn Bus>, OpenBusError> {
+    if iface == "null" {
+        return Ok(Arc::new(NullBus));
+    }
+    if let Some(name) = crate::io::zenoh_bus::bus_name(iface) {
+        let name = name.map_err(OpenBusError::BadZenohName)?;
+        let (session, prefix) = zenoh.ok_or_else(|| OpenBusError::NeedsZenoh { iface: iface.into() })?;
+        let b = crate::io::zenoh_bus::ZenohBus::open(session, prefix, name)
+            .map_err(|source| OpenBusError::Zenoh { iface: iface.into(), source })?;
+        return Ok(Arc::new(b));
+    }
+    #[cfg(feature = "socketcan")]
+    {
+        let b = crate::io::socketcan::SocketCanBus::open(iface)
+            .map_err(|source| OpenBusError::SocketCan { iface: iface.into(), source })?;
+        Ok(Arc::new(b))
+    }
+    #[cfg(not(feature = "socketcan"))]
+    Err(OpenBusError::NoSocketCan { iface: iface.into() })
+}
+
+/// A bus with its TX and RX threads.
+pub struct BusPart {
+    bus: Arc<dyn Bus>,
+    pending: Option<(TxReceiver, rtrb::Producer<Decoded>, InputDecoder)>,
+    log: Option<Arc<ArrayQueue<LogItem>>>,
+    counters: Arc<BusCounters>,
+    stop: Arc<AtomicBool>,
+    tx: Option<JoinHandle<()>>,
+    rx: Option<JoinHandle<InputDecoder>>,
+}
+
+impl BusPart {
+    /// A part for `bus`: the far end of the loop's TX ring and the near
+    /// end of its RX ring, `log` (if recording) where
+    /// every frame is copied, `stop` the I/O threads' stop flag.
+    pub fn new(
+        bus: Arc<dyn Bus>,
+        (tx, accepted): (TxReceiver, rtrb::Producer<Decoded>),
+        decoder: InputDecoder,
+        log: Option<Arc<ArrayQueue<LogItem>>>,
+        counters: Arc<BusCounters>,
+        stop: Arc<AtomicBool>,
+    ) -> Self {
+        Self { bus, pending: Some((tx, accepted, decoder)), log, counters, stop, tx: None, rx: None }
+    }
+
+    pub fn name(&self) -> &str {
+        self.bus.name()
+    }
+
+    /// Starts the TX and RX threads. With a real-time loop at `loop_fifo`
+    /// they run real-time too, just below it: the wire period is only as
+    /// steady as TX, and the rig's heartbeat and feedback must not starve
+    /// behind ordinary threads.
+    pub fn start(&mut self, loop_fifo: Option<i32>) -> std::io::Result<()> {
+        let Some((txq, accepted, decoder)) = self.pending.take() else { return Ok(()) };
+        let below =
+            |by: i32| RtSettings { fifo_priority: loop_fifo.map(|p| (p - by).max(1)), mlockall: false, cpu: None };
+        let (b, l, c, s) =
+            (Arc::clone(&self.bus), self.log.clone(), Arc::clone(&self.counters), Arc::clone(&self.stop));
+        let tx_rt = below(5);
+        self.tx = Some(std::thread::Builder::new().name("can-tx".into()).spawn(move || {
+            apply_noting("can-tx", &tx_rt);
+            bus::tx_thread(b, txq, l, c, s)
+        })?);
+        let (b, l, c, s) =
+            (Arc::clone(&self.bus), self.log.clone(), Arc::clone(&self.counters), Arc::clone(&self.stop));
+        let rx_rt = below(8);
+        self.rx = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || {
+            apply_noting("can-rx", &rx_rt);
+            bus::rx_thread(b, decoder, accepted, l, c, s)
+        })?);
+        Ok(())
+    }
+
+    /// Joins the threads once the stop flag is set: TX sends every frame
+    /// still queued before it ends, so the final status frames go out.
+    /// Returns the input decoder (its last values and lost-frame count).
+    pub fn join(self) -> Option<InputDecoder> {
+        if let Some(t) = self.tx
+            && t.join().is_err()
+        {
+            eprintln!("roller-hil: the CAN TX thread panicked");
+        }
+        self.rx.and_then(|h| h.join().ok())
+    }
+}
+
+/// Applies real-time settings to the calling thread, saying what was refused.
+fn apply_noting(thread: &str, rt: &RtSettings) {
+    for (ok, note) in setup::apply(rt) {
+        if !ok {
+            eprintln!("{thread}: {note}");
+        }
+    }
+}
