@@ -30,14 +30,11 @@ const RANKS: &[(&str, u8)] = &[
 ];
 
 /// Upward imports still in the code: (file under src/, module it imports, why).
-const EXCEPTIONS: &[(&str, &str, &str)] = &[
-    (
-        "can/outputs.rs",
-        "rig",
-        "the bridge's frame schedule encodes the rig controller's state; it moves up when the rig link becomes a session part",
-    ),
-    ("rig/monitor.rs", "rt", "the live rig monitor reads the loop's TickRecord; it belongs with the recorders"),
-];
+const EXCEPTIONS: &[(&str, &str, &str)] = &[(
+    "can/outputs.rs",
+    "rig",
+    "the bridge's frame schedule encodes the rig controller's state; it moves up when the rig link becomes a session part",
+)];
 
 fn rank(m: &str) -> Option<u8> {
     RANKS.iter().find(|(n, _)| *n == m).map(|(_, r)| *r)

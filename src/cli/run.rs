@@ -14,8 +14,8 @@ use roller_hil::config::launch::{Launch, ZenohSettings, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::model::dynamics::Geometry;
 use roller_hil::record::Record;
-use roller_hil::rig::monitor::RigMonitor;
 use roller_hil::rt::runloop::StatusRecord;
+use roller_hil::session::monitor::RigMonitor;
 use roller_hil::session::realtime::{self, Outcome, RunOptions, Session};
 use roller_hil::session::recorder::Progress;
 

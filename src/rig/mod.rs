@@ -8,5 +8,4 @@ pub mod description;
 pub mod emulator;
 pub mod limiter;
 pub mod link;
-pub mod monitor;
 pub mod state;

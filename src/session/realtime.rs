@@ -19,6 +19,7 @@ use std::thread::JoinHandle;
 
 use crossbeam::queue::ArrayQueue;
 
+use super::monitor::RigMonitor;
 use crate::analysis::kinematics::{self, FloorKinematics};
 use crate::can::dbc::{Database, EMBEDDED_DBC};
 use crate::can::inputs::{Decoded, InputDecoder};
@@ -34,7 +35,6 @@ use crate::model::dynamics::Geometry;
 use crate::model::{Params, Scenario, Simulator};
 use crate::rig::controller::{AckOut, RigTick};
 use crate::rig::link::RigLink;
-use crate::rig::monitor::RigMonitor;
 use crate::rt::runloop::{self, LoopConfig, LoopReport, NoIo, StatusRecord, TickIo, TickRecord};
 use crate::rt::setup;
 

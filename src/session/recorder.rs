@@ -14,11 +14,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use crossbeam::queue::ArrayQueue;
 
+use super::monitor::RigMonitor;
 use crate::csvout;
 use crate::io::bridge::LoggedInput;
 use crate::io::bus::{self, LogItem};
 use crate::io::mcap_rec::Recorder;
-use crate::rig::monitor::RigMonitor;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
 use super::realtime::RunError;

@@ -6,10 +6,10 @@
 //! Pure: tick records in, documents and records out. It allocates, so it
 //! runs on the recorder thread, never on the loop thread.
 
-use super::controller::RigTick;
-use super::state::{FaultCause, RigState};
 use crate::analysis::live::{LIVE_SIGNALS, LiveCompare, LiveSummary};
 use crate::record::Record;
+use crate::rig::controller::RigTick;
+use crate::rig::state::{FaultCause, RigState};
 use crate::rt::runloop::TickRecord;
 
 /// One state change.
