@@ -310,7 +310,8 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         std::thread::sleep(Duration::from_millis(300));
         let (t, st, ig, c, sp) =
             (ticks_rx, Arc::clone(&statuses), ingest, Arc::new(zenoh_io::ZenohCounters::default()), Arc::clone(&stop));
-        let h = std::thread::spawn(move || zenoh_io::run(session, s, t, st, ig, c, sp, None));
+        let ends = zenoh_io::ZenohEnds { ticks: t, ingest: ig, rig: None };
+        let h = std::thread::spawn(move || zenoh_io::run(session, s, ends, st, c, sp));
         for tick in 0..1000u64 {
             let mut r = roller_hil::rt::runloop::TickRecord {
                 outputs: Default::default(),

@@ -122,13 +122,16 @@ pub struct ZenohCounters {
     pub ingest_full: AtomicU64,
     pub bad_payloads: AtomicU64,
     pub queries: AtomicU64,
+    /// Query replies that could not be sent (the querier gone, say).
+    pub reply_errors: AtomicU64,
 }
 
 impl ZenohCounters {
     pub fn to_json(&self) -> serde_json::Value {
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
         serde_json::json!({"published": l(&self.published), "publish_errors": l(&self.publish_errors), "ingested": l(&self.ingested),
-            "ingest_full": l(&self.ingest_full), "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries)})
+            "ingest_full": l(&self.ingest_full), "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries),
+            "reply_errors": l(&self.reply_errors)})
     }
 }
 
@@ -172,215 +175,261 @@ pub fn parse_command(parameter: Option<&str>, payload: Option<&[u8]>) -> Result<
 /// How long a command query waits for the loop's answer.
 const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// The zenoh side of a run: declares everything, then publishes from the
-/// queues until `stop` and the queues are drained.
-// Eight parameters, one per queue end and setting: the session lifecycle
-// (issue 15) will own them as one part.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    session: zenoh::Session,
-    s: ZenohSettings,
-    mut ticks: rtrb::Consumer<TickRecord>,
-    statuses: Arc<ArrayQueue<StatusRecord>>,
-    ingest: rtrb::Producer<MeasuredSample>,
+/// The loop-side ends the zenoh thread serves: the tick records to
+/// publish, the ring measured samples go into, and the rig's command path.
+pub struct ZenohEnds {
+    pub ticks: rtrb::Consumer<TickRecord>,
+    pub ingest: rtrb::Producer<MeasuredSample>,
+    pub rig: Option<RigZenoh>,
+}
+
+type Pub = zenoh::pubsub::Publisher<'static>;
+
+/// Every publisher of a run.
+struct Publishers {
+    /// One per [`SCALAR_KEYS`] entry, in its order.
+    scalars: Vec<Pub>,
+    /// Measured cab pitch and roll (derived from the floor sensors).
+    derived: Vec<Pub>,
+    status: Pub,
+    /// `rig/state`, `rig/ack`, `compare/live` when a rig is driven.
+    rig: Option<(Pub, Pub, Pub)>,
+}
+
+fn zerr(x: zenoh::Error) -> ZenohError {
+    ZenohError(x.to_string())
+}
+
+/// A real-time data publisher. It blocks this I/O thread, never the loop:
+/// if the network cannot keep up, the loop's bounded queue to this thread
+/// fills and the loop counts the drops, instead of zenoh dropping samples
+/// silently.
+fn data_publisher(session: &zenoh::Session, key: String, encoding: &Encoding) -> Result<Pub, ZenohError> {
+    session
+        .declare_publisher(key)
+        .encoding(encoding.clone())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(zerr)
+}
+
+fn json_publisher(session: &zenoh::Session, key: String) -> Result<Pub, ZenohError> {
+    session.declare_publisher(key).encoding(Encoding::APPLICATION_JSON).wait().map_err(zerr)
+}
+
+fn declare_publishers(session: &zenoh::Session, p: &str, binary: bool, rig: bool) -> Result<Publishers, ZenohError> {
+    let encoding = if binary { Encoding::APPLICATION_OCTET_STREAM } else { Encoding::APPLICATION_JSON };
+    let scalars =
+        SCALAR_KEYS.iter().map(|k| data_publisher(session, format!("{p}/{k}"), &encoding)).collect::<Result<_, _>>()?;
+    let derived = ["measured/cab/pitch_accel", "measured/cab/roll_accel"]
+        .iter()
+        .map(|k| data_publisher(session, format!("{p}/{k}"), &encoding))
+        .collect::<Result<_, _>>()?;
+    let rig = if rig {
+        let j = |k: &str| json_publisher(session, format!("{p}/{k}"));
+        Some((j("rig/state")?, j("rig/ack")?, j("compare/live")?))
+    } else {
+        None
+    };
+    Ok(Publishers { scalars, derived, status: json_publisher(session, format!("{p}/status"))?, rig })
+}
+
+/// Counts a failed reply to a query: nobody else could hear of it.
+fn count_reply(res: zenoh::Result<()>, c: &ZenohCounters) {
+    if res.is_err() {
+        c.reply_errors.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// `status` answers with the latest status document.
+fn declare_status_queryable(
+    session: &zenoh::Session,
+    p: &str,
+    latest: Arc<Mutex<String>>,
     c: Arc<ZenohCounters>,
-    stop: Arc<AtomicBool>,
-    rig: Option<RigZenoh>,
-) -> Result<(), ZenohError> {
-    let e = |x: zenoh::Error| ZenohError(x.to_string());
-    let p = prefix(&s);
-    let encoding = if s.binary { Encoding::APPLICATION_OCTET_STREAM } else { Encoding::APPLICATION_JSON };
-    let mut pubs = Vec::with_capacity(SCALAR_KEYS.len());
-    for k in SCALAR_KEYS {
-        pubs.push(
-            session
-                .declare_publisher(format!("{p}/{k}"))
-                .encoding(encoding.clone())
-                // Block this I/O thread, never the loop: if the network
-                // cannot keep up, the loop's bounded queue to this thread
-                // fills and the loop counts the drops, instead of zenoh
-                // dropping samples silently.
-                .congestion_control(CongestionControl::Block)
-                .priority(Priority::RealTime)
-                .express(true)
-                .wait()
-                .map_err(e)?,
-        );
-    }
-    let status_pub =
-        session.declare_publisher(format!("{p}/status")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)?;
-    let mut derived_pubs = Vec::with_capacity(2);
-    for k in ["measured/cab/pitch_accel", "measured/cab/roll_accel"] {
-        derived_pubs.push(
-            session
-                .declare_publisher(format!("{p}/{k}"))
-                .encoding(encoding.clone())
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .wait()
-                .map_err(e)?,
-        );
-    }
-    let latest = Arc::new(Mutex::new(String::from("{\"state\":\"INIT\"}")));
-    let (l2, c2) = (Arc::clone(&latest), Arc::clone(&c));
-    let _queryable = session
+) -> Result<zenoh::query::Queryable<()>, ZenohError> {
+    session
         .declare_queryable(format!("{p}/status"))
         .callback(move |q| {
-            c2.queries.fetch_add(1, Ordering::Relaxed);
-            let body = l2.lock().map(|g| g.clone()).unwrap_or_default();
-            let _ = q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).wait();
+            c.queries.fetch_add(1, Ordering::Relaxed);
+            let body = latest.lock().map(|g| g.clone()).unwrap_or_default();
+            count_reply(q.reply(q.key_expr().clone(), body).encoding(Encoding::APPLICATION_JSON).wait(), &c);
         })
         .wait()
-        .map_err(e)?;
-    let (iq, c3) = (Mutex::new(ingest), Arc::clone(&c));
-    let _sub = session
+        .map_err(zerr)
+}
+
+/// Measured floor accelerations into the loop's ingest ring; bad payloads
+/// are counted and the first few named, so a broken sender is easy to find.
+fn declare_ingest(
+    session: &zenoh::Session,
+    p: &str,
+    ingest: rtrb::Producer<MeasuredSample>,
+    c: Arc<ZenohCounters>,
+) -> Result<zenoh::pubsub::Subscriber<()>, ZenohError> {
+    let iq = Mutex::new(ingest);
+    session
         .declare_subscriber(format!("{p}/measured/floor/*/accel"))
         .callback(move |sample| {
-            let key = sample.key_expr().as_str().to_string();
+            let key = sample.key_expr().as_str();
             let sensor = key.rsplit('/').nth(1).and_then(|n| n.parse::<usize>().ok()).filter(|n| (1..=4).contains(n));
             let bytes = sample.payload().to_bytes();
             match (sensor, decode_scalar(&bytes)) {
                 (Some(n), Ok((seq, t_s, value_m_s2))) => {
-                    c3.ingested.fetch_add(1, Ordering::Relaxed);
+                    c.ingested.fetch_add(1, Ordering::Relaxed);
                     let full = iq
                         .lock()
                         .map(|mut q| q.push(MeasuredSample { sensor: n - 1, seq, t_s, value_m_s2 }).is_err())
                         .unwrap_or(true);
                     if full {
-                        c3.ingest_full.fetch_add(1, Ordering::Relaxed);
+                        c.ingest_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 (_, res) => {
-                    // Counted; the first few are named so a broken sender is easy to find.
-                    let k = c3.bad_payloads.fetch_add(1, Ordering::Relaxed);
-                    if k < 5 {
-                        eprintln!(
-                            "zenoh: {key}: bad payload ({}), ignored",
-                            res.err().unwrap_or_else(|| "sensor number must be 1..4".into())
-                        );
+                    if c.bad_payloads.fetch_add(1, Ordering::Relaxed) < 5 {
+                        let why = res.err().unwrap_or_else(|| "sensor number must be 1..4".into());
+                        eprintln!("zenoh: {key}: bad payload ({why}), ignored");
                     }
                 }
             }
         })
         .wait()
-        .map_err(e)?;
+        .map_err(zerr)
+}
 
-    let mut rig_pubs = None;
-    let mut _rig_queryable = None;
-    let mut docs = None;
-    if let Some(rz) = rig {
-        docs = Some(rz.docs);
-        let json_pub = |k: &str| {
-            session.declare_publisher(format!("{p}/{k}")).encoding(Encoding::APPLICATION_JSON).wait().map_err(e)
-        };
-        rig_pubs = Some((json_pub("rig/state")?, json_pub("rig/ack")?, json_pub("compare/live")?));
-        let cmds = Mutex::new(rz.commands);
-        // The answers and those taken for other queries, which wait here
-        // for their own.
-        let mailbox: Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)> = Mutex::new((rz.acks, Vec::new()));
-        let next_seq = Arc::new(std::sync::atomic::AtomicU8::new(1));
-        let c4 = Arc::clone(&c);
-        _rig_queryable = Some(
-            session
-                .declare_queryable(format!("{p}/rig/command"))
-                .callback(move |q| {
-                    c4.queries.fetch_add(1, Ordering::Relaxed);
-                    let payload = q.payload().map(|z| z.to_bytes().to_vec());
-                    let code = match parse_command(q.parameters().get("cmd"), payload.as_deref()) {
-                        Ok(code) => code,
-                        Err(why) => {
-                            let _ = q.reply_err(serde_json::json!({"error": why}).to_string()).wait();
-                            return;
-                        }
-                    };
-                    let seq = next_seq.fetch_add(1, Ordering::Relaxed);
-                    let queued = cmds.lock().map(|mut q| q.push(ZenohCommand { code, seq }).is_ok()).unwrap_or(false);
-                    if !queued {
-                        let _ = q.reply_err(r#"{"error":"command queue full"}"#).wait();
-                        return;
-                    }
-                    let deadline = std::time::Instant::now() + COMMAND_TIMEOUT;
-                    let answer = loop {
-                        if let Ok(mut g) = mailbox.lock() {
-                            let (acks, m) = &mut *g;
-                            while let Ok(a) = acks.pop() {
-                                m.push(a);
-                            }
-                            if let Some(k) = m.iter().position(|a| a.seq == seq) {
-                                break Some(m.swap_remove(k));
-                            }
-                        }
-                        if std::time::Instant::now() > deadline {
-                            break None;
-                        }
-                        std::thread::sleep(Duration::from_millis(1));
-                    };
-                    match answer {
-                        Some(a) => {
-                            let _ = q
-                                .reply(q.key_expr().clone(), ack_json(&a, 0))
-                                .encoding(Encoding::APPLICATION_JSON)
-                                .wait();
-                        }
-                        None => {
-                            let _ = q.reply_err(r#"{"error":"the loop did not answer within 1 s"}"#).wait();
-                        }
-                    }
-                })
-                .wait()
-                .map_err(e)?,
-        );
+/// `rig/command?cmd=…`: queues the command for the loop and answers with
+/// its ack (or an error after [`COMMAND_TIMEOUT`]).
+fn declare_rig_commands(
+    session: &zenoh::Session,
+    p: &str,
+    commands: rtrb::Producer<ZenohCommand>,
+    acks: rtrb::Consumer<AckOut>,
+    c: Arc<ZenohCounters>,
+) -> Result<zenoh::query::Queryable<()>, ZenohError> {
+    let cmds = Mutex::new(commands);
+    // The answers, and those taken for other queries, which wait here for their own.
+    let mailbox: Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)> = Mutex::new((acks, Vec::new()));
+    let next_seq = std::sync::atomic::AtomicU8::new(1);
+    session
+        .declare_queryable(format!("{p}/rig/command"))
+        .callback(move |q| {
+            c.queries.fetch_add(1, Ordering::Relaxed);
+            let payload = q.payload().map(|z| z.to_bytes().to_vec());
+            let code = match parse_command(q.parameters().get("cmd"), payload.as_deref()) {
+                Ok(code) => code,
+                Err(why) => return count_reply(q.reply_err(serde_json::json!({"error": why}).to_string()).wait(), &c),
+            };
+            let seq = next_seq.fetch_add(1, Ordering::Relaxed);
+            let queued = cmds.lock().map(|mut q| q.push(ZenohCommand { code, seq }).is_ok()).unwrap_or(false);
+            if !queued {
+                return count_reply(q.reply_err(r#"{"error":"command queue full"}"#).wait(), &c);
+            }
+            let res = match await_ack(&mailbox, seq) {
+                Some(a) => q.reply(q.key_expr().clone(), ack_json(&a, 0)).encoding(Encoding::APPLICATION_JSON).wait(),
+                None => q.reply_err(r#"{"error":"the loop did not answer within 1 s"}"#).wait(),
+            };
+            count_reply(res, &c);
+        })
+        .wait()
+        .map_err(zerr)
+}
+
+/// Waits up to [`COMMAND_TIMEOUT`] for the ack of `seq` (on a zenoh
+/// callback thread, never the loop's).
+fn await_ack(mailbox: &Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)>, seq: u8) -> Option<AckOut> {
+    let deadline = std::time::Instant::now() + COMMAND_TIMEOUT;
+    loop {
+        if let Ok(mut g) = mailbox.lock() {
+            let (acks, m) = &mut *g;
+            while let Ok(a) = acks.pop() {
+                m.push(a);
+            }
+            if let Some(k) = m.iter().position(|a| a.seq == seq) {
+                return Some(m.swap_remove(k));
+            }
+        }
+        if std::time::Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
-    let mut last_rig_state = None;
+}
 
+/// Publishes `v` as a scalar sample, counting the outcome.
+fn put_scalar(p: &Pub, binary: bool, buf: &mut String, seq: u64, t_s: f64, v: f64, c: &ZenohCounters) {
+    let res = if binary {
+        p.put(encode_scalar_binary(seq, t_s, v).to_vec()).wait()
+    } else {
+        scalar_json(buf, seq, t_s, v);
+        p.put(buf.as_str()).wait()
+    };
+    match res {
+        Ok(()) => c.published.fetch_add(1, Ordering::Relaxed),
+        Err(_) => c.publish_errors.fetch_add(1, Ordering::Relaxed),
+    };
+}
+
+/// Publishes a JSON document, counting a failure.
+fn put_doc(p: &Pub, doc: &str, c: &ZenohCounters) {
+    if p.put(doc).wait().is_err() {
+        c.publish_errors.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The zenoh side of a run: declares everything, then publishes from the
+/// queues until `stop` and the queues are drained.
+pub fn run(
+    session: zenoh::Session,
+    s: ZenohSettings,
+    ends: ZenohEnds,
+    statuses: Arc<ArrayQueue<StatusRecord>>,
+    c: Arc<ZenohCounters>,
+    stop: Arc<AtomicBool>,
+) -> Result<(), ZenohError> {
+    let p = prefix(&s);
+    let ZenohEnds { mut ticks, ingest, rig } = ends;
+    let pubs = declare_publishers(&session, &p, s.binary, rig.is_some())?;
+    let latest = Arc::new(Mutex::new(String::from("{\"state\":\"INIT\"}")));
+    let _status = declare_status_queryable(&session, &p, Arc::clone(&latest), Arc::clone(&c))?;
+    let _ingest = declare_ingest(&session, &p, ingest, Arc::clone(&c))?;
+    let (docs, _commands) = match rig {
+        Some(rz) => (Some(rz.docs), Some(declare_rig_commands(&session, &p, rz.commands, rz.acks, Arc::clone(&c))?)),
+        None => (None, None),
+    };
+    let mut last_rig_state = None;
     let mut buf = String::with_capacity(128);
     loop {
         let mut any = false;
-        if let (Some(docs), Some((_, _, live_pub))) = (&docs, &rig_pubs) {
+        if let (Some(docs), Some((_, _, live_pub))) = (&docs, &pubs.rig) {
             while let Some((key, doc)) = docs.pop() {
                 any = true;
                 if key == "compare/live" {
-                    let _ = live_pub.put(doc).wait();
+                    put_doc(live_pub, &doc, &c);
                 }
             }
         }
         while let Ok(r) = ticks.pop() {
             any = true;
-            if let (Some(g), Some((state_pub, ack_pub, _))) = (&r.rig, &rig_pubs) {
+            if let (Some(g), Some((state_pub, ack_pub, _))) = (&r.rig, &pubs.rig) {
                 let key = (g.state, g.cause);
                 if g.tick % 100 == 0 || last_rig_state != Some(key) {
                     last_rig_state = Some(key);
                     rig_json(&mut buf, g);
-                    let _ = state_pub.put(buf.as_str()).wait();
+                    put_doc(state_pub, &buf, &c);
                 }
                 for a in g.acks.iter().flatten() {
-                    let _ = ack_pub.put(ack_json(a, g.tick)).wait();
+                    put_doc(ack_pub, &ack_json(a, g.tick), &c);
                 }
             }
-            let vals = scalars(&r.outputs);
-            for (k, v) in vals.iter().enumerate() {
-                let res = if s.binary {
-                    pubs[k].put(encode_scalar_binary(r.outputs.tick, r.outputs.t_s, *v).to_vec()).wait()
-                } else {
-                    scalar_json(&mut buf, r.outputs.tick, r.outputs.t_s, *v);
-                    pubs[k].put(buf.as_str()).wait()
-                };
-                match res {
-                    Ok(()) => c.published.fetch_add(1, Ordering::Relaxed),
-                    Err(_) => c.publish_errors.fetch_add(1, Ordering::Relaxed),
-                };
+            let (seq, t_s) = (r.outputs.tick, r.outputs.t_s);
+            for (k, v) in scalars(&r.outputs).iter().enumerate() {
+                put_scalar(&pubs.scalars[k], s.binary, &mut buf, seq, t_s, *v, &c);
             }
             for (k, v) in [r.measured.pitch_pairs_rad_s2, r.measured.roll_pairs_rad_s2].into_iter().enumerate() {
                 if let Some(v) = v {
-                    let res = if s.binary {
-                        derived_pubs[k].put(encode_scalar_binary(r.outputs.tick, r.outputs.t_s, v).to_vec()).wait()
-                    } else {
-                        scalar_json(&mut buf, r.outputs.tick, r.outputs.t_s, v);
-                        derived_pubs[k].put(buf.as_str()).wait()
-                    };
-                    if res.is_err() {
-                        c.publish_errors.fetch_add(1, Ordering::Relaxed);
-                    }
+                    put_scalar(&pubs.derived[k], s.binary, &mut buf, seq, t_s, v, &c);
                 }
             }
         }
@@ -390,7 +439,7 @@ pub fn run(
             if let Ok(mut g) = latest.lock() {
                 g.clone_from(&doc);
             }
-            let _ = status_pub.put(doc).wait();
+            put_doc(&pubs.status, &doc, &c);
         }
         if !any {
             if stop.load(Ordering::Relaxed) && ticks.is_empty() {
@@ -399,8 +448,7 @@ pub fn run(
             std::thread::sleep(Duration::from_micros(300));
         }
     }
-    let _ = session.close().wait();
-    Ok(())
+    session.close().wait().map_err(zerr)
 }
 
 #[cfg(test)]

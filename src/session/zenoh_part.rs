@@ -9,15 +9,10 @@ use std::thread::JoinHandle;
 use crossbeam::queue::ArrayQueue;
 
 use crate::config::launch::ZenohSettings;
-use crate::io::zenoh_io::{self, MeasuredSample, RigZenoh, ZenohCounters, ZenohError};
-use crate::rt::runloop::{StatusRecord, TickRecord};
+use crate::io::zenoh_io::{self, ZenohCounters, ZenohError};
+use crate::rt::runloop::StatusRecord;
 
-/// The loop-side ends the zenoh thread serves.
-pub struct ZenohEnds {
-    pub ticks: rtrb::Consumer<TickRecord>,
-    pub ingest: rtrb::Producer<MeasuredSample>,
-    pub rig: Option<RigZenoh>,
-}
+pub use crate::io::zenoh_io::ZenohEnds;
 
 pub struct ZenohPart {
     settings: ZenohSettings,
@@ -67,7 +62,7 @@ impl ZenohPart {
         self.thread = Some(
             std::thread::Builder::new()
                 .name("zenoh".into())
-                .spawn(move || zenoh_io::run(session, z, ends.ticks, st, ends.ingest, c, s, ends.rig))?,
+                .spawn(move || zenoh_io::run(session, z, ends, st, c, s))?,
         );
         Ok(())
     }
