@@ -10,6 +10,7 @@
 //! It checks, before any step is taken, that a measured profile covers the
 //! distance the run will read.
 
+pub mod emulator;
 pub mod monitor;
 pub mod realtime;
 pub mod recorder;
