@@ -372,6 +372,9 @@ fn killed(o: &std::process::Output) -> bool {
     o.status.code().is_none_or(|c| c == 124 || c == 137)
 }
 
+/// More skipped loop ticks than this in a closed-loop run make it inconclusive.
+const BRIDGE_SKIPPED_TICKS_SPOIL: u64 = 200;
+
 /// Bridge + emulator for 10 s, the emulator started first: the emulator's
 /// floors, seat and the derived pitch and roll match the simulated ones
 /// (weighted RMS within 10 %), and the compare report is written.
@@ -409,6 +412,16 @@ pub fn closed_loop(link: Link, name: &str) {
                 "attempt {attempt}: spoiled by a stall (the rig held for {hold} ticks and dropped {dropped} late sets; bridge gaps {}), retaken",
                 rig["live"]["setpoint_gaps"]
             );
+            continue;
+        }
+        // The bridge's own loop skipping ticks (Skip policy) puts the model
+        // behind the rig's clock; the comparison then pairs samples of
+        // different instants. Seen in the UML guest: 430 skipped ticks in
+        // 12 s (compute p99 0.95 ms) put the floors +6..+13 % off while
+        // seat, pitch and roll stayed within 1.2 %; clean runs skip 45-91.
+        let skipped = st["skipped_ticks"].as_u64().unwrap_or(0);
+        if skipped > BRIDGE_SKIPPED_TICKS_SPOIL && attempt < ATTEMPTS {
+            eprintln!("attempt {attempt}: spoiled by a stall (the bridge loop skipped {skipped} ticks), retaken");
             continue;
         }
         assert!(o.status.success(), "the bridge ends cleanly after its fade-out");
