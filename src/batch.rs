@@ -12,16 +12,8 @@ use crate::model::{Fault, Simulator, TickOutputs};
 use crate::record::Record;
 
 /// The ride signals a member keeps for analysis (MODEL.md §8), in
-/// `simulate`'s column names.
-pub const RIDE_SIGNALS: [&str; 7] = [
-    "seat_accel_m_s2",
-    "cab_pitch_accel_rad_s2",
-    "cab_roll_accel_rad_s2",
-    "floor1_accel_m_s2",
-    "floor2_accel_m_s2",
-    "floor3_accel_m_s2",
-    "floor4_accel_m_s2",
-];
+/// `simulate`'s column names: the channel table's.
+pub const RIDE_SIGNALS: [&str; 7] = crate::analysis::channels::COLUMNS;
 
 /// Why a batch run failed.
 #[derive(Debug, thiserror::Error)]
@@ -50,8 +42,7 @@ pub fn ride_record(
         let o = sim.step_tick().map_err(|fault| BatchError::Fault { origin: origin.into(), fault })?;
         on_row(&o).map_err(|source| BatchError::Write { origin: origin.into(), source })?;
         t_s.push(o.t_s);
-        let values = [o.seat_accel_m_s2, o.cab_pitch_accel_rad_s2, o.cab_roll_accel_rad_s2];
-        for (c, v) in cols.iter_mut().zip(values.into_iter().chain(o.floor_accel_m_s2)) {
+        for (c, v) in cols.iter_mut().zip(crate::analysis::channels::values(&o)) {
             c.push(v);
         }
     }

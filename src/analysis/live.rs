@@ -11,16 +11,9 @@ use super::record::default_weighting;
 use super::weighting::{IirWeighting, Weighting};
 
 /// The compared signals: simulated column names (the measured side is the
-/// rig's seat, floor sensors, and the pitch and roll derived from them).
-pub const LIVE_SIGNALS: [&str; 7] = [
-    "seat_accel_m_s2",
-    "cab_pitch_accel_rad_s2",
-    "cab_roll_accel_rad_s2",
-    "floor1_accel_m_s2",
-    "floor2_accel_m_s2",
-    "floor3_accel_m_s2",
-    "floor4_accel_m_s2",
-];
+/// rig's seat, floor sensors, and the pitch and roll derived from them), in
+/// the order of the channel table.
+pub const LIVE_SIGNALS: [&str; 7] = super::channels::COLUMNS;
 
 const SEGMENT: usize = 4096;
 

@@ -2,6 +2,7 @@
 //!
 //! Plain slices in, numbers out. No I/O, no clock, no global state.
 
+pub mod channels;
 pub mod compare;
 pub mod ensemble;
 pub mod kinematics;

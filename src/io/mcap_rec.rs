@@ -20,7 +20,6 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 use super::bridge::{Input, InputReplay, LoggedInput, ZenohCommand};
 use super::bus::LogItem;
 use super::zenoh_io::MeasuredSample;
-use crate::model::TickOutputs;
 use crate::rig::controller::LoopHealth;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
@@ -76,27 +75,8 @@ pub fn ack_json(a: &crate::rig::controller::AckOut, tick: u64) -> String {
     .to_string()
 }
 
-/// Topics of the scalar output channels, in the order of [`scalars`].
-pub const SCALAR_TOPICS: [&str; 7] = [
-    "/seat/accel",
-    "/cab/pitch_accel",
-    "/cab/roll_accel",
-    "/cab/floor/1/accel",
-    "/cab/floor/2/accel",
-    "/cab/floor/3/accel",
-    "/cab/floor/4/accel",
-];
-
-/// Topics of the measured inputs: floor sensors 1..4, then the pitch and
-/// roll derived from them (MODEL.md §9).
-pub const MEASURED_TOPICS: [&str; 6] = [
-    "/measured/floor/1/accel",
-    "/measured/floor/2/accel",
-    "/measured/floor/3/accel",
-    "/measured/floor/4/accel",
-    "/measured/cab/pitch_accel",
-    "/measured/cab/roll_accel",
-];
+/// Topics of the scalar outputs and of the measured inputs: the channel table's.
+pub use crate::analysis::channels::{MEASURED_TOPICS, TOPICS as SCALAR_TOPICS};
 
 /// Topics of the raw ingested samples, at the tick each arrived: what a
 /// replay feeds back to reproduce a run.
@@ -228,10 +208,7 @@ pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option
 }
 
 /// The scalar outputs, in [`SCALAR_TOPICS`] order.
-pub fn scalars(o: &TickOutputs) -> [f64; 7] {
-    let f = o.floor_accel_m_s2;
-    [o.seat_accel_m_s2, o.cab_pitch_accel_rad_s2, o.cab_roll_accel_rad_s2, f[0], f[1], f[2], f[3]]
-}
+pub use crate::analysis::channels::values as scalars;
 
 /// Writes `{"seq":N,"t_s":T,"value":V}` (shortest round-trip floats).
 pub fn scalar_json(out: &mut String, seq: u64, t_s: f64, v: f64) {

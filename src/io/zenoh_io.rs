@@ -22,7 +22,8 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::{CongestionControl, Priority};
 
 use super::bridge::ZenohCommand;
-use super::mcap_rec::{ack_json, rig_json, scalar_json, scalars};
+use super::mcap_rec::{ack_json, rig_json, scalar_json};
+use crate::analysis::channels::{MEASURED_TOPICS, TOPICS, values as scalars};
 use crate::config::launch::ZenohSettings;
 use crate::rig::controller::AckOut;
 use crate::rt::runloop::{StatusRecord, TickRecord};
@@ -31,17 +32,6 @@ use crate::rt::runloop::{StatusRecord, TickRecord};
 #[derive(Debug, thiserror::Error)]
 #[error("zenoh: {0}")]
 pub struct ZenohError(pub String);
-
-/// The key suffixes of the scalar outputs, in `scalars()` order.
-pub const SCALAR_KEYS: [&str; 7] = [
-    "seat/accel",
-    "cab/pitch_accel",
-    "cab/roll_accel",
-    "cab/floor/1/accel",
-    "cab/floor/2/accel",
-    "cab/floor/3/accel",
-    "cab/floor/4/accel",
-];
 
 /// `roller/<rig-id>`.
 pub fn prefix(s: &ZenohSettings) -> String {
@@ -187,7 +177,7 @@ type Pub = zenoh::pubsub::Publisher<'static>;
 
 /// Every publisher of a run.
 struct Publishers {
-    /// One per [`SCALAR_KEYS`] entry, in its order.
+    /// One per ride channel, in the channel table's order.
     scalars: Vec<Pub>,
     /// Measured cab pitch and roll (derived from the floor sensors).
     derived: Vec<Pub>,
@@ -221,11 +211,13 @@ fn json_publisher(session: &zenoh::Session, key: String) -> Result<Pub, ZenohErr
 
 fn declare_publishers(session: &zenoh::Session, p: &str, binary: bool, rig: bool) -> Result<Publishers, ZenohError> {
     let encoding = if binary { Encoding::APPLICATION_OCTET_STREAM } else { Encoding::APPLICATION_JSON };
+    // Keys are the channel table's topics under the prefix.
     let scalars =
-        SCALAR_KEYS.iter().map(|k| data_publisher(session, format!("{p}/{k}"), &encoding)).collect::<Result<_, _>>()?;
-    let derived = ["measured/cab/pitch_accel", "measured/cab/roll_accel"]
+        TOPICS.iter().map(|t| data_publisher(session, format!("{p}{t}"), &encoding)).collect::<Result<_, _>>()?;
+    // The pitch and roll derived from the measured floors.
+    let derived = MEASURED_TOPICS[4..]
         .iter()
-        .map(|k| data_publisher(session, format!("{p}/{k}"), &encoding))
+        .map(|t| data_publisher(session, format!("{p}{t}"), &encoding))
         .collect::<Result<_, _>>()?;
     let rig = if rig {
         let j = |k: &str| json_publisher(session, format!("{p}/{k}"));
