@@ -218,11 +218,11 @@ fn report(launch: &Launch, o: &Outcome) {
         eprintln!("model fault: {f}");
     }
     if launch.can.is_some() {
-        eprintln!("bus {}: {}", o.bus_name, o.counters.to_json());
+        eprintln!("bus {}: {}; loop {}", o.bus_name, o.counters.to_json(), o.loop_counters.to_json());
     }
-    let clipped: Vec<String> = roller_hil::io::bus::FULL_SCALE_CHANNELS
+    let clipped: Vec<String> = roller_hil::io::bridge::FULL_SCALE_CHANNELS
         .iter()
-        .zip(&o.counters.full_scale_samples)
+        .zip(&o.loop_counters.full_scale_samples)
         .filter_map(|(n, a)| {
             let k = a.load(Ordering::Relaxed);
             (k > 0).then(|| format!("{n} {k}"))

@@ -4,7 +4,7 @@
 //! Queue operations and arithmetic only, so it is real-time safe.
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::bus::{BusCounters, TxSender};
 use super::zenoh_io::MeasuredSample;
@@ -64,8 +64,38 @@ impl InputReplay {
     }
 }
 
+/// The loop's own I/O counters (the bus threads count in [`BusCounters`]).
+#[derive(Debug, Default)]
+pub struct LoopCounters {
+    /// Frames the loop could not queue: the TX ring was full.
+    pub tx_queue_full: AtomicU64,
+    /// Consumed inputs the loop could not log for the recording (its ring
+    /// was full): a replay of that recording is then not exact.
+    pub input_log_full: AtomicU64,
+    /// Measured samples at the signal's full scale, floors 1–4 then the
+    /// seat: a saturated accelerometer, so RMS and PSD there read low.
+    pub full_scale_samples: [AtomicU64; 5],
+}
+
+/// The channels of [`LoopCounters::full_scale_samples`].
+pub const FULL_SCALE_CHANNELS: [&str; 5] = ["floor1", "floor2", "floor3", "floor4", "seat"];
+
+impl LoopCounters {
+    /// A JSON object of every counter.
+    pub fn to_json(&self) -> serde_json::Value {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let full: serde_json::Map<_, _> = FULL_SCALE_CHANNELS
+            .iter()
+            .zip(&self.full_scale_samples)
+            .map(|(n, a)| (n.to_string(), serde_json::json!(l(a))))
+            .collect();
+        serde_json::json!({"tx_queue_full": l(&self.tx_queue_full), "input_log_full": l(&self.input_log_full),
+            "full_scale_samples": full})
+    }
+}
+
 /// Queues a frame for the TX thread; a full ring is counted, not waited on.
-fn push_counted(tx: &mut TxSender, c: &BusCounters, f: Frame) {
+fn push_counted(tx: &mut TxSender, c: &LoopCounters, f: Frame) {
     if tx.push(f).is_err() {
         c.tx_queue_full.fetch_add(1, Ordering::Relaxed);
     }
@@ -80,7 +110,7 @@ struct SensorSlot {
 }
 
 /// A measured signal watched for saturation: its channel of
-/// [`BusCounters::full_scale_samples`], and thresholds half an LSB inside
+/// [`LoopCounters::full_scale_samples`], and thresholds half an LSB inside
 /// the signal's full scale (a decoded value sits exactly on it).
 #[derive(Debug, Clone, Copy)]
 struct FullScaleWatch {
@@ -101,6 +131,7 @@ pub struct QueueIo {
     rx: rtrb::Consumer<Decoded>,
     zenoh_in: Option<rtrb::Consumer<MeasuredSample>>,
     counters: Arc<BusCounters>,
+    loop_counters: Arc<LoopCounters>,
     /// Newest accepted frame of each database message.
     pub latest: Vec<Option<Decoded>>,
     slots: Vec<SensorSlot>,
@@ -172,6 +203,7 @@ impl QueueIo {
             rx,
             zenoh_in: None,
             counters,
+            loop_counters: Arc::default(),
             latest: vec![None; db.messages.len()],
             slots,
             full_scale,
@@ -194,6 +226,11 @@ impl QueueIo {
 
     /// Drives a shaker rig: setpoints from the rig controller, its
     /// commands, heartbeat and feedback from the received frames.
+    /// The loop's own I/O counters, shared with whoever reports them.
+    pub fn loop_counters(&self) -> Arc<LoopCounters> {
+        Arc::clone(&self.loop_counters)
+    }
+
     pub fn with_rig(mut self, link: RigLink) -> Self {
         self.rig = Some(link);
         self
@@ -253,7 +290,7 @@ impl QueueIo {
                         && let Some(v) = d.values.get(w.signal)
                         && (*v <= w.lo || *v >= w.hi)
                     {
-                        self.counters.full_scale_samples[w.channel].fetch_add(1, Ordering::Relaxed);
+                        self.loop_counters.full_scale_samples[w.channel].fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 if let Some(slot) = self.latest.get_mut(d.message) {
@@ -262,7 +299,7 @@ impl QueueIo {
                 if let Some(l) = self.rig.as_mut()
                     && let Some(ack) = l.on_frame(&d)
                 {
-                    push_counted(&mut self.tx, &self.counters, l.ack_frame(&ack));
+                    push_counted(&mut self.tx, &self.loop_counters, l.ack_frame(&ack));
                 }
             }
             Input::Sample(s) => {
@@ -284,7 +321,7 @@ impl QueueIo {
         if let Some(log) = self.input_log.as_mut()
             && log.push(LoggedInput { tick, input }).is_err()
         {
-            self.counters.input_log_full.fetch_add(1, Ordering::Relaxed);
+            self.loop_counters.input_log_full.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -391,14 +428,14 @@ impl TickIo for QueueIo {
             l.ctl.step(&out.rf_mount_disp_m, &h);
         }
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&mut self.tx, &self.counters);
+        let (tx, c) = (&mut self.tx, &self.loop_counters);
         self.encoder.encode_tick(out.tick, out, status, |f| push_counted(tx, c, *f));
         self.tx.notify();
     }
 
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&mut self.tx, &self.counters);
+        let (tx, c) = (&mut self.tx, &self.loop_counters);
         self.encoder.encode_status(out, status, |f| push_counted(tx, c, *f));
         self.tx.notify();
     }
@@ -408,7 +445,7 @@ impl TickIo for QueueIo {
     }
 
     fn io_errors(&self) -> u64 {
-        self.counters.io_errors()
+        self.counters.io_errors() + self.loop_counters.tx_queue_full.load(Ordering::Relaxed)
     }
 
     fn measured(&self) -> Measured {
@@ -461,7 +498,7 @@ mod tests {
     #[test]
     fn saturated_floor_sensors_are_counted_per_channel() {
         let (mut io, mut rx, db) = setup();
-        let counters = Arc::clone(&io.counters);
+        let counters = io.loop_counters();
         let mut dec = InputDecoder::new(db.clone());
         floors(&db, &mut dec, 1, [-40.0, 1.0, 32.767, 32.766], &mut rx, &["MEAS_FLOOR_ACCEL_A", "MEAS_FLOOR_ACCEL_B"]);
         io.read(10, 10);

@@ -119,31 +119,19 @@ pub struct BusCounters {
     pub error_frames: AtomicU64,
     pub bus_off_events: AtomicU64,
     pub rx_errors: AtomicU64,
-    /// Loop-side drops: TX queue full.
-    pub tx_queue_full: AtomicU64,
     pub log_dropped: AtomicU64,
     /// Accepted frames dropped because the loop's input queue was full.
     pub rx_queue_full: AtomicU64,
     /// Longest current run of rejected frames of one rig message (the rig watchdog reads it).
     pub rig_error_streak: AtomicU64,
-    /// Consumed inputs the loop could not log for the recording (its ring
-    /// was full): a replay of that recording is then not exact.
-    pub input_log_full: AtomicU64,
-    /// Measured samples at the signal's full scale, floors 1–4 then the
-    /// seat: a saturated accelerometer, so RMS and PSD there read low.
-    pub full_scale_samples: [AtomicU64; 5],
 }
 
-/// The channels of [`BusCounters::full_scale_samples`].
-pub const FULL_SCALE_CHANNELS: [&str; 5] = ["floor1", "floor2", "floor3", "floor4", "seat"];
-
 impl BusCounters {
-    /// Errors that degrade the bridge state.
+    /// Bus errors that degrade the bridge state.
     pub fn io_errors(&self) -> u64 {
         self.tx_dropped.load(Ordering::Relaxed)
             + self.tx_other_errors.load(Ordering::Relaxed)
             + self.bus_off_events.load(Ordering::Relaxed)
-            + self.tx_queue_full.load(Ordering::Relaxed)
     }
 
     fn set_rejects(&self, r: &RejectCounts, lost: u64) {
@@ -160,14 +148,13 @@ impl BusCounters {
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
         serde_json::json!({
             "tx_frames": l(&self.tx_frames), "tx_dropped": l(&self.tx_dropped), "tx_no_buffers": l(&self.tx_no_buffers),
-            "tx_down": l(&self.tx_down), "tx_other_errors": l(&self.tx_other_errors), "tx_queue_full": l(&self.tx_queue_full),
+            "tx_down": l(&self.tx_down), "tx_other_errors": l(&self.tx_other_errors),
             "rx_frames": l(&self.rx_frames), "rx_accepted": l(&self.rx_accepted), "rx_rejected": l(&self.rx_rejected),
             "rx_bad_crc": l(&self.rx_bad_crc), "rx_stale_counter": l(&self.rx_stale_counter),
             "rx_wrong_length": l(&self.rx_wrong_length), "rx_unknown_id": l(&self.rx_unknown_id),
             "rx_lost_frames": l(&self.rx_lost_frames), "error_frames": l(&self.error_frames),
             "bus_off_events": l(&self.bus_off_events), "rx_errors": l(&self.rx_errors), "log_dropped": l(&self.log_dropped),
-            "rx_queue_full": l(&self.rx_queue_full), "input_log_full": l(&self.input_log_full),
-            "full_scale_samples": FULL_SCALE_CHANNELS.iter().zip(&self.full_scale_samples).map(|(n, a)| (n.to_string(), serde_json::json!(l(a)))).collect::<serde_json::Map<_, _>>(),
+            "rx_queue_full": l(&self.rx_queue_full),
         })
     }
 }

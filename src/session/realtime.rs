@@ -27,7 +27,7 @@ use crate::can::outputs::{BridgeState, OutputEncoder};
 use crate::config::launch::Launch;
 use crate::config::rig::read_file;
 use crate::config::shaker::{EMBEDDED_SHAKER, ShakerRig, parse_shaker};
-use crate::io::bridge::{LoggedInput, QueueIo, ZenohCommand};
+use crate::io::bridge::{LoggedInput, LoopCounters, QueueIo, ZenohCommand};
 use crate::io::bus::{self, BusCounters, LogItem};
 use crate::io::mcap_rec::Recorder;
 use crate::io::zenoh_io::{MeasuredSample, RigZenoh, ZenohCounters, ZenohError};
@@ -96,6 +96,8 @@ pub struct Outcome {
     pub rt_notes: Vec<(bool, String)>,
     pub bus_name: String,
     pub counters: Arc<BusCounters>,
+    /// The loop's own I/O counters (TX ring full, input log full, saturated sensors).
+    pub loop_counters: Arc<LoopCounters>,
     pub zenoh: Option<Arc<ZenohCounters>>,
     pub decoder: Option<InputDecoder>,
     pub recorded: Recorded,
@@ -147,6 +149,7 @@ pub struct Session {
     stop_loop: Arc<AtomicBool>,
     stop_io: Arc<AtomicBool>,
     counters: Arc<BusCounters>,
+    loop_counters: Arc<LoopCounters>,
     bus: Option<BusPart>,
     zenoh: Option<ZenohPart>,
     recorder: Option<RecorderPart>,
@@ -230,6 +233,7 @@ impl Session {
         )?;
         let statuses = w.statuses_tx.take().ok_or_else(taken)?;
         let qio = w.qio.take().ok_or_else(taken)?;
+        let loop_counters = qio.loop_counters();
         let io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() || opts.inputs.is_some() {
             Box::new(qio)
         } else {
@@ -254,6 +258,7 @@ impl Session {
             stop_loop,
             stop_io,
             counters,
+            loop_counters,
             bus,
             zenoh,
             recorder: Some(recorder),
@@ -348,6 +353,7 @@ impl Session {
             rt_notes,
             bus_name: self.bus_name().to_string(),
             counters: Arc::clone(&self.counters),
+            loop_counters: Arc::clone(&self.loop_counters),
             zenoh,
             decoder,
             recorded,

@@ -25,6 +25,7 @@ pub fn document(launch: &Launch, o: &Outcome) -> Value {
                         "histogram": lat.bins().map(|(edge, n)| json!([edge, n])).collect::<Vec<_>>()},
         "compute_us": {"p50": comp.quantile_us(0.5), "p99": comp.quantile_us(0.99), "max": comp.max_us(), "mean": comp.mean_us()},
         "bus": o.counters.to_json(),
+        "loop_io": o.loop_counters.to_json(),
         "zenoh": o.zenoh.as_ref().map(|z| z.to_json()),
         "mcap_messages": o.recorded.mcap_messages,
         "rx_lost_frames": o.decoder.as_ref().map(|d| d.lost_frames()),
