@@ -73,26 +73,79 @@ fn load(a: &ReplayArgs) -> Result<Vec<Event>> {
     })
 }
 
+/// A zenoh peer on the endpoints given, or none.
+fn open_zenoh(a: &ReplayArgs) -> Result<Option<zenoh::Session>> {
+    if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
+        return Ok(None);
+    }
+    let s = ZenohSettings {
+        mode: "peer".into(),
+        listen: a.transport.zenoh_listen.clone(),
+        connect: a.transport.zenoh_connect.clone(),
+        rig_id: a.rig_id.clone(),
+        binary: false,
+        tls_root_ca: None,
+        tls_listen_certificate: None,
+        tls_listen_private_key: None,
+    };
+    Ok(Some(roller_hil::io::zenoh_io::open(&s)?))
+}
+
+/// What a replay delivered.
+#[derive(Debug, Default)]
+struct Sent {
+    can: u64,
+    can_errors: u64,
+    zenoh: u64,
+    zenoh_errors: u64,
+    /// Events with no sink (CAN without an interface, zenoh without endpoints).
+    skipped: u64,
+}
+
+/// The outputs of a replay.
+struct Sinks {
+    bus: Option<Arc<dyn roller_hil::io::bus::Bus>>,
+    zenoh: Option<zenoh::Session>,
+    prefix: String,
+}
+
+impl Sinks {
+    /// Sends one event; full transmit buffers are retried for up to 5 ms.
+    fn deliver(&self, e: &Event, sent: &mut Sent) {
+        match &e.payload {
+            Payload::Can(f) => match &self.bus {
+                Some(b) => {
+                    for tries in 0.. {
+                        match b.send(f) {
+                            Ok(()) => sent.can += 1,
+                            Err(BusError::NoBuffers) if tries < 50 => {
+                                std::thread::sleep(std::time::Duration::from_micros(100));
+                                continue;
+                            }
+                            Err(_) => sent.can_errors += 1,
+                        }
+                        break;
+                    }
+                }
+                None => sent.skipped += 1,
+            },
+            Payload::Zenoh { key, bytes } => match &self.zenoh {
+                Some(z) => match z.put(format!("{}/{key}", self.prefix), bytes.clone()).wait() {
+                    Ok(()) => sent.zenoh += 1,
+                    Err(_) => sent.zenoh_errors += 1,
+                },
+                None => sent.skipped += 1,
+            },
+        }
+    }
+}
+
 pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     anyhow::ensure!(a.fast || (0.1..=100.0).contains(&a.speed), "--speed must lie in 0.1..=100");
     let events = replay::window(load(&a)?, a.from, a.to);
     anyhow::ensure!(!events.is_empty(), "{}: nothing to replay in the window", a.file.display());
     let span_s = events.last().map(|e| e.t_s).unwrap_or(0.0);
-    let zenoh = if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
-        None
-    } else {
-        let s = ZenohSettings {
-            mode: "peer".into(),
-            listen: a.transport.zenoh_listen.clone(),
-            connect: a.transport.zenoh_connect.clone(),
-            rig_id: a.rig_id.clone(),
-            binary: false,
-            tls_root_ca: None,
-            tls_listen_certificate: None,
-            tls_listen_private_key: None,
-        };
-        Some(roller_hil::io::zenoh_io::open(&s)?)
-    };
+    let zenoh = open_zenoh(&a)?;
     let prefix = format!("roller/{}", a.rig_id);
     // `--can-interface zenoh:<bus>` puts the CAN events on the zenoh bus.
     let bus = a
@@ -101,10 +154,10 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
         .as_deref()
         .map(|i| super::open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str()))))
         .transpose()?;
+    let sinks = Sinks { bus, zenoh, prefix };
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
-
     // Timer slack 1 ns always; SCHED_FIFO and mlockall when asked.
     let rt =
         roller_hil::rt::setup::RtSettings { fifo_priority: a.sched_fifo, mlockall: a.sched_fifo.is_some(), cpu: None };
@@ -114,7 +167,7 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
         }
     }
     let mut lateness = Histogram::new(10_000);
-    let (mut can_sent, mut can_errors, mut zenoh_sent, mut skipped) = (0u64, 0u64, 0u64, 0u64);
+    let mut sent = Sent::default();
     let start_ns = clock::now_ns() + 50_000_000;
     let period_s = span_s + 1e-3;
     let mut lap = 0u64;
@@ -128,37 +181,7 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
                 clock::sleep_until(due);
                 lateness.record(clock::now_ns().saturating_sub(due));
             }
-            match &e.payload {
-                Payload::Can(f) => match &bus {
-                    Some(b) => {
-                        let mut tries = 0;
-                        loop {
-                            match b.send(f) {
-                                Ok(()) => {
-                                    can_sent += 1;
-                                    break;
-                                }
-                                Err(BusError::NoBuffers) if tries < 50 => {
-                                    tries += 1;
-                                    std::thread::sleep(std::time::Duration::from_micros(100));
-                                }
-                                Err(_) => {
-                                    can_errors += 1;
-                                    break;
-                                }
-                            }
-                        }
-                    }
-                    None => skipped += 1,
-                },
-                Payload::Zenoh { key, bytes } => match &zenoh {
-                    Some(z) => {
-                        let _ = z.put(format!("{prefix}/{key}"), bytes.clone()).wait();
-                        zenoh_sent += 1;
-                    }
-                    None => skipped += 1,
-                },
-            }
+            sinks.deliver(e, &mut sent);
         }
         lap += 1;
         if !a.repeat {
@@ -167,27 +190,46 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     }
     let wall_s = (clock::now_ns().saturating_sub(start_ns)) as f64 * 1e-9;
     let expected_s = lap as f64 * period_s / a.speed - if lap > 0 { 1e-3 / a.speed } else { 0.0 };
-    let summary = serde_json::json!({
-        "file": a.file.display().to_string(), "events": events.len(), "laps": lap, "speed": a.speed, "fast": a.fast,
-        "span_s": span_s, "wall_s": wall_s, "duration_error_s": if a.fast { serde_json::Value::Null } else { serde_json::json!(wall_s - expected_s) },
-        "can_sent": can_sent, "can_errors": can_errors, "zenoh_sent": zenoh_sent, "skipped_no_sink": skipped,
-        "lateness_us": {"p50": lateness.quantile_us(0.5), "p99": lateness.quantile_us(0.99), "max": lateness.max_us(), "mean": lateness.mean_us()},
-    });
+    summarize(&a, events.len(), lap, span_s, wall_s, expected_s, &sent, &lateness);
+    if let Some(z) = sinks.zenoh {
+        z.close().wait().map_err(|e| anyhow::anyhow!("closing zenoh: {e}"))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The replay's summary: JSON on stdout with `--json`, else a line on stderr.
+#[allow(clippy::too_many_arguments)] // each is one figure of the summary
+fn summarize(
+    a: &ReplayArgs,
+    events: usize,
+    lap: u64,
+    span_s: f64,
+    wall_s: f64,
+    expected_s: f64,
+    sent: &Sent,
+    lateness: &Histogram,
+) {
     if a.json {
+        let summary = serde_json::json!({
+            "file": a.file.display().to_string(), "events": events, "laps": lap, "speed": a.speed, "fast": a.fast,
+            "span_s": span_s, "wall_s": wall_s, "duration_error_s": if a.fast { serde_json::Value::Null } else { serde_json::json!(wall_s - expected_s) },
+            "can_sent": sent.can, "can_errors": sent.can_errors, "zenoh_sent": sent.zenoh, "zenoh_errors": sent.zenoh_errors,
+            "skipped_no_sink": sent.skipped,
+            "lateness_us": {"p50": lateness.quantile_us(0.5), "p99": lateness.quantile_us(0.99), "max": lateness.max_us(), "mean": lateness.mean_us()},
+        });
         println!("{summary}");
     } else {
         eprintln!(
-            "replayed {} events ({} laps) in {wall_s:.3} s: CAN {can_sent} sent / {can_errors} errors, zenoh {zenoh_sent}, {skipped} without a sink; lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs; duration error {:+.3} ms",
-            events.len(),
-            lap,
+            "replayed {events} events ({lap} laps) in {wall_s:.3} s: CAN {} sent / {} errors, zenoh {} ({} errors), {} without a sink; lateness p50 {:.0} µs p99 {:.0} µs max {:.0} µs; duration error {:+.3} ms",
+            sent.can,
+            sent.can_errors,
+            sent.zenoh,
+            sent.zenoh_errors,
+            sent.skipped,
             lateness.quantile_us(0.5),
             lateness.quantile_us(0.99),
             lateness.max_us(),
             (wall_s - expected_s) * 1e3
         );
     }
-    if let Some(z) = zenoh {
-        let _ = z.close().wait();
-    }
-    Ok(ExitCode::SUCCESS)
 }

@@ -96,52 +96,11 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
         std::fs::write(path, t.to_csv(lo, end)).with_context(|| format!("writing {}", path.display()))?;
     }
 
-    let sink: Box<dyn Write> = if a.out.as_os_str() == "-" {
-        Box::new(std::io::stdout().lock())
-    } else {
-        Box::new(File::create(&a.out).with_context(|| format!("creating {}", a.out.display()))?)
-    };
-    let mut w = BufWriter::with_capacity(1 << 20, sink);
-    writeln!(w, "{}", csvout::header())?;
-
     let ticks = session::ticks_for(duration_s, scenario.dt_tick_s);
-    let decimals = csvout::time_decimals(scenario.dt_tick_s);
-    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(ticks);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent}% sim {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
+    let mut w = open_sink(&a.out)?;
+    let bar = progress_bar(a.quiet, ticks);
     let started = Instant::now();
-    let mut buf = String::with_capacity(512);
-    let mut hops = [0u64; 2];
-    let mut peak_soil = 0.0f64;
-    let mut fault = None;
-    for k in 0..ticks {
-        match sim.step_tick() {
-            Ok(o) => {
-                buf.clear();
-                csvout::push_row(&mut buf, &o, decimals);
-                w.write_all(buf.as_bytes())?;
-                for j in 0..2 {
-                    hops[j] += (o.drum_phase[j] == Phase::Hop) as u64;
-                }
-                peak_soil = peak_soil.max(o.forces.drum_soil_n[0] + o.forces.drum_soil_n[1]);
-            }
-            Err(f) => {
-                fault = Some(f);
-                break;
-            }
-        }
-        if let Some(b) = &bar
-            && k % 500 == 0
-        {
-            b.set_position(k);
-            b.set_message(format!("{:.1} s", k as f64 * scenario.dt_tick_s));
-        }
-    }
+    let (stats, fault) = write_rows(&mut sim, ticks, &mut w, bar.as_ref())?;
     w.flush()?;
     if let Some(b) = bar {
         b.finish_and_clear();
@@ -155,9 +114,71 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
         eprintln!(
             "{ticks} ticks ({duration_s} s) in {wall:.2} s wall: {:.0}x real time; peak drum soil force {:.0} N; drum-hop ticks {:?}",
             duration_s / wall,
-            peak_soil,
-            hops
+            stats.peak_soil_n,
+            stats.hop_ticks
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The CSV sink with its header: a file, or standard output for `-`.
+fn open_sink(out: &std::path::Path) -> Result<BufWriter<Box<dyn Write>>> {
+    let sink: Box<dyn Write> = if out.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(File::create(out).with_context(|| format!("creating {}", out.display()))?)
+    };
+    let mut w = BufWriter::with_capacity(1 << 20, sink);
+    writeln!(w, "{}", csvout::header())?;
+    Ok(w)
+}
+
+/// A progress bar on a terminal, unless `quiet`.
+fn progress_bar(quiet: bool, ticks: u64) -> Option<indicatif::ProgressBar> {
+    (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(ticks);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent}% sim {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    })
+}
+
+/// What a run's summary line reports.
+struct RunStats {
+    hop_ticks: [u64; 2],
+    peak_soil_n: f64,
+}
+
+/// Steps `ticks` ticks into `w`; a model fault ends the rows (returned, not an error yet).
+fn write_rows(
+    sim: &mut roller_hil::model::Simulator,
+    ticks: u64,
+    w: &mut impl Write,
+    bar: Option<&indicatif::ProgressBar>,
+) -> Result<(RunStats, Option<roller_hil::model::Fault>)> {
+    let decimals = csvout::time_decimals(sim.dt_tick_s());
+    let mut buf = String::with_capacity(512);
+    let mut stats = RunStats { hop_ticks: [0; 2], peak_soil_n: 0.0 };
+    for k in 0..ticks {
+        let o = match sim.step_tick() {
+            Ok(o) => o,
+            Err(f) => return Ok((stats, Some(f))),
+        };
+        buf.clear();
+        csvout::push_row(&mut buf, &o, decimals);
+        w.write_all(buf.as_bytes())?;
+        for j in 0..2 {
+            stats.hop_ticks[j] += (o.drum_phase[j] == Phase::Hop) as u64;
+        }
+        stats.peak_soil_n = stats.peak_soil_n.max(o.forces.drum_soil_n[0] + o.forces.drum_soil_n[1]);
+        if let Some(b) = bar
+            && k % 500 == 0
+        {
+            b.set_position(k);
+            b.set_message(format!("{:.1} s", k as f64 * sim.dt_tick_s()));
+        }
+    }
+    Ok((stats, None))
 }
