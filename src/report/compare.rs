@@ -45,12 +45,25 @@ pub struct CompareInputs<'a> {
     pub tolerances: &'a Tolerances,
 }
 
-/// Writes the whole report into `dir` (which must exist).
+/// Writes the whole report into `dir` (which must exist): `report.md`,
+/// `index.html`, `summary.json` and one PSD overlay per signal (PNG and SVG).
 pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
     let c = r.comparison;
     let verdict = if c.pass() { "PASS" } else { "FAIL" };
+    let mut md = header_md(r, verdict);
+    let rows_html = rms_section(r, &mut md);
+    let peaks_html = peaks_section(r, &mut md);
+    let _ = writeln!(md, "\n## PSD overlays\n");
+    let figures_html = figures(dir, r, &mut md)?;
+    write(dir, "summary.json", format!("{:#}\n", summary_json(r)).as_bytes())?;
+    write(dir, "report.md", md.as_bytes())?;
+    let html = html_page(r, verdict, &rows_html, &peaks_html, &figures_html);
+    write(dir, "index.html", html.as_bytes())
+}
+
+/// The Markdown title and what was compared with what.
+fn header_md(r: &CompareInputs, verdict: &str) -> String {
     let mut md = String::new();
-    let mut html = String::new();
     let _ = writeln!(md, "# Validation report: {verdict}\n");
     let _ = writeln!(
         md,
@@ -67,15 +80,21 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
         "- tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one PSD bin, whichever is wider (search radius {} Hz)\n",
         r.tolerances.weighted_rms_pct, r.tolerances.peak_frequency_hz, r.tolerances.peak_search_radius_hz
     );
+    md
+}
+
+/// The weighted-RMS table: appended to `md`, returned as HTML rows.
+fn rms_section(r: &CompareInputs, md: &mut String) -> String {
+    let c = r.comparison;
     let _ = writeln!(
-        md,
+        *md,
         "## Weighted RMS\n\n| signal | weighting | measured | simulated | deviation | result |\n|---|---|---|---|---|---|"
     );
     let mut rows_html = String::new();
     for s in &c.signals {
         let ok = if s.rms_pass { "pass" } else { "FAIL" };
         let _ = writeln!(
-            md,
+            *md,
             "| {} | {} | {:.4} | {:.4} | {:+.2} % | {ok} |",
             s.name,
             s.weighting.name(),
@@ -95,10 +114,16 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
         );
     }
     if !c.missing_in_simulated.is_empty() {
-        let _ = writeln!(md, "\nNot in the simulated record: {}", c.missing_in_simulated.join(", "));
+        let _ = writeln!(*md, "\nNot in the simulated record: {}", c.missing_in_simulated.join(", "));
     }
+    rows_html
+}
+
+/// The resonance-peak table: appended to `md`, returned as HTML rows.
+fn peaks_section(r: &CompareInputs, md: &mut String) -> String {
+    let c = r.comparison;
     let _ = writeln!(
-        md,
+        *md,
         "\n## Resonance peaks\n\n| signal | measured f [Hz] | simulated f [Hz] | error [Hz] | result |\n|---|---|---|---|---|"
     );
     let mut peaks_html = String::new();
@@ -115,7 +140,7 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
                     if r.tolerances.unmatched_peaks_fail { "FAIL" } else { "note" },
                 ),
             };
-            let _ = writeln!(md, "| {} | {:.2} | {sim_f} | {err} | {ok} |", s.name, pm.reference.at.f_hz);
+            let _ = writeln!(*md, "| {} | {:.2} | {sim_f} | {err} | {ok} |", s.name, pm.reference.at.f_hz);
             let _ = writeln!(
                 peaks_html,
                 "<tr class=\"{}\"><td>{}</td><td>{:.2}</td><td>{sim_f}</td><td>{err}</td><td>{ok}</td></tr>",
@@ -126,7 +151,12 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
         }
     }
 
-    let _ = writeln!(md, "\n## PSD overlays\n");
+    peaks_html
+}
+
+/// The PSD overlays: files in `dir`, image links appended to `md`, returned as HTML figures.
+fn figures(dir: &Path, r: &CompareInputs, md: &mut String) -> Result<String, ReportError> {
+    let c = r.comparison;
     let mut figures_html = String::new();
     for s in &c.signals {
         let (Some(m), Some(sim)) = (r.measured.signal(&s.name), r.simulated.signal(&s.name)) else { continue };
@@ -153,11 +183,17 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
         let svg = plot::svg(&p, (900, 520))?;
         write(dir, &format!("{}.svg", s.name), svg.as_bytes())?;
         plot::png(&p, (900, 520), &dir.join(format!("{}.png", s.name)))?;
-        let _ = writeln!(md, "![{0}]({0}.png)\n", s.name);
+        let _ = writeln!(*md, "![{0}]({0}.png)\n", s.name);
         let _ = writeln!(figures_html, "<figure>{svg}<figcaption>{}</figcaption></figure>", esc(&s.name));
     }
 
-    let summary = json!({
+    Ok(figures_html)
+}
+
+/// `summary.json`: the verdict, tolerances and every signal's figures.
+fn summary_json(r: &CompareInputs) -> serde_json::Value {
+    let c = r.comparison;
+    json!({
         "pass": c.pass(),
         "measured": r.measured_name,
         "simulated": r.simulated_name,
@@ -186,10 +222,13 @@ pub fn write_report(dir: &Path, r: &CompareInputs) -> Result<(), ReportError> {
             })).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
         "missing_in_simulated": c.missing_in_simulated,
-    });
-    write(dir, "summary.json", format!("{summary:#}\n").as_bytes())?;
-    write(dir, "report.md", md.as_bytes())?;
+    })
+}
 
+/// `index.html`: one self-contained page (inline SVG, no external assets).
+fn html_page(r: &CompareInputs, verdict: &str, rows_html: &str, peaks_html: &str, figures_html: &str) -> String {
+    let c = r.comparison;
+    let mut html = String::new();
     let _ = writeln!(
         html,
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>roller-hil validation: {verdict}</title><style>\
@@ -213,6 +252,5 @@ Tolerances: weighted RMS within {} %, matched peak frequency within {} Hz or one
         r.tolerances.weighted_rms_pct,
         r.tolerances.peak_frequency_hz,
     );
-    write(dir, "index.html", html.as_bytes())?;
-    Ok(())
+    html
 }
