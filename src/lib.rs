@@ -1,6 +1,10 @@
 //! roller-hil: a real-time hardware-in-the-loop bridge for ride vibration of
 //! a single-drum vibratory roller (XS120 class).
 //!
+//! `MODEL.md §N` in comments cites the physics contract, kept in the
+//! repository as `docs/MODEL.md`; `docs/model.md` explains what the code
+//! implements of it.
+//!
 //! Module map (see `ARCHITECTURE.md`). Pure cores, which touch no OS, clock
 //! or socket:
 //! - [`model`]: the 11-DOF ride model of `MODEL.md`.

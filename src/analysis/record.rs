@@ -135,6 +135,8 @@ pub fn default_weighting(name: &str) -> Weighting {
 }
 
 /// Analyses every acceleration column of `rec` over the options' window.
+// Long by design: the window, the derived channels and every metric of a
+// channel, in the order MODEL.md §9–§10 define them.
 pub fn analyze(rec: &Record, opt: &AnalyzeOptions) -> Result<RecordAnalysis, AnalysisError> {
     let file = rec.origin.clone();
     for (col, _) in &opt.weighting_overrides {

@@ -267,6 +267,8 @@ impl Database {
     /// Parses and validates DBC text. Overlapping signals, signals beyond
     /// the DLC, duplicate IDs and unusable signals are errors naming the
     /// message and signal.
+    // Long by design: every check a DBC gets before the codec trusts it
+    // (IDs, lengths, layouts, overlaps, E2E signals), in one pass.
     pub fn parse(file: &str, text: &str) -> Result<Self, DbcError> {
         let dbc = Dbc::try_from(text).map_err(|e| DbcError::Syntax { file: file.into(), message: e.to_string() })?;
         let cycle = |id: MessageId| match dbc.message_attribute(id, "GenMsgCycleTime") {

@@ -104,6 +104,8 @@ pub struct Launch {
 }
 
 /// Parses a launch file; `file` resolves relative paths.
+// Long by design: the file's keys in file order, each read, checked and
+// named in its error once; split up, the schema would scatter.
 pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
     let name = file.display().to_string();
     let doc = TomlDoc::parse(&name, text)?;

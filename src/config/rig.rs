@@ -71,6 +71,8 @@ fn named<T>(s: &Section, f: impl Fn(&Section) -> Result<T, ConfigError>) -> Resu
 }
 
 /// Parses a rig description (the format of `rig/xs120.toml`).
+// Long by design: the file's keys in file order, each read, checked and
+// named in its error once; split up, the schema would scatter.
 pub fn parse_rig(file: &str, text: &str) -> Result<Params, ConfigError> {
     let doc = TomlDoc::parse(file, text)?;
     let root = doc.root();

@@ -14,6 +14,8 @@ pub const EMBEDDED_SHAKER: &str = include_str!("../../rig/shaker-4post.toml");
 pub use crate::rig::description::{Actuator, EmulatorSettings, SetpointMode, ShakerRig};
 
 /// Parses and validates a rig description.
+// Long by design: the file's keys in file order, each read, checked and
+// named in its error once; split up, the schema would scatter.
 pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
     let doc = TomlDoc::parse(file, text)?;
     let root = doc.root();

@@ -255,6 +255,8 @@ impl Model {
 
     /// Evaluates the state derivative `dx` and the element forces.
     /// Real-time safe.
+    // Long by design: the relative motions, element forces and equations of
+    // motion (MODEL.md §3–§5) as one set, in the contract's order.
     pub fn eval(&self, t_s: f64, x: &State, phase: &[Phase; 2], dx: &mut State) -> Forces {
         let p = &self.params;
         let g = &self.geometry;

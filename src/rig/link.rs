@@ -58,6 +58,8 @@ pub struct RigLink {
 
 impl RigLink {
     /// `mounts`: the model's cab mount points (the floor sensors), which the actuators must stand under.
+    // Long by design: every message and signal the link uses is looked up
+    // here once, each with its own error, so the tick indexes and never searches.
     pub fn new(
         db: &Database,
         rig: &ShakerRig,

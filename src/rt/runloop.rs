@@ -150,6 +150,8 @@ pub struct LoopReport {
 
 /// Runs the loop until `max_ticks`, `stop`, a model fault or the overrun
 /// policy ends it.
+// Long by design: what runs per tick reads in one body, so that it can be
+// checked at a glance to allocate, lock and block nowhere.
 pub fn run(
     sim: &mut Simulator,
     cfg: &LoopConfig,

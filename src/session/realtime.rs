@@ -171,6 +171,8 @@ impl Session {
     /// Opens everything `launch` names; `scenario` must already be at the
     /// launch file's rate ([`at_rate`]). `launch_text` and the rig file are
     /// attached to the recording.
+    // Long by design: the lifecycle's first step in its order (model, rig,
+    // rings, zenoh, bus, replay, recorder, loop), so the order reads in one place.
     pub fn open(
         launch: Launch,
         launch_text: &str,
