@@ -15,8 +15,8 @@ const RANKS: &[(&str, u8)] = &[
     ("record", 0),
     ("analysis", 1),
     ("csvout", 1),
-    ("can", 2),
-    ("rig", 3),
+    ("rig", 2),
+    ("can", 3),
     ("rt", 4),
     // Configuration parses into the types above; batch runs the model offline.
     ("config", 5),
@@ -30,11 +30,7 @@ const RANKS: &[(&str, u8)] = &[
 ];
 
 /// Upward imports still in the code: (file under src/, module it imports, why).
-const EXCEPTIONS: &[(&str, &str, &str)] = &[(
-    "can/outputs.rs",
-    "rig",
-    "the bridge's frame schedule encodes the rig controller's state; it moves up when the rig link becomes a session part",
-)];
+const EXCEPTIONS: &[(&str, &str, &str)] = &[];
 
 fn rank(m: &str) -> Option<u8> {
     RANKS.iter().find(|(n, _)| *n == m).map(|(_, r)| *r)

@@ -80,7 +80,7 @@ mod loop_thread {
             let mounts = roller_hil::analysis::kinematics::sensors_at(
                 roller_hil::model::dynamics::Geometry::new(&p).floor_sensor_xy_m(),
             );
-            io = io.with_rig(roller_hil::rig::link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
+            io = io.with_rig(roller_hil::can::rig_link::RigLink::new(&db, &rig, &mounts, 1e-3, false).unwrap());
             // With the input log of a recording session, which fills and overflows too.
             // (Nobody reads it: pushes beyond 256 take the counted-drop path.)
             let (log, _) = rtrb::RingBuffer::new(256);

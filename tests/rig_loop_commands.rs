@@ -41,7 +41,7 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
     // hiccup of it faulted the shipped rig's 0.05 s feedback watchdog in CI.
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/shaker-vm.toml")).unwrap();
     let rig = roller_hil::config::shaker::parse_shaker("tests/data/shaker-vm.toml", &text).unwrap();
-    let link = roller_hil::rig::link::RigLink::new(
+    let link = roller_hil::can::rig_link::RigLink::new(
         &db,
         &rig,
         &roller_hil::analysis::kinematics::sensors_at(geo.floor_sensor_xy_m()),

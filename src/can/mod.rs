@@ -9,6 +9,8 @@ pub mod e2e;
 pub mod frame;
 pub mod inputs;
 pub mod outputs;
+pub mod rig_link;
+pub mod rig_tx;
 pub mod tunnel;
 
 pub use frame::Frame;

@@ -13,9 +13,9 @@ use crate::can::Frame;
 use crate::can::dbc::Database;
 use crate::can::inputs::Decoded;
 use crate::can::outputs::{LoopStatus, OutputEncoder};
+use crate::can::rig_link::RigLink;
 use crate::model::TickOutputs;
 use crate::rig::controller::{AckOut, CommandSource, LoopHealth, RigTick};
-use crate::rig::link::RigLink;
 use crate::rt::runloop::{Measured, TickIo};
 
 /// A command from zenoh: wire code and sequence number.

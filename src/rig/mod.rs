@@ -1,11 +1,11 @@
 //! Shaker-rig control: the setpoint limiter, the rig state machine, the
 //! controller that turns model motion into safe setpoints (watchdogs, fade
-//! and fault ramps), the mapping of all of it onto DBC frames, and the rig
-//! emulator's plant. All pure: no clock, no socket.
+//! and fault ramps), and the rig emulator's plant. All pure: no clock, no
+//! socket, no frames (their mapping onto the DBC is `can::rig_link` and
+//! `can::rig_tx`).
 
 pub mod controller;
 pub mod description;
 pub mod emulator;
 pub mod limiter;
-pub mod link;
 pub mod state;

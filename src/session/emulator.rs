@@ -17,13 +17,12 @@ use serde_json::{Value, json};
 use crate::can::Frame;
 use crate::can::dbc::Database;
 use crate::can::inputs::{Decoded, InputDecoder};
+use crate::can::rig_tx::{EmulatorDbError, Outgoing, RigTx};
 use crate::io::bus::{Bus, BusError, RxItem};
 use crate::model::{MountKind, Params};
 use crate::rig::controller::command_of;
 use crate::rig::description::ShakerRig;
-use crate::rig::emulator::{
-    Active, EmulatorDbError, FaultAt, Measurement, Outgoing, RigPlant, RigTx, ServoClock, Setpoint, SetpointAssembler,
-};
+use crate::rig::emulator::{Active, FaultAt, Measurement, RigPlant, ServoClock, Setpoint, SetpointAssembler};
 use crate::rt::clock;
 use crate::rt::pacing::{OverrunPolicy, Pacer};
 use crate::rt::stats::Histogram;

@@ -24,6 +24,7 @@ use crate::analysis::kinematics::{self, FloorKinematics};
 use crate::can::dbc::{Database, EMBEDDED_DBC};
 use crate::can::inputs::{Decoded, InputDecoder};
 use crate::can::outputs::{BridgeState, OutputEncoder};
+use crate::can::rig_link::RigLink;
 use crate::config::launch::Launch;
 use crate::config::rig::read_file;
 use crate::config::shaker::{EMBEDDED_SHAKER, ShakerRig, parse_shaker};
@@ -34,7 +35,6 @@ use crate::io::zenoh_io::{MeasuredSample, RigZenoh, ZenohCounters, ZenohError};
 use crate::model::dynamics::Geometry;
 use crate::model::{Params, Scenario, Simulator};
 use crate::rig::controller::{AckOut, RigTick};
-use crate::rig::link::RigLink;
 use crate::rt::runloop::{self, LoopConfig, LoopReport, NoIo, StatusRecord, TickIo, TickRecord};
 use crate::rt::setup;
 
@@ -53,7 +53,7 @@ pub enum RunError {
     #[error(transparent)]
     Outputs(#[from] crate::can::outputs::OutputMapError),
     #[error(transparent)]
-    RigLink(#[from] crate::rig::link::RigLinkError),
+    RigLink(#[from] crate::can::rig_link::RigLinkError),
     #[error("floor sensor layout of the rig: {0}")]
     Sensors(#[from] crate::analysis::kinematics::KinematicsError),
     #[error(transparent)]

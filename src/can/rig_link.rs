@@ -5,11 +5,11 @@
 //!
 //! Pure: decoded frames in, controller events and ack frames out.
 
-use super::controller::{AckOut, CommandSource, RigController};
+use super::Frame;
+use super::dbc::{Database, MessageDef};
+use super::inputs::Decoded;
 use crate::analysis::kinematics::SensorXY;
-use crate::can::Frame;
-use crate::can::dbc::{Database, MessageDef};
-use crate::can::inputs::Decoded;
+use crate::rig::controller::{AckOut, CommandSource, RigController};
 use crate::rig::description::ShakerRig;
 
 /// Why the rig cannot be driven with this database or layout.
@@ -189,7 +189,7 @@ impl RigLink {
             *v = match s.name.as_str() {
                 "AckResult" => a.result as u8 as f64,
                 "AckCommand" => f64::from(a.code.min(15)),
-                "AckState" => f64::from(super::controller::state_code(a.state)),
+                "AckState" => f64::from(crate::rig::controller::state_code(a.state)),
                 "AckSeq" => f64::from(a.seq),
                 _ => 0.0,
             };
