@@ -12,6 +12,11 @@ fn ok(args: &[&str]) -> std::process::Output {
     o
 }
 
+/// `simulate --scenario travel --mount MOUNT --duration D` with `more`.
+fn travel(mount: &str, duration: &str, more: &[&str]) -> std::process::Output {
+    ok(&[&["simulate", "--scenario", "travel", "--mount", mount, "--duration", duration], more].concat())
+}
+
 /// Every member of `simulate --seeds` is the single run of its seed, bit for
 /// bit, whatever the thread count.
 #[test]
@@ -19,41 +24,15 @@ fn ensemble_members_equal_single_runs_whatever_the_thread_count() {
     let dir = tmpdir("ens-members");
     for jobs in ["1", "2"] {
         let out = dir.join(format!("j{jobs}"));
-        ok(&[
-            "simulate",
-            "--quiet",
-            "--scenario",
-            "travel",
-            "--mount",
+        travel(
             "rubber",
-            "--duration",
             "3",
-            "--seed",
-            "4",
-            "--seeds",
-            "3",
-            "--jobs",
-            jobs,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+            &["--quiet", "--seed", "4", "--seeds", "3", "--jobs", jobs, "--out", out.to_str().unwrap()],
+        );
     }
     for seed in 4..7 {
         let single = dir.join(format!("single{seed}.csv"));
-        ok(&[
-            "simulate",
-            "--quiet",
-            "--scenario",
-            "travel",
-            "--mount",
-            "rubber",
-            "--duration",
-            "3",
-            "--seed",
-            &seed.to_string(),
-            "--out",
-            single.to_str().unwrap(),
-        ]);
+        travel("rubber", "3", &["--quiet", "--seed", &seed.to_string(), "--out", single.to_str().unwrap()]);
         let want = std::fs::read(&single).unwrap();
         for jobs in ["j1", "j2"] {
             let member = dir.join(jobs).join(format!("travel-rubber-seed{seed}.csv"));
@@ -67,19 +46,7 @@ fn ensemble_members_equal_single_runs_whatever_the_thread_count() {
 fn simulate_seeds_prints_and_writes_the_ensemble_statistics() {
     let dir = tmpdir("ens-stats");
     let out = dir.join("runs");
-    let o = ok(&[
-        "simulate",
-        "--scenario",
-        "travel",
-        "--mount",
-        "hydraulic",
-        "--duration",
-        "16",
-        "--seeds",
-        "3",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = travel("hydraulic", "16", &["--seeds", "3", "--out", out.to_str().unwrap()]);
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("3 runs") && table.contains("seat_accel_m_s2 (Wk)") && table.contains("(min"), "{table}");
     let doc: serde_json::Value =
@@ -144,38 +111,10 @@ fn study_is_the_same_whatever_the_thread_count_and_reports_intervals() {
 fn compare_against_an_ensemble_places_the_measured_run_in_its_spread() {
     let dir = tmpdir("ens-compare");
     let runs = dir.join("runs");
-    ok(&[
-        "simulate",
-        "--quiet",
-        "--scenario",
-        "travel",
-        "--mount",
-        "hydraulic",
-        "--duration",
-        "16",
-        "--seed",
-        "10",
-        "--seeds",
-        "3",
-        "--out",
-        runs.to_str().unwrap(),
-    ]);
+    travel("hydraulic", "16", &["--quiet", "--seed", "10", "--seeds", "3", "--out", runs.to_str().unwrap()]);
     // The "measured" run is one more seed of the same population.
     let measured = dir.join("measured.csv");
-    ok(&[
-        "simulate",
-        "--quiet",
-        "--scenario",
-        "travel",
-        "--mount",
-        "hydraulic",
-        "--duration",
-        "16",
-        "--seed",
-        "20",
-        "--out",
-        measured.to_str().unwrap(),
-    ]);
+    travel("hydraulic", "16", &["--quiet", "--seed", "20", "--out", measured.to_str().unwrap()]);
     let report = dir.join("report");
     let o = bin()
         .args(["compare", measured.to_str().unwrap(), runs.to_str().unwrap(), "--report", report.to_str().unwrap()])
