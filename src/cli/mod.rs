@@ -170,6 +170,15 @@ pub struct RecoverArgs {
 fn recover(a: RecoverArgs) -> Result<ExitCode> {
     let r = roller_hil::io::mcap_rec::recover(&a.input, &a.output)?;
     eprintln!("recovered {} messages and {} attachments into {}", r.messages, r.attachments, a.output.display());
+    if r.lost_chunks > 0 || r.orphaned_messages > 0 || r.skipped_bytes > 0 {
+        eprintln!(
+            "damage: {} chunk(s) lost, {} message(s) without their channel, {} byte(s) skipped to resynchronise; first: {}",
+            r.lost_chunks,
+            r.orphaned_messages,
+            r.skipped_bytes,
+            r.first_damage.as_deref().unwrap_or("?")
+        );
+    }
     if let Some(why) = r.stopped_by {
         eprintln!("reading stopped at: {why}");
     }

@@ -531,73 +531,7 @@ impl Recorder {
     }
 }
 
-/// What `recover` salvaged.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Recovered {
-    pub messages: u64,
-    pub attachments: u64,
-    /// Why reading stopped early, if it did.
-    pub stopped_by: Option<String>,
-}
-
-/// Copies every readable message (and attachment) of a possibly truncated
-/// or damaged MCAP into a new, finished file.
-pub fn recover(input: &Path, output: &Path) -> Result<Recovered, McapError> {
-    let iname = input.display().to_string();
-    let oname = output.display().to_string();
-    let bytes = std::fs::read(input).map_err(|e| McapError { path: iname.clone(), message: e.to_string() })?;
-    let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.clone(), message: e.to_string() };
-    let file = File::create(output).map_err(|e| oerr(&e))?;
-    let mut w = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .profile("")
-        .create(BufWriter::new(file))
-        .map_err(|e| oerr(&e))?;
-    let mut stopped_by = None;
-    let mut messages = 0;
-    let mut attachments = 0;
-    // Attachments are top-level records: walk them with the linear reader.
-    if let Ok(reader) =
-        mcap::read::LinearReader::new_with_options(&bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic))
-    {
-        for rec in reader {
-            match rec {
-                Ok(mcap::records::Record::Attachment { header, data, .. }) => {
-                    let a = Attachment {
-                        log_time: header.log_time,
-                        create_time: header.create_time,
-                        name: header.name,
-                        media_type: header.media_type,
-                        data,
-                    };
-                    w.attach(&a).map_err(|e| oerr(&e))?;
-                    attachments += 1;
-                }
-                Ok(_) => {}
-                Err(_) => break,
-            }
-        }
-    }
-    match mcap::MessageStream::new_with_options(&bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic)) {
-        Ok(stream) => {
-            for m in stream {
-                match m {
-                    Ok(m) => {
-                        w.write(&m).map_err(|e| oerr(&e))?;
-                        messages += 1;
-                    }
-                    Err(e) => {
-                        stopped_by = Some(format!("{iname}: after message {messages}: {e}"));
-                        break;
-                    }
-                }
-            }
-        }
-        Err(e) => stopped_by = Some(format!("{iname}: {e}")),
-    }
-    w.finish().map_err(|e| oerr(&e))?;
-    Ok(Recovered { messages, attachments, stopped_by })
-}
+pub use super::mcap_recover::{Recovered, recover};
 
 #[cfg(test)]
 mod tests {

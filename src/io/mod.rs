@@ -1,10 +1,14 @@
-//! Adapters and I/O threads: the bus transport trait with its threads (TX,
-//! RX, candump logging) and the record writers. Nothing here runs on the
-//! real-time thread; the loop reaches it only through lock-free queues.
+//! Adapters: the bus transport trait and its threads (TX, RX, candump
+//! logging), the transports (SocketCAN, CAN over zenoh), zenoh, the MCAP
+//! recorder and recovery. One part runs on the real-time thread:
+//! `bridge::QueueIo`, the loop's `TickIo`, which touches only wait-free
+//! rings and atomics; everything else runs on I/O threads the loop reaches
+//! through those rings.
 
 pub mod bridge;
 pub mod bus;
 pub mod mcap_rec;
+pub mod mcap_recover;
 #[cfg(feature = "socketcan")]
 pub mod socketcan;
 pub mod zenoh_bus;

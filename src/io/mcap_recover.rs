@@ -1,0 +1,384 @@
+//! Recovery of a damaged MCAP: every intact record of a truncated or
+//! corrupted recording into a new, finished file.
+//!
+//! It walks the top-level records itself instead of streaming messages, so
+//! a chunk that fails to decompress or to parse costs only its own
+//! messages: the walk skips it, and after broken framing it resynchronises
+//! on the next intact chunk. Nothing beyond the damage is given up.
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+use std::sync::Arc;
+
+use mcap::read::parse_record;
+use mcap::records::{Record, op};
+use mcap::{Attachment, Channel, Compression, Message, Schema, WriteOptions};
+
+use super::mcap_rec::McapError;
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// A chunk declaring more than this uncompressed is damaged: the recorder
+/// writes chunks of a few hundred KiB, and a garbage size must not become
+/// an allocation.
+const MAX_CHUNK_BYTES: u64 = 64 << 20;
+
+/// What `recover` salvaged, and what it could not.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Recovered {
+    pub messages: u64,
+    pub attachments: u64,
+    /// Chunks that failed to decompress or parse (their messages are lost).
+    pub lost_chunks: u64,
+    /// Messages whose channel was defined in a lost chunk.
+    pub orphaned_messages: u64,
+    /// Bytes passed over to find the next intact chunk after broken framing.
+    pub skipped_bytes: u64,
+    /// Where the walk ended early, and why (a truncated tail, say).
+    pub stopped_by: Option<String>,
+    /// The first damage found, for the report.
+    pub first_damage: Option<String>,
+}
+
+/// The output and the schemas and channels seen so far.
+struct Salvage<W: std::io::Write + std::io::Seek> {
+    w: mcap::Writer<W>,
+    schemas: HashMap<u16, Arc<Schema<'static>>>,
+    channels: HashMap<u16, Arc<Channel<'static>>>,
+    r: Recovered,
+}
+
+impl<W: std::io::Write + std::io::Seek> Salvage<W> {
+    /// Keeps a schema, channel, message or attachment; other records are index data.
+    fn record(&mut self, rec: Record<'_>) -> Result<(), mcap::McapError> {
+        match rec {
+            Record::Schema { header, data } => {
+                let s = Schema {
+                    id: header.id,
+                    name: header.name,
+                    encoding: header.encoding,
+                    data: data.into_owned().into(),
+                };
+                self.schemas.insert(s.id, Arc::new(s));
+            }
+            Record::Channel(c) => {
+                let schema = self.schemas.get(&c.schema_id).cloned();
+                let ch = Channel {
+                    id: c.id,
+                    topic: c.topic,
+                    schema,
+                    message_encoding: c.message_encoding,
+                    metadata: c.metadata,
+                };
+                self.channels.insert(ch.id, Arc::new(ch));
+            }
+            Record::Message { header, data } => match self.channels.get(&header.channel_id) {
+                Some(channel) => {
+                    self.w.write(&Message {
+                        channel: Arc::clone(channel),
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data,
+                    })?;
+                    self.r.messages += 1;
+                }
+                None => self.r.orphaned_messages += 1,
+            },
+            Record::Attachment { header, data, .. } => {
+                self.w.attach(&Attachment {
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    name: header.name,
+                    media_type: header.media_type,
+                    data,
+                })?;
+                self.r.attachments += 1;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Every record of one chunk, or none (see [`chunk_records`]).
+    fn chunk(&mut self, at: usize, header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), McapError> {
+        let raw = match decompress(header, data) {
+            Ok(raw) => raw,
+            Err(why) => {
+                self.lost(at, &why);
+                return Ok(());
+            }
+        };
+        match chunk_records(&raw) {
+            Ok(records) => {
+                for rec in records {
+                    self.record(rec).map_err(|e| McapError { path: "output".into(), message: e.to_string() })?;
+                }
+            }
+            Err(e) => self.lost(at, &e),
+        }
+        Ok(())
+    }
+
+    fn lost(&mut self, at: usize, why: &dyn std::fmt::Display) {
+        self.r.lost_chunks += 1;
+        if self.r.first_damage.is_none() {
+            self.r.first_damage = Some(format!("chunk at byte {at}: {why}"));
+        }
+    }
+}
+
+/// A chunk's records, decompressed here rather than by the mcap reader:
+/// a damaged chunk can decompress to garbage whose record lengths the
+/// reader would allocate (seen: a 3.8e18-byte allocation abort). The
+/// output is bounded by the declared size (at most [`MAX_CHUNK_BYTES`]) and
+/// must match the chunk's CRC before any record of it is trusted.
+fn decompress(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+    let size = header.uncompressed_size;
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!("declares {size} uncompressed bytes"));
+    }
+    let raw = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size as usize).map_err(|e| format!("zstd: {e}"))?,
+        "lz4" => {
+            let mut out = Vec::new();
+            let d = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
+            std::io::Read::read_to_end(&mut std::io::Read::take(d, size + 1), &mut out)
+                .map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => return Err(format!("compression `{other}` is not one recover knows")),
+    };
+    if raw.len() as u64 != size {
+        return Err(format!("decompressed to {} bytes, declared {size}", raw.len()));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&raw) != header.uncompressed_crc {
+        return Err("CRC mismatch".into());
+    }
+    Ok(raw)
+}
+
+/// The records of a decompressed chunk, all or none; record lengths are
+/// bounded by the chunk itself.
+fn chunk_records(raw: &[u8]) -> Result<Vec<Record<'_>>, mcap::McapError> {
+    mcap::read::LinearReader::sans_magic(raw).collect()
+}
+
+/// The record at `pos`: its opcode, body and the offset after it, when its
+/// length fits the file.
+fn record_at(bytes: &[u8], pos: usize) -> Option<(u8, &[u8], usize)> {
+    let head = bytes.get(pos..pos.checked_add(9)?)?;
+    let len = usize::try_from(u64::from_le_bytes(head[1..9].try_into().ok()?)).ok()?;
+    let end = (pos + 9).checked_add(len)?;
+    Some((head[0], bytes.get(pos + 9..end)?, end))
+}
+
+/// Whether an intact chunk starts at `pos`: it frames, parses and every
+/// record of it decompresses and parses.
+fn intact_chunk_at(bytes: &[u8], pos: usize) -> bool {
+    let Some((op::CHUNK, body, _)) = record_at(bytes, pos) else { return false };
+    let Ok(Record::Chunk { header, data }) = parse_record(op::CHUNK, body) else { return false };
+    decompress(&header, &data).is_ok_and(|raw| chunk_records(&raw).is_ok())
+}
+
+/// Copies every intact record of `input` into a finished `output`.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, McapError> {
+    let iname = input.display().to_string();
+    let oname = output.display().to_string();
+    let bytes = std::fs::read(input).map_err(|e| McapError { path: iname.clone(), message: e.to_string() })?;
+    let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.clone(), message: e.to_string() };
+    let file = File::create(output).map_err(|e| oerr(&e))?;
+    let w = WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile("")
+        .create(BufWriter::new(file))
+        .map_err(|e| oerr(&e))?;
+    let mut s = Salvage { w, schemas: HashMap::new(), channels: HashMap::new(), r: Recovered::default() };
+    if !bytes.starts_with(MAGIC) {
+        s.r.stopped_by = Some(format!("{iname}: not an MCAP file (no magic bytes at the start)"));
+    } else {
+        walk(&bytes, &iname, &mut s).map_err(|e| McapError { path: oname.clone(), message: e.message })?;
+    }
+    s.w.finish().map_err(|e| oerr(&e))?;
+    Ok(s.r)
+}
+
+/// The top-level walk, from after the magic to the data end.
+fn walk<W: std::io::Write + std::io::Seek>(bytes: &[u8], iname: &str, s: &mut Salvage<W>) -> Result<(), McapError> {
+    let mut pos = MAGIC.len();
+    while pos < bytes.len() {
+        let parsed = record_at(bytes, pos).map(|(op, body, next)| (parse_record(op, body), next));
+        match parsed {
+            Some((Ok(Record::Chunk { header, data }), next)) => {
+                s.chunk(pos, &header, &data)?;
+                pos = next;
+            }
+            Some((Ok(Record::DataEnd(_) | Record::Footer(_)), _)) => return Ok(()),
+            Some((Ok(rec), next)) => {
+                s.record(rec).map_err(|e| McapError { path: "output".into(), message: e.to_string() })?;
+                pos = next;
+            }
+            Some((Err(_), _)) | None => {
+                let Some(found) = (pos + 1..bytes.len()).find(|&i| bytes[i] == op::CHUNK && intact_chunk_at(bytes, i))
+                else {
+                    s.r.stopped_by =
+                        Some(format!("{iname}: at byte {pos} of {}: no intact record after it", bytes.len()));
+                    return Ok(());
+                };
+                if s.r.first_damage.is_none() {
+                    s.r.first_damage = Some(format!("broken record at byte {pos}"));
+                }
+                s.r.skipped_bytes += (found - pos) as u64;
+                pos = found;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An MCAP of `n` messages on one channel in small chunks, and the
+    /// byte offsets of its top-level chunks.
+    fn recording(n: u32) -> (Vec<u8>, Vec<usize>) {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let mut w =
+            WriteOptions::new().compression(Some(Compression::Zstd)).chunk_size(Some(2048)).create(&mut buf).unwrap();
+        let schema =
+            Arc::new(Schema { id: 1, name: "s".into(), encoding: "jsonschema".into(), data: b"{}".to_vec().into() });
+        let channel = Arc::new(Channel {
+            id: 1,
+            topic: "/t".into(),
+            schema: Some(schema),
+            message_encoding: "json".into(),
+            metadata: Default::default(),
+        });
+        for k in 0..n {
+            let data = format!("{{\"seq\":{k},\"pad\":\"{}\"}}", "x".repeat((k % 7) as usize * 9));
+            let m = Message {
+                channel: Arc::clone(&channel),
+                sequence: k,
+                log_time: k.into(),
+                publish_time: k.into(),
+                data: data.into_bytes().into(),
+            };
+            w.write(&m).unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        let bytes = buf.into_inner();
+        let mut chunks = Vec::new();
+        let mut pos = MAGIC.len();
+        while let Some((op, _, next)) = record_at(&bytes, pos) {
+            if op == op::CHUNK {
+                chunks.push(pos);
+            }
+            pos = next;
+        }
+        (bytes, chunks)
+    }
+
+    fn messages_in_chunk(bytes: &[u8], at: usize) -> u64 {
+        let (_, body, _) = record_at(bytes, at).unwrap();
+        let Ok(Record::Chunk { header, data }) = parse_record(op::CHUNK, body) else { panic!("a chunk") };
+        let raw = decompress(&header, &data).unwrap();
+        chunk_records(&raw).unwrap().iter().filter(|r| matches!(r, Record::Message { .. })).count() as u64
+    }
+
+    fn recover_bytes(name: &str, bytes: &[u8]) -> Recovered {
+        let dir = std::env::temp_dir().join(format!("roller-hil-recover-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("in.mcap"), bytes).unwrap();
+        recover(&dir.join("in.mcap"), &dir.join("out.mcap")).unwrap()
+    }
+
+    #[test]
+    fn an_intact_file_is_recovered_whole() {
+        let (bytes, chunks) = recording(3000);
+        assert!(chunks.len() > 5, "small chunks: {}", chunks.len());
+        let r = recover_bytes("intact", &bytes);
+        assert_eq!((r.messages, r.lost_chunks, r.skipped_bytes, r.stopped_by), (3000, 0, 0, None));
+    }
+
+    /// `recover` used to stop at the first chunk that failed to decompress
+    /// and drop everything after it (1547 of 8001 messages kept).
+    #[test]
+    fn a_corrupted_chunk_costs_only_its_own_messages() {
+        let (mut bytes, chunks) = recording(3000);
+        let victim = chunks[2];
+        let lost = messages_in_chunk(&bytes, victim);
+        let (_, body, _) = record_at(&bytes, victim).unwrap();
+        let mid = victim + 9 + body.len() / 2;
+        bytes[mid] ^= 0xFF;
+        bytes[mid + 1] ^= 0x5A;
+        let r = recover_bytes("chunk", &bytes);
+        assert_eq!(r.lost_chunks, 1, "{r:?}");
+        assert_eq!(r.messages, 3000 - lost, "{r:?}");
+    }
+
+    #[test]
+    fn broken_framing_resynchronises_on_the_next_intact_chunk() {
+        let (mut bytes, chunks) = recording(3000);
+        let victim = chunks[3];
+        let lost = messages_in_chunk(&bytes, victim);
+        // A record length beyond the end of the file: the framing is gone.
+        bytes[victim + 1..victim + 9].copy_from_slice(&u64::MAX.to_le_bytes());
+        let r = recover_bytes("framing", &bytes);
+        assert_eq!(r.messages, 3000 - lost, "{r:?}");
+        assert_eq!(r.skipped_bytes as usize, chunks[4] - victim, "{r:?}");
+        assert!(r.first_damage.as_deref().is_some_and(|d| d.contains(&victim.to_string())), "{r:?}");
+    }
+
+    #[test]
+    fn a_truncated_tail_keeps_every_complete_chunk_and_says_where_it_stopped() {
+        let (bytes, chunks) = recording(3000);
+        let cut = chunks[5] + 20;
+        let kept: u64 = chunks[..5].iter().map(|&c| messages_in_chunk(&bytes, c)).sum();
+        let r = recover_bytes("cut", &bytes[..cut]);
+        assert_eq!(r.messages, kept, "{r:?}");
+        assert!(r.stopped_by.as_deref().is_some_and(|s| s.contains("no intact record")), "{r:?}");
+    }
+
+    #[test]
+    fn a_file_without_magic_is_named_not_an_mcap() {
+        let r = recover_bytes("junk", b"not an mcap at all");
+        assert_eq!(r.messages, 0);
+        assert!(r.stopped_by.as_deref().is_some_and(|s| s.contains("not an MCAP file")), "{r:?}");
+    }
+
+    /// A damaged chunk can decompress to records with garbage lengths; the
+    /// mcap reader reserved such a length and the process aborted
+    /// ("memory allocation of 3761129323310036281 bytes failed").
+    #[test]
+    fn a_garbage_record_length_inside_a_chunk_is_refused_without_allocating_it() {
+        // One record inside the chunk: a message opcode with a length of 2^60.
+        let mut inner = vec![op::MESSAGE];
+        inner.extend_from_slice(&(1u64 << 60).to_le_bytes());
+        inner.extend_from_slice(&[0u8; 32]);
+        let compressed = zstd::bulk::compress(&inner, 3).unwrap();
+        let mut body = Vec::new();
+        body.extend_from_slice(&0u64.to_le_bytes()); // message start time
+        body.extend_from_slice(&0u64.to_le_bytes()); // message end time
+        body.extend_from_slice(&(inner.len() as u64).to_le_bytes());
+        body.extend_from_slice(&crc32fast::hash(&inner).to_le_bytes());
+        body.extend_from_slice(&4u32.to_le_bytes());
+        body.extend_from_slice(b"zstd");
+        body.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+        body.extend_from_slice(&compressed);
+        let (good, _) = recording(10);
+        // The good recording's header record, then the bad chunk, then the rest.
+        let (_, _, after_header) = record_at(&good, MAGIC.len()).unwrap();
+        let mut bytes = good[..after_header].to_vec();
+        bytes.push(op::CHUNK);
+        bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&body);
+        bytes.extend_from_slice(&good[after_header..]);
+        let r = recover_bytes("garbage-length", &bytes);
+        assert_eq!((r.lost_chunks, r.messages), (1, 10), "{r:?}");
+    }
+}
