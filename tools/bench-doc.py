@@ -347,6 +347,35 @@ def chaos_section():
     return "\n".join(s) + "\n"
 
 
+def peer_section():
+    d = load_json("peer_ratio.json")
+    s = ["## Against the NumPy peer", ""]
+    s.append(
+        "`python3 benches/peer_ratio.py` runs `simulate` and the independent "
+        "NumPy implementation of MODEL.md travel (`benches/peer/`, written from "
+        "the contract alone) on the same terrain file over the same span, and "
+        "compares their CPU seconds (getrusage of each child; roller-hil's "
+        "fastest of several runs) and their seat histories. Results: "
+        "`benches/results/peer_ratio.json`."
+    )
+    s.append("")
+    if d is None:
+        return "\n".join(s) + "\n" + not_measured("peer_ratio.json", "python3 benches/peer_ratio.py")
+    s.append(
+        table(
+            ["simulated", "roller-hil", "peer", "ratio", "seat agreement (nRMS, 5 s .. end)"],
+            [[
+                f"{sig(d['simulated_s'])} s",
+                f"{sig(d['roller_hil_cpu_s'])} CPU-s",
+                f"{sig(d['peer_cpu_s'])} CPU-s",
+                f"{d['ratio']:.0f}×",
+                f"{d['seat_nrms_difference_5s_to_end']:.1e}",
+            ]],
+        )
+    )
+    return "\n".join(s) + "\n"
+
+
 def study_section():
     files = sorted(glob.glob(os.path.join(RESULTS, "study-*.md")))
     s = ["## Mount study", ""]
@@ -393,6 +422,7 @@ def document():
                 ["[Tick cost](#tick-cost)", "`cargo bench --bench tick`", "`tick.json`"],
                 ["[Loop timing](#loop-timing)", "`cargo bench --bench loop`", "`loop.json`"],
                 ["[Transport](#transport)", "`cargo bench --bench transport`", "`transport.json`"],
+                ["[Against the NumPy peer](#against-the-numpy-peer)", "`python3 benches/peer_ratio.py`", "`peer_ratio.json`"],
                 ["[Chaos](#chaos)", "`python3 benches/chaos.py`", "`chaos.md`"],
                 ["[Mount study](#mount-study)", "`roller-hil study --seeds 16`", "`study-*-seeds16.md`"],
             ],
@@ -401,6 +431,7 @@ def document():
         tick_section(),
         loop_section(),
         transport_section(),
+        peer_section(),
         chaos_section(),
         study_section(),
     ]
