@@ -8,12 +8,9 @@
 
 use rayon::prelude::*;
 
+use crate::analysis::channels::COLUMNS;
 use crate::model::{Fault, Simulator, TickOutputs};
 use crate::record::Record;
-
-/// The ride signals a member keeps for analysis (MODEL.md §8), in
-/// `simulate`'s column names: the channel table's.
-pub const RIDE_SIGNALS: [&str; 7] = crate::analysis::channels::COLUMNS;
 
 /// Why a batch run failed.
 #[derive(Debug, thiserror::Error)]
@@ -26,7 +23,7 @@ pub enum BatchError {
     Pool { threads: usize, source: rayon::ThreadPoolBuildError },
 }
 
-/// Steps `sim` for `ticks` ticks and keeps [`RIDE_SIGNALS`]; every tick's
+/// Steps `sim` for `ticks` ticks and keeps [`COLUMNS`]; every tick's
 /// outputs also go to `on_row` (a CSV writer, say). `origin` names the run
 /// in the record and in errors.
 pub fn ride_record(
@@ -37,7 +34,7 @@ pub fn ride_record(
 ) -> Result<Record, BatchError> {
     let n = ticks as usize;
     let mut t_s = Vec::with_capacity(n);
-    let mut cols: Vec<Vec<f64>> = vec![Vec::with_capacity(n); RIDE_SIGNALS.len()];
+    let mut cols: Vec<Vec<f64>> = vec![Vec::with_capacity(n); COLUMNS.len()];
     for _ in 0..ticks {
         let o = sim.step_tick().map_err(|fault| BatchError::Fault { origin: origin.into(), fault })?;
         on_row(&o).map_err(|source| BatchError::Write { origin: origin.into(), source })?;
@@ -50,7 +47,7 @@ pub fn ride_record(
         origin: origin.into(),
         fs_hz: 1.0 / sim.dt_tick_s(),
         t_s,
-        columns: RIDE_SIGNALS.iter().map(|s| s.to_string()).zip(cols).collect(),
+        columns: COLUMNS.iter().map(|s| s.to_string()).zip(cols).collect(),
     })
 }
 

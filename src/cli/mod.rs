@@ -83,14 +83,6 @@ pub struct TransportArgs {
     pub zenoh_connect: Vec<String>,
 }
 
-/// Opens a CAN transport by interface name (see `session::transport::open_bus`).
-pub fn open_bus(
-    iface: &str,
-    zenoh: Option<(&zenoh::Session, &str)>,
-) -> Result<std::sync::Arc<dyn roller_hil::io::bus::Bus>> {
-    Ok(roller_hil::session::transport::open_bus(iface, zenoh)?)
-}
-
 /// Options shared by every command that builds a model.
 #[derive(Args, Clone, Debug)]
 pub struct ModelArgs {

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -18,6 +18,7 @@ use roller_hil::io::bus::BusError;
 use roller_hil::record::Record;
 use roller_hil::replay::{self, Event, Payload};
 use roller_hil::rt::{clock, stats::Histogram};
+use roller_hil::session::transport::open_bus;
 
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
@@ -78,16 +79,7 @@ fn open_zenoh(a: &ReplayArgs) -> Result<Option<zenoh::Session>> {
     if a.transport.zenoh_listen.is_empty() && a.transport.zenoh_connect.is_empty() {
         return Ok(None);
     }
-    let s = ZenohSettings {
-        mode: "peer".into(),
-        listen: a.transport.zenoh_listen.clone(),
-        connect: a.transport.zenoh_connect.clone(),
-        rig_id: a.rig_id.clone(),
-        binary: false,
-        tls_root_ca: None,
-        tls_listen_certificate: None,
-        tls_listen_private_key: None,
-    };
+    let s = ZenohSettings::peer(a.transport.zenoh_listen.clone(), a.transport.zenoh_connect.clone(), &a.rig_id);
     Ok(Some(roller_hil::io::zenoh_io::open(&s)?))
 }
 
@@ -152,12 +144,10 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
         .transport
         .can_interface
         .as_deref()
-        .map(|i| super::open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str()))))
+        .map(|i| open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str()))))
         .transpose()?;
     let sinks = Sinks { bus, zenoh, prefix };
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
+    let stop = roller_hil::session::realtime::stop_on_signals()?;
     // Timer slack 1 ns always; SCHED_FIFO and mlockall when asked.
     let rt =
         roller_hil::rt::setup::RtSettings { fifo_priority: a.sched_fifo, mlockall: a.sched_fifo.is_some(), cpu: None };

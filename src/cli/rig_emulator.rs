@@ -5,22 +5,21 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
 use clap::Args;
 
-use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::config::launch::{Launch, parse_launch};
 use roller_hil::config::rig::read_file;
-use roller_hil::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+use roller_hil::config::shaker::load_shaker;
 use roller_hil::rig::controller::command_named;
 use roller_hil::rig::emulator::{FaultAt, parse_fault};
 use roller_hil::rt::setup;
 use roller_hil::session::emulator::{Emulator, EmulatorPlan};
+use roller_hil::session::realtime::{load_dbc, stop_on_signals};
+use roller_hil::session::transport::open_bus;
 
-use super::{ModelArgs, open_bus};
+use super::ModelArgs;
 
 #[derive(Args, Debug)]
 pub struct EmulatorArgs {
@@ -98,21 +97,11 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
         format!("{}: the rig emulator talks CAN; the launch file has no [can] section", a.launch.display())
     })?;
     let iface = a.transport.can_interface.clone().unwrap_or_else(|| can.interface.clone());
-    let db = match &can.dbc {
-        Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
-        None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
-    };
-    let rig = match launch.shaker.as_ref().and_then(|s| s.file.as_ref()) {
-        Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
-        None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER)?,
-    };
+    let db = load_dbc(can.dbc.as_deref())?;
+    let rig = load_shaker(launch.shaker.as_ref().and_then(|s| s.file.as_deref()))?;
     let plan = plan_of(&a)?;
     let (params, _, _) = ModelArgs::of_launch(&launch).load()?;
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
-        .context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
-        .context("installing the SIGTERM handler")?;
+    let stop = stop_on_signals()?;
     let zenoh = zenoh_peer(&launch, &iface, &a)?;
     let bus = open_bus(&iface, zenoh.as_ref().map(|(s, p)| (s, p.as_str())))?;
     let mut emulator = Emulator::new(&db, &rig, &params, launch.mount, launch.rate_hz, bus, plan)?;

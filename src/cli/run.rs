@@ -59,16 +59,7 @@ fn apply_overrides(launch: &mut Launch, a: &RunArgs) -> Result<()> {
         }
     }
     if !a.transport.zenoh_listen.is_empty() || !a.transport.zenoh_connect.is_empty() {
-        let z = launch.zenoh.get_or_insert_with(|| ZenohSettings {
-            mode: "peer".into(),
-            listen: Vec::new(),
-            connect: Vec::new(),
-            rig_id: "rig1".into(),
-            binary: false,
-            tls_root_ca: None,
-            tls_listen_certificate: None,
-            tls_listen_private_key: None,
-        });
+        let z = launch.zenoh.get_or_insert_with(|| ZenohSettings::peer(Vec::new(), Vec::new(), "rig1"));
         if !a.transport.zenoh_listen.is_empty() {
             z.listen = a.transport.zenoh_listen.clone();
         }

@@ -75,6 +75,23 @@ pub struct ZenohSettings {
     pub tls_listen_private_key: Option<PathBuf>,
 }
 
+impl ZenohSettings {
+    /// A plain peer (no TLS, JSON encoding) on these endpoints, as the
+    /// command line makes one.
+    pub fn peer(listen: Vec<String>, connect: Vec<String>, rig_id: &str) -> Self {
+        Self {
+            mode: "peer".into(),
+            listen,
+            connect,
+            rig_id: rig_id.into(),
+            binary: false,
+            tls_root_ca: None,
+            tls_listen_certificate: None,
+            tls_listen_private_key: None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShakerSettings {
     /// The rig description (`None`: the embedded `rig/shaker-4post.toml`).

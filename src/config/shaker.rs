@@ -13,6 +13,14 @@ pub const EMBEDDED_SHAKER: &str = include_str!("../../rig/shaker-4post.toml");
 
 pub use crate::rig::description::{Actuator, EmulatorSettings, SetpointMode, ShakerRig};
 
+/// The rig description in `file`, or the shipped four-poster without one.
+pub fn load_shaker(file: Option<&std::path::Path>) -> Result<ShakerRig, ConfigError> {
+    match file {
+        Some(p) => parse_shaker(&p.display().to_string(), &super::rig::read_file(p)?),
+        None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER),
+    }
+}
+
 /// Parses and validates a rig description.
 // Long by design: the file's keys in file order, each read, checked and
 // named in its error once; split up, the schema would scatter.

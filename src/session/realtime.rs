@@ -27,7 +27,7 @@ use crate::can::outputs::{BridgeState, OutputEncoder};
 use crate::can::rig_link::RigLink;
 use crate::config::launch::Launch;
 use crate::config::rig::read_file;
-use crate::config::shaker::{EMBEDDED_SHAKER, ShakerRig, parse_shaker};
+use crate::config::shaker::{ShakerRig, load_shaker};
 use crate::io::bridge::{LoggedInput, LoopCounters, QueueIo, ZenohCommand};
 use crate::io::bus::{self, BusCounters, LogItem};
 use crate::io::mcap_rec::Recorder;
@@ -190,16 +190,18 @@ impl Session {
         let stop_loop = stop_on_signals()?;
         let stop_io = Arc::new(AtomicBool::new(false));
         let counters = Arc::new(BusCounters::default());
-        let db = database_of(&launch)?;
+        let db = load_dbc(launch.can.as_ref().and_then(|c| c.dbc.as_deref()))?;
         let shaker = shaker_of(&launch)?;
         let bus_log: Arc<ArrayQueue<LogItem>> = Arc::new(ArrayQueue::new(1 << 16));
-        let mut w = Wiring::new(&launch, &db, params, scenario, &counters, shaker.as_ref(), opts)?;
+        let (mut w, ends) = Wiring::new(&launch, &db, params, scenario, &counters, shaker.as_ref(), opts)?;
         // One zenoh session serves the publisher thread and a CAN-over-zenoh bus.
         let mut zenoh = match &launch.zenoh {
             Some(z) => Some(ZenohPart::open(z, Arc::clone(&stop_io))?),
             None => None,
         };
-        let ends = w.bus_ends.take().ok_or(RunError::Invalid("bus rings taken twice".into()))?;
+        // The loop's record and status rings, to the recorder (and zenoh).
+        let (records_tx, records) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        let (statuses, statuses_rx) = rtrb::RingBuffer::<StatusRecord>::new(256);
         let bus = match &launch.can {
             Some(can) => {
                 let b = open_bus(&can.interface, zenoh.as_ref().and_then(|z| z.bus_session()))?;
@@ -210,14 +212,12 @@ impl Session {
             None => None,
         };
         let bus_name = bus.as_ref().map_or("none", |b| b.name()).to_string();
-        let taken = || RunError::Invalid("loop rings taken twice".into());
-        let mut rings = vec![w.records_tx.take().ok_or_else(taken)?];
+        let mut rings = vec![records_tx];
         if let Some(z) = zenoh.as_mut() {
             rings.push(w.attach_zenoh(z, shaker.is_some()));
         }
         w.attach_replay(opts.inputs.as_deref(), &db)?;
         let input_log = w.attach_input_log(launch.mcap.is_some());
-        let (records, statuses_rx) = (w.records_rx.take().ok_or_else(taken)?, w.statuses_rx.take().ok_or_else(taken)?);
         let recorder = recorder_part(
             &launch,
             launch_text,
@@ -233,8 +233,7 @@ impl Session {
             Box::new(Silent),
             Arc::clone(&stop_io),
         )?;
-        let statuses = w.statuses_tx.take().ok_or_else(taken)?;
-        let qio = w.qio.take().ok_or_else(taken)?;
+        let qio = w.qio.take().ok_or(RunError::Invalid("the loop's I/O was taken twice".into()))?;
         let loop_counters = qio.loop_counters();
         let io: Box<dyn TickIo + Send> = if launch.can.is_some() || launch.zenoh.is_some() || opts.inputs.is_some() {
             Box::new(qio)
@@ -375,7 +374,7 @@ impl Session {
 
 /// A stop flag that SIGINT and SIGTERM raise: the loop winds down and the
 /// session stops in order.
-fn stop_on_signals() -> Result<Arc<AtomicBool>, RunError> {
+pub fn stop_on_signals() -> Result<Arc<AtomicBool>, RunError> {
     let stop = Arc::new(AtomicBool::new(false));
     for (signal, n) in [("SIGINT", signal_hook::consts::SIGINT), ("SIGTERM", signal_hook::consts::SIGTERM)] {
         signal_hook::flag::register(n, Arc::clone(&stop)).map_err(|source| RunError::Signal { signal, source })?;
@@ -383,22 +382,18 @@ fn stop_on_signals() -> Result<Arc<AtomicBool>, RunError> {
     Ok(stop)
 }
 
-/// The launch file's DBC (`[can] dbc`), or the shipped one.
-fn database_of(launch: &Launch) -> Result<Database, RunError> {
-    Ok(match launch.can.as_ref().and_then(|c| c.dbc.as_ref()) {
+/// The DBC in `file` (a launch file's `[can] dbc`), or the shipped one.
+pub fn load_dbc(file: Option<&std::path::Path>) -> Result<Database, RunError> {
+    Ok(match file {
         Some(p) => Database::parse(&p.display().to_string(), &read_file(p)?)?,
         None => Database::parse("dbc/roller_hil.dbc (embedded)", EMBEDDED_DBC)?,
     })
 }
 
-/// The shaker rig a launch file's `[shaker_rig]` names (the embedded
-/// four-poster when it names no file).
+/// The shaker rig a launch file's `[shaker_rig]` names, if it has one.
 fn shaker_of(launch: &Launch) -> Result<Option<ShakerRig>, RunError> {
     Ok(match &launch.shaker {
-        Some(s) => Some(match &s.file {
-            Some(p) => parse_shaker(&p.display().to_string(), &read_file(p)?)?,
-            None => parse_shaker("rig/shaker-4post.toml (embedded)", EMBEDDED_SHAKER)?,
-        }),
+        Some(s) => Some(load_shaker(s.file.as_deref())?),
         None => None,
     })
 }
@@ -408,12 +403,10 @@ fn shaker_of(launch: &Launch) -> Result<Option<ShakerRig>, RunError> {
 struct Wiring {
     /// `None` only for the moment a builder method holds it.
     qio: Option<QueueIo>,
-    bus_ends: Option<(bus::TxReceiver, rtrb::Producer<Decoded>)>,
-    records_tx: Option<rtrb::Producer<TickRecord>>,
-    records_rx: Option<rtrb::Consumer<TickRecord>>,
-    statuses_tx: Option<rtrb::Producer<StatusRecord>>,
-    statuses_rx: Option<rtrb::Consumer<StatusRecord>>,
 }
+
+/// The bus threads' ends of the loop's TX and RX rings.
+type BusEnds = (bus::TxReceiver, rtrb::Producer<Decoded>);
 
 impl Wiring {
     fn new(
@@ -424,7 +417,7 @@ impl Wiring {
         counters: &Arc<BusCounters>,
         shaker: Option<&ShakerRig>,
         opts: &RunOptions,
-    ) -> Result<Self, RunError> {
+    ) -> Result<(Self, BusEnds), RunError> {
         let send: Vec<String> = launch.can.as_ref().map(|c| c.send.clone()).unwrap_or_default();
         let encoder = OutputEncoder::new(db, &send, 1000.0 / launch.rate_hz)?;
         if encoder.sends_setpoints() && shaker.is_none() {
@@ -442,16 +435,7 @@ impl Wiring {
             let auto = opts.auto_start || launch.shaker.as_ref().is_some_and(|s| s.auto_start);
             qio = qio.with_rig(RigLink::new(db, rig, &sensors, scenario.dt_tick_s, auto)?);
         }
-        let (records_tx, records_rx) = rtrb::RingBuffer::<TickRecord>::new(16_384);
-        let (statuses_tx, statuses_rx) = rtrb::RingBuffer::<StatusRecord>::new(256);
-        Ok(Self {
-            qio: Some(qio),
-            bus_ends: Some((tx_rx, rx_producer)),
-            records_tx: Some(records_tx),
-            records_rx: Some(records_rx),
-            statuses_tx: Some(statuses_tx),
-            statuses_rx: Some(statuses_rx),
-        })
+        Ok((Self { qio: Some(qio) }, (tx_rx, rx_producer)))
     }
 
     /// Gives zenoh its ends (ticks, ingest, rig commands); returns the
