@@ -13,6 +13,21 @@ use roller_hil::io::bus::{Bus, RxItem};
 use roller_hil::io::zenoh_bus::ZenohBus;
 use zenoh::Wait;
 
+/// What `bus` receives until it holds `n` items (or the liveness deadline
+/// passes: not a speed target; under load delivery can take seconds), and
+/// then for `settle_s` more, so that an extra item would show.
+fn drain_n(bus: &ZenohBus, n: usize, settle_s: f64) -> Vec<RxItem> {
+    let mut got = Vec::new();
+    let mut items = [RxItem::Error { bus_off: false }; 32];
+    let t0 = Instant::now();
+    while got.len() < n && t0.elapsed() < Duration::from_secs(20) {
+        let k = bus.recv_batch(Duration::from_millis(20), &mut items).unwrap();
+        got.extend_from_slice(&items[..k]);
+    }
+    got.extend(drain(bus, settle_s));
+    got
+}
+
 /// Everything `bus` receives within `for_s`.
 fn drain(bus: &ZenohBus, for_s: f64) -> Vec<RxItem> {
     let mut got = Vec::new();
@@ -43,12 +58,16 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     a.send_bus_off().unwrap();
     b.send(&Frame::new(0x140, false, false, &[7; 8])).unwrap();
 
-    let at_b = drain(&b, 0.5);
+    let at_b = drain_n(&b, 202, 0.2);
     let mut want: Vec<RxItem> = frames.iter().map(|f| RxItem::Frame(*f)).collect();
     want.push(RxItem::Frame(Frame::new(0x1ABC_DEF0, true, false, &[1, 2, 3])));
     want.push(RxItem::Error { bus_off: true });
     assert_eq!(at_b, want, "b receives a's frames, in order, and the bus-off report; not its own");
-    assert_eq!(drain(&a, 0.3), [RxItem::Frame(Frame::new(0x140, false, false, &[7; 8]))], "a receives only b's frame");
+    assert_eq!(
+        drain_n(&a, 1, 0.2),
+        [RxItem::Frame(Frame::new(0x140, false, false, &[7; 8]))],
+        "a receives only b's frame"
+    );
     assert!(drain(&other, 0.1).is_empty(), "another bus name is another bus");
 
     // A sample with two good frames, then a record with a bad length.
@@ -59,7 +78,7 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     bytes.extend_from_slice(&[0, 0x32, 0x01, 0, 0, 0, 9]);
     sa.put("roller/bt/can/can0", bytes).wait().unwrap();
     sa.put("roller/bt/can/can0", b"garbage".to_vec()).wait().unwrap();
-    let got = drain(&b, 0.3);
+    let got = drain_n(&b, 2, 0.3);
     assert_eq!(
         got,
         [
