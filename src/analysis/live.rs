@@ -3,10 +3,14 @@
 //! weightings, and a running Welch PSD (4096-sample Hann segments, 50 %
 //! overlap) of each side with its peak in 0.5–80 Hz.
 //!
-//! Pure: samples in, a summary out. Not for the loop thread (the PSD
-//! allocates per segment); the recorder thread feeds it.
+//! Pure: samples in, a summary out. It allocates only in `new`; the
+//! recorder thread feeds it, never the loop thread. The 14 periodograms of
+//! a segment are spread over 14 pushes: done at once, with fresh buffers
+//! each, they were a CPU and page-fault burst that stalled the bridge loop
+//! for 10-12 ms in the single-vCPU UML guest, at the first segment of
+//! every run.
 
-use super::psd::welch;
+use super::psd::SegmentPeriodogram;
 use super::record::default_weighting;
 use super::weighting::{IirWeighting, Weighting};
 
@@ -20,19 +24,17 @@ const SEGMENT: usize = 4096;
 struct Side {
     w: IirWeighting,
     sum_sq: f64,
-    /// The newest SEGMENT samples (a ring: pushing is O(1)).
-    history: std::collections::VecDeque<f64>,
+    /// The newest SEGMENT samples, a ring whose oldest sample is at `head`
+    /// once full.
+    ring: Vec<f64>,
+    head: usize,
+    /// Sum of the segments' periodograms, unscaled (only its peak is used).
     psd_sum: Vec<f64>,
 }
 
 impl Side {
-    fn new(w: Weighting, fs: f64) -> Self {
-        Self {
-            w: IirWeighting::new(w, fs),
-            sum_sq: 0.0,
-            history: std::collections::VecDeque::with_capacity(SEGMENT),
-            psd_sum: Vec::new(),
-        }
+    fn new(w: Weighting, fs: f64, bins: usize) -> Self {
+        Self { w: IirWeighting::new(w, fs), sum_sq: 0.0, ring: vec![0.0; SEGMENT], head: 0, psd_sum: vec![0.0; bins] }
     }
 }
 
@@ -67,18 +69,23 @@ pub struct LiveCompare {
     samples: u64,
     since_segment: usize,
     segments: u32,
+    periodogram: SegmentPeriodogram,
+    /// Periodograms of the current segment still to add, one per push.
+    pending: usize,
 }
 
 impl LiveCompare {
     pub fn new(fs_hz: f64) -> Self {
+        let periodogram = SegmentPeriodogram::new(SEGMENT);
+        let bins = periodogram.bins();
         let sides = LIVE_SIGNALS
             .iter()
             .map(|n| {
                 let w = default_weighting(n);
-                (Side::new(w, fs_hz), Side::new(w, fs_hz))
+                (Side::new(w, fs_hz, bins), Side::new(w, fs_hz, bins))
             })
             .collect();
-        Self { fs_hz, sides, samples: 0, since_segment: 0, segments: 0 }
+        Self { fs_hz, sides, samples: 0, since_segment: 0, segments: 0, periodogram, pending: 0 }
     }
 
     /// One sample of every signal, in [`LIVE_SIGNALS`] order. A non-finite
@@ -93,31 +100,29 @@ impl LiveCompare {
             for (side, x) in [(&mut *m, measured[k]), (&mut *s, simulated[k])] {
                 let y = side.w.process(x);
                 side.sum_sq += y * y;
-                if side.history.len() == SEGMENT {
-                    side.history.pop_front();
-                }
-                side.history.push_back(x);
+                side.ring[side.head] = x;
+                side.head = (side.head + 1) % SEGMENT;
             }
         }
         if self.samples as usize >= SEGMENT && self.since_segment >= SEGMENT / 2 {
             self.since_segment = 0;
             self.segments += 1;
-            for (m, s) in &mut self.sides {
-                for side in [m, s] {
-                    if let Ok(p) = welch(side.history.make_contiguous(), self.fs_hz, SEGMENT) {
-                        if side.psd_sum.is_empty() {
-                            side.psd_sum = vec![0.0; p.value.len()];
-                        }
-                        for (a, v) in side.psd_sum.iter_mut().zip(&p.value) {
-                            *a += v;
-                        }
-                    }
-                }
-            }
+            self.pending = 2 * self.sides.len();
+        }
+        // One periodogram per push: a segment's fourteen end up at most 13
+        // samples apart, which a 4096-sample segment does not notice.
+        if self.pending > 0 {
+            self.pending -= 1;
+            let (m, s) = &mut self.sides[self.pending / 2];
+            let side = if self.pending % 2 == 0 { m } else { s };
+            self.periodogram.add(&side.ring, side.head, &mut side.psd_sum);
         }
     }
 
     fn peak_hz(&self, side: &Side) -> Option<f64> {
+        if self.segments == 0 {
+            return None;
+        }
         let df = self.fs_hz / SEGMENT as f64;
         side.psd_sum
             .iter()
@@ -205,5 +210,7 @@ mod tests {
         let mut c = LiveCompare::new(fs);
         c.push(&[f64::NAN; 7], &[1.0; 7]);
         assert_eq!(c.summary().samples, 0);
+        c.push(&[1.0; 7], &[1.0; 7]);
+        assert_eq!(c.summary().signals[0].measured_peak_hz, None, "no peak before a whole segment");
     }
 }

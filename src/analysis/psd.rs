@@ -27,6 +27,56 @@ pub struct Psd {
     pub segments: usize,
 }
 
+/// One Hann-windowed periodogram at a time, with its plan and buffers made
+/// once: [`SegmentPeriodogram::add`] allocates nothing (a streaming caller
+/// on a small machine must not page-fault fresh buffers per segment).
+pub struct SegmentPeriodogram {
+    win: Vec<f64>,
+    fft: std::sync::Arc<dyn realfft::RealToComplex<f64>>,
+    buf: Vec<f64>,
+    spec: Vec<realfft::num_complex::Complex<f64>>,
+    scratch: Vec<realfft::num_complex::Complex<f64>>,
+}
+
+impl SegmentPeriodogram {
+    pub fn new(nseg: usize) -> Self {
+        let win = hann(nseg);
+        let fft = RealFftPlanner::<f64>::new().plan_fft_forward(nseg);
+        let (buf, spec, scratch) = (fft.make_input_vec(), fft.make_output_vec(), fft.make_scratch_vec());
+        Self { win, fft, buf, spec, scratch }
+    }
+
+    /// Bins of one periodogram (`nseg / 2 + 1`).
+    pub fn bins(&self) -> usize {
+        self.spec.len()
+    }
+
+    /// Adds `|X_k|²` of the segment `ring[head..] ++ ring[..head]` (oldest
+    /// first; mean removed, Hann-windowed) to `acc`, unscaled.
+    pub fn add(&mut self, ring: &[f64], head: usize, acc: &mut [f64]) {
+        let n = self.win.len();
+        if ring.len() != n || head >= n {
+            return;
+        }
+        let mean = ring.iter().sum::<f64>() / n as f64;
+        let ordered = ring[head..].iter().chain(&ring[..head]);
+        for ((b, &v), &w) in self.buf.iter_mut().zip(ordered).zip(&self.win) {
+            *b = (v - mean) * w;
+        }
+        // The buffers were sized by the plan, so processing cannot fail.
+        if self.fft.process_with_scratch(&mut self.buf, &mut self.spec, &mut self.scratch).is_ok() {
+            for (a, c) in acc.iter_mut().zip(&self.spec) {
+                *a += c.norm_sqr();
+            }
+        }
+    }
+}
+
+/// The periodic Hann window of `n` samples.
+pub fn hann(n: usize) -> Vec<f64> {
+    (0..n).map(|k| 0.5 * (1.0 - (2.0 * std::f64::consts::PI * k as f64 / n as f64).cos())).collect()
+}
+
 /// Welch PSD of `x` sampled at `fs`, segments of `nseg` samples.
 pub fn welch(x: &[f64], fs: f64, nseg: usize) -> Result<Psd, PsdError> {
     if nseg < 2 {
@@ -38,8 +88,7 @@ pub fn welch(x: &[f64], fs: f64, nseg: usize) -> Result<Psd, PsdError> {
     if let Some(index) = x.iter().position(|v| !v.is_finite()) {
         return Err(PsdError::NonFinite { index });
     }
-    let win: Vec<f64> =
-        (0..nseg).map(|n| 0.5 * (1.0 - (2.0 * std::f64::consts::PI * n as f64 / nseg as f64).cos())).collect();
+    let win = hann(nseg);
     let wss: f64 = win.iter().map(|w| w * w).sum();
     let scale = 1.0 / (fs * wss);
     let mut planner = RealFftPlanner::<f64>::new();
@@ -82,6 +131,26 @@ pub fn welch(x: &[f64], fs: f64, nseg: usize) -> Result<Psd, PsdError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_streaming_periodogram_of_a_rotated_ring_matches_welch_on_one_segment() {
+        let n = 256;
+        let x: Vec<f64> = (0..n).map(|k| (0.37 * k as f64).sin() + 0.01 * (k % 7) as f64).collect();
+        // The same samples as a ring whose oldest sample sits at 100.
+        let head = 100;
+        let mut ring = vec![0.0; n];
+        for (k, v) in x.iter().enumerate() {
+            ring[(head + k) % n] = *v;
+        }
+        let mut p = SegmentPeriodogram::new(n);
+        let mut acc = vec![0.0; p.bins()];
+        p.add(&ring, head, &mut acc);
+        let w = welch(&x, 1.0, n).unwrap();
+        let scale = 1.0 / hann(n).iter().map(|w| w * w).sum::<f64>();
+        for k in 1..n / 2 {
+            assert!((2.0 * acc[k] * scale - w.value[k]).abs() <= 1e-12 * w.value[k].max(1e-300) + 1e-15, "bin {k}");
+        }
+    }
 
     #[test]
     fn model_md_test_vector() {

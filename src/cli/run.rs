@@ -273,8 +273,15 @@ fn rig_summary(
         }
         if m.gaps.count > 0 {
             eprintln!(
-                "  warning: the setpoint stream had {} gap(s) while running (longest {:.0} ms): the rig held through them and the lightly damped cab rang afterwards, so the comparison includes that disturbance",
-                m.gaps.count, m.gaps.longest_ms
+                "  warning: the setpoint stream had {} gap(s) while running (longest {:.0} ms, ending at rig tick {}): the rig held through them and the lightly damped cab rang afterwards, so the comparison includes that disturbance",
+                m.gaps.count, m.gaps.longest_ms, m.gaps.longest_at_tick
+            );
+        }
+        if m.not_kept > 0 {
+            eprintln!(
+                "  note: the compare report covers the first {} full-gain samples; {} later ones were compared live only",
+                roller_hil::session::monitor::MAX_REPORT_SAMPLES,
+                m.not_kept
             );
         }
     }

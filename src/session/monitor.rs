@@ -3,8 +3,10 @@
 //! records for the compare report at stop, and the state history with the
 //! fault-to-neutral time.
 //!
-//! Pure: tick records in, documents and records out. It allocates, so it
-//! runs on the recorder thread, never on the loop thread.
+//! Pure: tick records in, documents and records out. It runs on the
+//! recorder thread, never on the loop thread, and allocates only at
+//! creation: its report buffers are sized and touched up front (see
+//! [`RigMonitor::new`]).
 
 use crate::analysis::live::{LIVE_SIGNALS, LiveCompare, LiveSummary};
 use crate::record::Record;
@@ -26,6 +28,9 @@ pub struct RigMonitor {
     live: LiveCompare,
     measured: Vec<[f64; 7]>,
     simulated: Vec<[f64; 7]>,
+    /// Full-gain samples beyond the report buffers' capacity (compared
+    /// live, not kept for the report).
+    pub not_kept: u64,
     since_publish: u64,
     pub changes: Vec<StateChange>,
     /// Tick FAULT was entered and the first tick after it at neutral.
@@ -46,18 +51,43 @@ pub struct RigMonitor {
 pub struct Gaps {
     pub count: u64,
     pub longest_ms: f64,
+    /// Rig tick at the end of the longest gap.
+    pub longest_at_tick: u64,
 }
+
+/// Full-gain samples kept for the compare report at most: 10 min at
+/// 1 kHz, 67 MB for both sides. A longer run is compared live throughout;
+/// its report covers the first 10 min.
+pub const MAX_REPORT_SAMPLES: usize = 600_000;
 
 /// A tick this late after the one before is a gap (10 periods at 1 kHz).
 pub const GAP_NS: u64 = 10_000_000;
 
 impl RigMonitor {
-    pub fn new(fs_hz: f64) -> Self {
+    /// A monitor for a run of `ticks` ticks at `fs_hz`. The report buffers
+    /// (at most [`MAX_REPORT_SAMPLES`]) are allocated and written now:
+    /// growing them during the run reallocated and page-faulted 0.5 MB at
+    /// once, and in the single-vCPU UML guest that stalled the whole guest,
+    /// loop included, for 10-12 ms at the same instant of every such run
+    /// (the setpoint stream's gap put the floors 9-17 % off in the
+    /// closed-loop test).
+    pub fn new(fs_hz: f64, ticks: u64) -> Self {
+        let capacity = usize::try_from(ticks).unwrap_or(usize::MAX).min(MAX_REPORT_SAMPLES);
+        // Written, not zeroed: a zeroed allocation maps pages lazily and
+        // would fault them in during the run all the same. NaN, so that the
+        // writes cannot be folded into a calloc.
+        let touched = || {
+            let mut v = Vec::with_capacity(capacity);
+            v.resize(capacity, [f64::NAN; 7]);
+            v.clear();
+            v
+        };
         Self {
             fs_hz,
             live: LiveCompare::new(fs_hz),
-            measured: Vec::new(),
-            simulated: Vec::new(),
+            measured: touched(),
+            simulated: touched(),
+            not_kept: 0,
             since_publish: 0,
             changes: Vec::new(),
             fault_tick: None,
@@ -86,8 +116,11 @@ impl RigMonitor {
             && g.state == RigState::Running
             && r.wake_ns.saturating_sub(p) > GAP_NS
         {
+            let ms = r.wake_ns.saturating_sub(p) as f64 * 1e-6;
             self.gaps.count += 1;
-            self.gaps.longest_ms = self.gaps.longest_ms.max(r.wake_ns.saturating_sub(p) as f64 * 1e-6);
+            if ms > self.gaps.longest_ms {
+                (self.gaps.longest_ms, self.gaps.longest_at_tick) = (ms, g.tick);
+            }
         }
         // Compare only at full gain: during the fades the rig is driven by a
         // scaled copy of the model, on purpose.
@@ -112,8 +145,12 @@ impl RigMonitor {
             return None;
         }
         self.live.push(&meas, &sim);
-        self.measured.push(meas);
-        self.simulated.push(sim);
+        if self.measured.len() < self.measured.capacity() {
+            self.measured.push(meas);
+            self.simulated.push(sim);
+        } else {
+            self.not_kept += 1;
+        }
         self.since_publish += 1;
         if self.since_publish as f64 >= self.fs_hz {
             self.since_publish = 0;
@@ -129,7 +166,11 @@ impl RigMonitor {
     /// The live comparison document, with the gaps seen while running.
     pub fn to_json(&self, t_s: f64) -> serde_json::Value {
         let mut doc = self.summary().to_json(t_s);
-        doc["setpoint_gaps"] = serde_json::json!({"count": self.gaps.count, "longest_ms": self.gaps.longest_ms});
+        doc["setpoint_gaps"] = serde_json::json!({
+            "count": self.gaps.count,
+            "longest_ms": self.gaps.longest_ms,
+            "longest_at_s": self.gaps.longest_at_tick as f64 / self.fs_hz,
+        });
         doc
     }
 
@@ -177,7 +218,7 @@ mod tests {
 
     #[test]
     fn gaps_in_the_schedule_while_running_are_counted_with_the_longest() {
-        let mut m = RigMonitor::new(1000.0);
+        let mut m = RigMonitor::new(1000.0, 400);
         let mut wake = 0u64;
         for tick in 0..400 {
             // A 67 ms stall while idle does not count; one of 67 ms and
@@ -193,6 +234,7 @@ mod tests {
         }
         assert_eq!(m.gaps.count, 2);
         assert!((m.gaps.longest_ms - 67.0).abs() < 1e-9);
+        assert_eq!(m.gaps.longest_at_tick, 200, "the first of the two longest");
         assert_eq!(m.to_json(0.4)["setpoint_gaps"]["count"], 2);
     }
 }

@@ -229,7 +229,7 @@ impl Session {
             input_log,
             bus_log,
             zenoh.as_ref(),
-            shaker.is_some(),
+            shaker.is_some().then_some(ticks),
             Box::new(Silent),
             Arc::clone(&stop_io),
         )?;
@@ -509,7 +509,7 @@ fn recorder_part(
     input_log: Option<rtrb::Consumer<LoggedInput>>,
     bus_log: Arc<ArrayQueue<LogItem>>,
     zenoh: Option<&ZenohPart>,
-    rig: bool,
+    rig_ticks: Option<u64>,
     progress: Box<dyn Progress>,
     stop: Arc<AtomicBool>,
 ) -> Result<RecorderPart, RunError> {
@@ -549,7 +549,7 @@ fn recorder_part(
         csv,
         candump,
         mcap,
-        monitor: rig.then(|| RigMonitor::new(launch.rate_hz)),
+        monitor: rig_ticks.map(|ticks| RigMonitor::new(launch.rate_hz, ticks)),
         zenoh_docs: zenoh.map(|z| Arc::clone(&z.docs)),
         zenoh_status: zenoh.map(|z| Arc::clone(&z.status)),
         progress,
