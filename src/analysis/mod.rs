@@ -5,6 +5,7 @@
 pub mod channels;
 pub mod compare;
 pub mod ensemble;
+pub mod frf;
 pub mod kinematics;
 pub mod live;
 pub mod metrics;

@@ -11,7 +11,8 @@ use crate::rig::limiter::Limits;
 /// The shipped four-poster rig, used when a launch file names none.
 pub const EMBEDDED_SHAKER: &str = include_str!("../../rig/shaker-4post.toml");
 
-pub use crate::rig::description::{Actuator, EmulatorSettings, SetpointMode, ShakerRig};
+pub use crate::rig::description::{Actuator, EmulatorSettings, Plant, SetpointMode, ShakerRig};
+use crate::rig::hydraulic::HydraulicSettings;
 
 /// The rig description in `file`, or the shipped four-poster without one.
 pub fn load_shaker(file: Option<&std::path::Path>) -> Result<ShakerRig, ConfigError> {
@@ -24,6 +25,29 @@ pub fn load_shaker(file: Option<&std::path::Path>) -> Result<ShakerRig, ConfigEr
 /// Parses and validates a rig description.
 // Long by design: the file's keys in file order, each read, checked and
 // named in its error once; split up, the schema would scatter.
+/// `plant` and, for a hydraulic one, its keys (each with its default; with
+/// an ideal plant they are unread, so `finish` names them as unknown).
+fn plant(e: &super::doc::Section) -> Result<Plant, ConfigError> {
+    let hydraulic = e.has("plant") && e.choice("plant", &["ideal", "hydraulic"])? == "hydraulic";
+    if !hydraulic {
+        return Ok(Plant::Ideal);
+    }
+    let mut h = HydraulicSettings::default();
+    if e.has("valve_hz") {
+        h.valve_hz = e.checked("valve_hz", "Hz", Check::Within(1.0, 1000.0))?;
+    }
+    if e.has("oil_column_hz") {
+        h.oil_column_hz = e.checked("oil_column_hz", "Hz", Check::Within(1.0, 500.0))?;
+    }
+    if e.has("oil_column_damping") {
+        h.oil_column_damping = e.checked("oil_column_damping", "", Check::Within(0.01, 2.0))?;
+    }
+    if e.has("moving_mass_kg") {
+        h.moving_mass_kg = e.checked("moving_mass_kg", "kg", Check::Within(1.0, 10_000.0))?;
+    }
+    Ok(Plant::Hydraulic(h))
+}
+
 pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
     let doc = TomlDoc::parse(file, text)?;
     let root = doc.root();
@@ -79,6 +103,7 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
     }
 
     let mut emulator = EmulatorSettings {
+        plant: Plant::Ideal,
         transport_delay_s: 0.002,
         damping_ratio: 0.7,
         sensor_noise_m_s2: 0.02,
@@ -88,6 +113,7 @@ pub fn parse_shaker(file: &str, text: &str) -> Result<ShakerRig, ConfigError> {
     };
     if root.has("emulator") {
         let e = root.table("emulator")?;
+        emulator.plant = plant(&e)?;
         if e.has("transport_delay_s") {
             emulator.transport_delay_s = e.checked("transport_delay_s", "s", Check::Within(0.0, 0.2))?;
         }
@@ -171,6 +197,19 @@ mod tests {
         assert_eq!(r.actuators.len(), 4);
         assert_eq!(r.setpoint_mode, SetpointMode::DisplacementFeedforward);
         assert!(r.worst_return_time_s() < 0.8 * r.fault_ramp_s);
+        assert_eq!(r.emulator.plant, Plant::Ideal);
+    }
+
+    #[test]
+    fn the_shipped_hydraulic_rig_parses_and_its_keys_need_the_hydraulic_plant() {
+        let text = include_str!("../../rig/shaker-4post-hydraulic.toml");
+        let r = parse_shaker("h.toml", text).unwrap();
+        let Plant::Hydraulic(h) = r.emulator.plant else { panic!("{:?}", r.emulator.plant) };
+        assert_eq!((h.valve_hz, h.oil_column_hz, h.oil_column_damping), (60.0, 18.0, 0.15));
+        assert_eq!(r.setpoint_mode, SetpointMode::Displacement);
+        let e = parse_shaker("h.toml", &text.replace("plant = \"hydraulic\"", "plant = \"ideal\"")).unwrap_err();
+        let e = e.to_string();
+        assert!(e.starts_with("h.toml:") && e.contains("unknown key `emulator."), "{e}");
     }
 
     #[test]

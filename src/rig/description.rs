@@ -3,7 +3,20 @@
 //! the emulator's plant settings. Plain data; `config::shaker` parses and
 //! validates it from `rig/shaker-4post.toml`.
 
+use super::hydraulic::HydraulicSettings;
 use super::limiter::Limits;
+
+/// The emulator's actuator dynamics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Plant {
+    /// A second-order position loop at each actuator's `bandwidth_hz`
+    /// with feed-forward: follows almost perfectly (the bridge's own
+    /// closed-loop tests).
+    Ideal,
+    /// Servo valve, oil column and the cab's reaction ([`HydraulicSettings`]):
+    /// what drive-file iteration exists for.
+    Hydraulic(HydraulicSettings),
+}
 
 /// What the setpoint frames carry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,6 +44,7 @@ pub struct Actuator {
 /// How `roller-hil rig-emulator` plays the rig.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EmulatorSettings {
+    pub plant: Plant,
     /// Delay between receiving a setpoint and the servo acting on it, s.
     pub transport_delay_s: f64,
     /// Damping ratio of the actuator's second-order position loop.

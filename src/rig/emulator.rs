@@ -10,9 +10,10 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::model::cab_rig::{BaseMotion, CabOnRig};
+use crate::model::cab_rig::{BaseMotion, CabOnRig, CabOutputs};
 use crate::model::{MountKind, Params};
-use crate::rig::description::ShakerRig;
+use crate::rig::description::{Plant, ShakerRig};
+use crate::rig::hydraulic::HydraulicActuators;
 
 /// A fault the emulator can inject (`--fault KIND@T`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -269,8 +270,10 @@ pub struct RigPlant {
     dt_s: f64,
     substeps: u32,
     cab: CabOnRig,
-    /// Actuator position and velocity.
+    /// Actuator position and velocity (ideal plant).
     act: [(f64, f64); 4],
+    /// The hydraulic plant's actuators, when the rig file asks for them.
+    hydraulic: Option<HydraulicActuators>,
     newest: [Setpoint; 4],
     last_setpoint_tick: Option<u64>,
     ring: Vec<[Setpoint; 4]>,
@@ -290,6 +293,10 @@ impl RigPlant {
             substeps: (dt_s / 0.25e-3).ceil().max(1.0) as u32,
             cab: CabOnRig::new(params, mount),
             act: [(0.0, 0.0); 4],
+            hydraulic: match rig.emulator.plant {
+                Plant::Ideal => None,
+                Plant::Hydraulic(h) => Some(HydraulicActuators::new(&h)),
+            },
             newest: [Setpoint::default(); 4],
             last_setpoint_tick: None,
             ring: vec![[Setpoint::default(); 4]; DELAY_RING],
@@ -323,8 +330,30 @@ impl RigPlant {
         self.ring[slot] = self.newest;
         let applied = self.ring[(self.tick as usize + DELAY_RING - self.delay_ticks) % DELAY_RING];
         let h = self.dt_s / f64::from(self.substeps);
+        let out = match self.hydraulic.as_mut() {
+            Some(act) => {
+                // Velocity feed-forward, when sent, leads the valve by its lag.
+                let w_v = 2.0 * std::f64::consts::PI * act.valve_hz();
+                let cmd = applied.map(|s| s.disp_m + s.vel_m_s / w_v);
+                let mut out = CabOutputs::default();
+                for _ in 0..self.substeps {
+                    out = act.step_with(&mut self.cab, &cmd, h);
+                }
+                self.act = act.motion().disp_m.map(|y| (y, 0.0));
+                out
+            }
+            None => self.step_ideal(&applied, h),
+        };
+        let m = self.measure(&out, applied[0].tick8);
+        self.tick += 1;
+        m
+    }
+
+    /// The ideal servo: feed-forward plus a second-order position loop, the
+    /// cab stepped on the actuators' motion.
+    fn step_ideal(&mut self, applied: &[Setpoint; 4], h: f64) -> CabOutputs {
         let zeta = self.rig.emulator.damping_ratio;
-        let mut out = Default::default();
+        let mut out = CabOutputs::default();
         for _ in 0..self.substeps {
             let b0 = BaseMotion { disp_m: self.act.map(|a| a.0), vel_m_s: self.act.map(|a| a.1) };
             for (i, a) in self.act.iter_mut().enumerate() {
@@ -345,19 +374,23 @@ impl RigPlant {
             let b1 = BaseMotion { disp_m: self.act.map(|a| a.0), vel_m_s: self.act.map(|a| a.1) };
             out = self.cab.step(&b0, &b1, h);
         }
+        out
+    }
+
+    /// The sensors' view of `out`, with their noise.
+    fn measure(&mut self, out: &CabOutputs, echo_tick: u8) -> Measurement {
         let sigma = self.rig.emulator.sensor_noise_m_s2;
         let mut m = Measurement {
             seat_accel_m_s2: out.seat_accel_m_s2 + sigma * self.gauss(),
             disp_m: self.act.map(|a| a.0),
             force_n: out.mount_force_n,
-            echo_tick: applied[0].tick8,
+            echo_tick,
             driven: self.last_setpoint_tick.is_some_and(|t| self.tick - t <= (0.1 / self.dt_s) as u64),
             ..Measurement::default()
         };
         for i in 0..4 {
             m.floor_accel_m_s2[i] = out.floor_accel_m_s2[i] + sigma * self.gauss();
         }
-        self.tick += 1;
         m
     }
 }

@@ -6,6 +6,8 @@
 
 pub mod controller;
 pub mod description;
+pub mod drive;
 pub mod emulator;
+pub mod hydraulic;
 pub mod limiter;
 pub mod state;
