@@ -228,6 +228,9 @@ mod tests {
         let zero = vec![0.0; n];
         let frf = estimate_h1(&[&x0, &zero], &[&x0], 1000.0, 256).unwrap();
         assert!(frf.coherence.iter().all(|c| c[0] == 0.0));
-        assert_eq!(estimate_h1(&[&x0[..100]], &[&x0], 1000.0, 256), Err(FrfError::Lengths { index: 1, len: n, expected: 100 }));
+        assert_eq!(
+            estimate_h1(&[&x0[..100]], &[&x0], 1000.0, 256),
+            Err(FrfError::Lengths { index: 1, len: n, expected: 100 })
+        );
     }
 }

@@ -114,7 +114,7 @@ impl LiveCompare {
         if self.pending > 0 {
             self.pending -= 1;
             let (m, s) = &mut self.sides[self.pending / 2];
-            let side = if self.pending % 2 == 0 { m } else { s };
+            let side = if self.pending.is_multiple_of(2) { m } else { s };
             self.periodogram.add(&side.ring, side.head, &mut side.psd_sum);
         }
     }

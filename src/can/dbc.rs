@@ -618,7 +618,7 @@ mod sna_tests {
         let rig = &db.message("RIG_FLOOR_ACCEL_B").unwrap().signals[3];
         assert_eq!(rig.name, "RigFloor4Accel");
         let (lo, hi) = rig.full_scale();
-        assert!((lo + 32.767).abs() < 1e-9 && (hi - 32.767).abs() < 1e-9, "SNA end excluded: {lo} {hi}");
+        assert!((lo + 65.534).abs() < 1e-9 && (hi - 65.534).abs() < 1e-9, "SNA end excluded: {lo} {hi}");
         let meas = &db.message("MEAS_FLOOR_ACCEL_A").unwrap().signals[2];
         assert!((meas.full_scale().0 + 32.768).abs() < 1e-9, "no SNA: the whole range");
     }
@@ -630,12 +630,12 @@ mod sna_tests {
         let k = m.signal_index("RigFloor4Accel").unwrap();
         let mut out = vec![0.0; m.signals.len()];
         for (sent, want) in [
-            (-40.0, -32.767),
-            (-32.768, -32.767),
-            (-32.7681, -32.767),
+            (-80.0, -65.534),
+            (-65.536, -65.534),
+            (-65.5361, -65.534),
             (f64::NEG_INFINITY, f64::NAN),
-            (40.0, 32.767),
-            (-32.766, -32.766),
+            (80.0, 65.534),
+            (-65.532, -65.532),
         ] {
             let mut v = vec![0.0; m.signals.len()];
             v[k] = sent;

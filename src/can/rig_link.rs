@@ -10,7 +10,7 @@ use super::dbc::{Database, MessageDef};
 use super::inputs::Decoded;
 use crate::analysis::kinematics::SensorXY;
 use crate::rig::controller::{AckOut, CommandSource, RigController};
-use crate::rig::description::ShakerRig;
+use crate::rig::description::{SetpointMode, ShakerRig};
 
 /// Why the rig cannot be driven with this database or layout.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -93,10 +93,13 @@ impl RigLink {
                 });
             }
             let (_, sp) = msg(&format!("RIG_SETPOINT_{}", n + 1))?;
+            // Displacement mode sends velocity and acceleration as 0: only
+            // the stroke must fit the wire then.
+            let feedforward = rig.setpoint_mode == SetpointMode::DisplacementFeedforward;
             for (signal, limit) in [
                 (format!("RigDisp{}", n + 1), a.limits.stroke_m),
-                (format!("RigVel{}", n + 1), a.limits.max_velocity_m_s),
-                (format!("RigAccel{}", n + 1), a.limits.max_accel_m_s2),
+                (format!("RigVel{}", n + 1), if feedforward { a.limits.max_velocity_m_s } else { 0.0 }),
+                (format!("RigAccel{}", n + 1), if feedforward { a.limits.max_accel_m_s2 } else { 0.0 }),
             ] {
                 let s = &sp.signals[sig(sp, &signal)?];
                 let range = s.max.min(-s.min);

@@ -1,6 +1,7 @@
 //! clap subcommands. Errors are reported once, here, with `anyhow` context.
 
 mod analyze;
+mod drive;
 mod modes;
 mod replay;
 mod rig_emulator;
@@ -48,6 +49,8 @@ enum Cmd {
     /// told otherwise, to where the launch file's `[zenoh]` listens plus its
     /// connect endpoints, and listens nowhere.
     RigEmulator(rig_emulator::EmulatorArgs),
+    /// Drive-file iteration on the shaker rig: identify its FRF, iterate drives until it reproduces a target, play a drive.
+    Drive(drive::DriveArgs),
 }
 
 /// Cab mount type.
@@ -205,6 +208,7 @@ pub fn run() -> ExitCode {
         Cmd::Recover(a) => recover(a),
         Cmd::Replay(a) => replay::run(a),
         Cmd::RigEmulator(a) => rig_emulator::run(a),
+        Cmd::Drive(a) => drive::run(a),
     };
     match result {
         Ok(code) => code,

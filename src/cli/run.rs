@@ -133,7 +133,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     apply_overrides(&mut launch, &a)?;
     let (params, _, scenario) = ModelArgs::of_launch(&launch).load()?;
     let scenario = realtime::at_rate(scenario, launch.rate_hz);
-    let opts = RunOptions { duration_s: a.duration, inputs: a.inputs.clone(), fast: a.fast, auto_start: a.auto_start };
+    let opts = RunOptions {
+        duration_s: a.duration,
+        inputs: a.inputs.clone(),
+        fast: a.fast,
+        auto_start: a.auto_start,
+        drive: None,
+    };
     let mut session = Session::open(launch.clone(), &launch_text, &params, &scenario, &opts)?;
     if let Some(rig) = session.shaker() {
         let auto = a.auto_start || launch.shaker.as_ref().is_some_and(|s| s.auto_start);

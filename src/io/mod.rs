@@ -7,6 +7,7 @@
 
 pub mod bridge;
 pub mod bus;
+pub mod drive_files;
 pub mod mcap_rec;
 pub mod mcap_recover;
 #[cfg(feature = "socketcan")]

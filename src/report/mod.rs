@@ -6,6 +6,7 @@
 //! `analysis`, and which files to write is decided by the CLI.
 
 pub mod compare;
+pub mod drive;
 pub mod ensemble;
 pub mod json;
 pub mod plot;

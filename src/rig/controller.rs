@@ -172,6 +172,13 @@ pub struct RigTick {
     pub meas_seat_m_s2: f64,
     /// Feedback age by the echoed setpoint tick, ticks (`None` before any).
     pub feedback_age_ticks: Option<u64>,
+    /// The floor frames that arrived at this tick, each with the age of the
+    /// setpoint tick it echoes: a sample that arrived at tick `t` was
+    /// measured under the setpoint of tick `t − age`. Every frame of a
+    /// burst is here (the first [`MAX_FLOOR_SAMPLES`]), so a drive's
+    /// response can be paired sample by sample whatever the bus latency.
+    pub floor_samples: [FloorSample; MAX_FLOOR_SAMPLES],
+    pub floor_sample_count: u8,
     /// Tick at which FAULT was entered.
     pub fault_tick: Option<u64>,
     /// At the fault: oldest feedback by arrival, and the echoed-tick age
@@ -182,6 +189,18 @@ pub struct RigTick {
     /// What the loop reported about itself at this tick.
     pub health: LoopHealth,
 }
+
+/// One received `RIG_FLOOR_ACCEL_A` (`frame` 0: floors 1, 2) or `_B`
+/// (`frame` 1: floors 3, 4).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FloorSample {
+    pub frame: u8,
+    pub echo_age_ticks: u64,
+    pub accel_m_s2: [f64; 2],
+}
+
+/// Floor frames kept per tick: a burst of four ticks' worth of both frames.
+pub const MAX_FLOOR_SAMPLES: usize = 8;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct FaultRamp {
@@ -262,6 +281,7 @@ impl RigController {
     pub fn begin_tick(&mut self, tick: u64) {
         self.tick = tick;
         self.out.acks = [None; 2];
+        self.out.floor_sample_count = 0;
     }
 
     /// A valid `RIG_HEARTBEAT` arrived (`rig_state`: the rig's own state code).
@@ -297,6 +317,12 @@ impl RigController {
         self.check_values(if k == 0 { Channel::FloorA } else { Channel::FloorB }, finite, true);
         self.floor_last[k] = Some(self.tick);
         self.echo_age_at_arrival[k] = u64::from((self.tick as u8).wrapping_sub(echo_tick));
+        let n = usize::from(self.out.floor_sample_count);
+        if n < MAX_FLOOR_SAMPLES {
+            self.out.floor_samples[n] =
+                FloorSample { frame: k as u8, echo_age_ticks: self.echo_age_at_arrival[k], accel_m_s2 };
+            self.out.floor_sample_count += 1;
+        }
     }
 
     /// A valid `RIG_SEAT_ACCEL` arrived.

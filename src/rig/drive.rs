@@ -82,7 +82,7 @@ pub fn noise_drive(limits: &[Limits; 4], level: f64, n: usize, dt_s: f64, band_h
     let fs = 1.0 / dt_s;
     let mut planner = RealFftPlanner::<f64>::new();
     let inv = planner.plan_fft_inverse(n);
-    let disp_m = std::array::from_fn(|i| {
+    let disp_m = std::array::from_fn(|_| {
         let mut spec = inv.make_input_vec();
         for (k, c) in spec.iter_mut().enumerate() {
             let f = k as f64 * fs / n as f64;
@@ -227,10 +227,28 @@ pub fn correction_spectra(frf: &Frf, e: &[Vec<f64>], dt_s: f64, o: &InverseOptio
     out
 }
 
-/// The first drive, `d0 = H⁺·r`.
-pub fn first_drive(frf: &Frf, target: &[Vec<f64>], dt_s: f64, o: &InverseOptions) -> Drive {
-    let n = target.first().map_or(0, Vec::len);
-    let mut s = correction_spectra(frf, target, dt_s, o);
+/// Ends of the reference faded in and out, s: the FFT's circular wrap
+/// then joins two zeros instead of a target's two unrelated ends, and the
+/// drive (the plant's non-causal inverse) has room to start early.
+pub const TAPER_S: f64 = 0.5;
+
+/// Ends of every drive faded in and out, s: a drive starts and ends at rest
+/// (the rig jumps nowhere). Short, inside the reference's own fade, so that
+/// it barely fights the update law.
+pub const DRIVE_TAPER_S: f64 = 0.05;
+
+/// What the iteration reproduces: the target band-limited to the
+/// corrected band and faded in and out over [`TAPER_S`].
+pub fn reference(target: &[Vec<f64>], dt_s: f64, band_hz: (f64, f64)) -> Vec<Vec<f64>> {
+    let mut r = band_limited(target, dt_s, band_hz);
+    r.iter_mut().for_each(|c| taper(c, (TAPER_S / dt_s) as usize));
+    r
+}
+
+/// The first drive, `d0 = H⁺·r`, for a reference `r` (see [`reference`]).
+pub fn first_drive(frf: &Frf, r: &[Vec<f64>], dt_s: f64, o: &InverseOptions) -> Drive {
+    let n = r.first().map_or(0, Vec::len);
+    let mut s = correction_spectra(frf, r, dt_s, o);
     to_drive(inverse_spectra(&mut s, n), dt_s)
 }
 
@@ -257,7 +275,9 @@ pub fn next_drive(frf: &Frf, d: &Drive, error: &[Vec<f64>], beta: f64, o: &Inver
     to_drive(inverse_spectra(&mut new, n), d.dt_s)
 }
 
-fn to_drive(ch: Vec<Vec<f64>>, dt_s: f64) -> Drive {
+/// The channels as a drive, faded in and out over [`DRIVE_TAPER_S`].
+fn to_drive(mut ch: Vec<Vec<f64>>, dt_s: f64) -> Drive {
+    ch.iter_mut().for_each(|c| taper(c, (DRIVE_TAPER_S / dt_s) as usize));
     let mut it = ch.into_iter();
     let mut next = || it.next().unwrap_or_default();
     Drive { dt_s, disp_m: [next(), next(), next(), next()] }
@@ -330,7 +350,8 @@ mod tests {
         assert!(gain <= 1.0 / (2.0 * 0.05 * s_max) + 1e-9, "bounded gain: {gain}");
         // On a well-conditioned line it is close to the true inverse.
         let w = DMatrix::from_row_slice(2, 2, &[c(2.0), c(0.5), c(-0.3), c(1.5)]);
-        let err = (regularised_inverse(&w, 1e-4) * &w - DMatrix::identity(2, 2)).iter().map(|x| x.norm()).fold(0.0, f64::max);
+        let err =
+            (regularised_inverse(&w, 1e-4) * &w - DMatrix::identity(2, 2)).iter().map(|x| x.norm()).fold(0.0, f64::max);
         assert!(err < 1e-6, "{err}");
     }
 
@@ -366,13 +387,14 @@ mod tests {
         let ys: Vec<&[f64]> = y.iter().map(Vec::as_slice).collect();
         let frf = estimate_h1(&xs, &ys, 1000.0, 2048).unwrap();
         // A target the plant can reach: the response to another drive.
-        let target = plant(&noise_drive(&limits(), 0.2, 16_384, dt, (1.0, 40.0), 9));
         let o = InverseOptions::default();
+        let target = reference(&plant(&noise_drive(&limits(), 0.2, 16_384, dt, (1.0, 40.0), 9)), dt, o.band_hz);
         let mut d = first_drive(&frf, &target, dt, &o);
         let mut errors = Vec::new();
         for _ in 0..6 {
             let y = plant(&d);
-            let e: Vec<Vec<f64>> = target.iter().zip(&y).map(|(r, y)| r.iter().zip(y).map(|(a, b)| a - b).collect()).collect();
+            let e: Vec<Vec<f64>> =
+                target.iter().zip(&y).map(|(r, y)| r.iter().zip(y).map(|(a, b)| a - b).collect()).collect();
             errors.push(rms_error_pct(&target, &y, dt, o.band_hz).into_iter().fold(0.0, f64::max));
             d = next_drive(&frf, &d, &e, 0.5, &o);
         }

@@ -98,7 +98,9 @@ impl HydraulicActuators {
             let o = cab.eval(xc, &b, &mut dc);
             (self.deriv(xa, cmd_m, &o.mount_force_n), dc)
         };
-        let add_a = |k: &ActState, s: f64| -> ActState { std::array::from_fn(|i| std::array::from_fn(|j| xa0[i][j] + s * k[i][j])) };
+        let add_a = |k: &ActState, s: f64| -> ActState {
+            std::array::from_fn(|i| std::array::from_fn(|j| xa0[i][j] + s * k[i][j]))
+        };
         let add_c = |k: &[f64; N], s: f64| -> [f64; N] { std::array::from_fn(|j| xc0[j] + s * k[j]) };
         let (a1, c1) = stage(&xa0, &xc0);
         let (a2, c2) = stage(&add_a(&a1, 0.5 * h_s), &add_c(&c1, 0.5 * h_s));
@@ -126,7 +128,9 @@ mod tests {
     /// One RK4 step with no load on the pistons.
     fn step_free(act: &mut HydraulicActuators, cmd: &[f64; 4], h: f64) {
         let x0 = act.x;
-        let add = |k: &ActState, s: f64| -> ActState { std::array::from_fn(|i| std::array::from_fn(|j| x0[i][j] + s * k[i][j])) };
+        let add = |k: &ActState, s: f64| -> ActState {
+            std::array::from_fn(|i| std::array::from_fn(|j| x0[i][j] + s * k[i][j]))
+        };
         let k1 = act.deriv(&x0, cmd, &[0.0; 4]);
         let k2 = act.deriv(&add(&k1, 0.5 * h), cmd, &[0.0; 4]);
         let k3 = act.deriv(&add(&k2, 0.5 * h), cmd, &[0.0; 4]);

@@ -55,6 +55,26 @@ pub trait TickIo {
     }
 }
 
+/// What the loop steps each tick: the model, or a drive file played on
+/// the rig (`session::drive`). Real-time safe like [`TickIo`].
+pub trait TickSource {
+    /// The next tick's outputs; a fault quarantines the source.
+    fn step_tick(&mut self) -> Result<TickOutputs, Fault>;
+    /// The rig as of this tick (after `write`): a drive waits for full gain.
+    fn observe(&mut self, _rig: Option<&RigTick>) {}
+    /// The source has nothing more to play: the loop winds down as at its
+    /// tick limit.
+    fn finished(&self) -> bool {
+        false
+    }
+}
+
+impl TickSource for Simulator {
+    fn step_tick(&mut self) -> Result<TickOutputs, Fault> {
+        Simulator::step_tick(self)
+    }
+}
+
 /// Longest wind-down after the loop wants to end, s (a rig that never
 /// reaches neutral cannot keep the session alive).
 pub const MAX_WIND_DOWN_S: f64 = 10.0;
@@ -153,7 +173,7 @@ pub struct LoopReport {
 // Long by design: what runs per tick reads in one body, so that it can be
 // checked at a glance to allocate, lock and block nowhere.
 pub fn run(
-    sim: &mut Simulator,
+    sim: &mut dyn TickSource,
     cfg: &LoopConfig,
     io: &mut dyn TickIo,
     records: &mut [rtrb::Producer<TickRecord>],
@@ -172,7 +192,9 @@ pub fn run(
     let max_wind_down = (MAX_WIND_DOWN_S * 1e9 / cfg.period_ns.max(1) as f64) as u64;
     let mut wind_down_ticks = 0u64;
     loop {
-        if !status.stopping && (stop.load(Ordering::Relaxed) || cfg.max_ticks.is_some_and(|m| ticks >= m)) {
+        if !status.stopping
+            && (stop.load(Ordering::Relaxed) || cfg.max_ticks.is_some_and(|m| ticks >= m) || sim.finished())
+        {
             status.stopping = true;
         }
         if status.stopping {
@@ -222,6 +244,8 @@ pub fn run(
             status.state = BridgeState::Degraded;
         }
         io.write(&last, &status);
+        let rig = io.rig();
+        sim.observe(rig.as_ref());
         let end = clock::now_ns();
         let c = end.saturating_sub(wake);
         compute.record(c);
@@ -232,7 +256,7 @@ pub fn run(
             lateness_ns: late,
             compute_ns: c,
             state: status.state,
-            rig: io.rig(),
+            rig,
         };
         for q in records.iter_mut() {
             if q.push(rec).is_err() {

@@ -33,9 +33,9 @@ use crate::io::bus::{self, BusCounters, LogItem};
 use crate::io::mcap_rec::Recorder;
 use crate::io::zenoh_io::{MeasuredSample, RigZenoh, ZenohCounters, ZenohError};
 use crate::model::dynamics::Geometry;
-use crate::model::{Params, Scenario, Simulator};
+use crate::model::{Params, Scenario};
 use crate::rig::controller::{AckOut, RigTick};
-use crate::rt::runloop::{self, LoopConfig, LoopReport, NoIo, StatusRecord, TickIo, TickRecord};
+use crate::rt::runloop::{self, LoopConfig, LoopReport, NoIo, StatusRecord, TickIo, TickRecord, TickSource};
 use crate::rt::setup;
 
 use super::recorder::{self, Progress, Recorded, RecorderPart};
@@ -87,6 +87,9 @@ pub struct RunOptions {
     pub fast: bool,
     /// Arm and start the shaker rig on its first valid heartbeat.
     pub auto_start: bool,
+    /// Play this drive on the rig instead of the model's motion
+    /// (`session::drive`); the session ends when it has been played.
+    pub drive: Option<super::drive::DrivePlan>,
 }
 
 /// What a finished session did; the caller reports it.
@@ -127,7 +130,7 @@ impl Progress for Silent {
 
 /// The loop's side, moved onto its thread by [`Session::run`].
 struct LoopSide {
-    sim: Simulator,
+    sim: Box<dyn TickSource + Send>,
     io: Box<dyn TickIo + Send>,
     rings: Vec<rtrb::Producer<TickRecord>>,
     statuses: rtrb::Producer<StatusRecord>,
@@ -186,12 +189,26 @@ impl Session {
         }
         let sim =
             super::build(params, scenario, launch.mount, TerrainSource::Synthetic { seed: launch.seed }, duration_s)?;
-        let ticks = super::ticks_for(duration_s, scenario.dt_tick_s);
+        let mut ticks = super::ticks_for(duration_s, scenario.dt_tick_s);
         let stop_loop = stop_on_signals()?;
         let stop_io = Arc::new(AtomicBool::new(false));
         let counters = Arc::new(BusCounters::default());
         let db = load_dbc(launch.can.as_ref().and_then(|c| c.dbc.as_deref()))?;
         let shaker = shaker_of(&launch)?;
+        let (source, capture): (Box<dyn TickSource + Send>, _) = match &opts.drive {
+            Some(plan) => {
+                if (plan.drive.dt_s - scenario.dt_tick_s).abs() > 1e-9 * scenario.dt_tick_s {
+                    return Err(RunError::Invalid(format!(
+                        "the drive is sampled every {} s, the loop ticks every {} s",
+                        plan.drive.dt_s, scenario.dt_tick_s
+                    )));
+                }
+                ticks = plan.max_ticks(shaker.as_ref().map_or(0.0, |r| r.fade_s));
+                let (player, capture) = super::drive::player(plan.clone());
+                (Box::new(player), Some(capture))
+            }
+            None => (Box::new(sim), None),
+        };
         let bus_log: Arc<ArrayQueue<LogItem>> = Arc::new(ArrayQueue::new(1 << 16));
         let (mut w, ends) = Wiring::new(&launch, &db, params, scenario, &counters, shaker.as_ref(), opts)?;
         // One zenoh session serves the publisher thread and a CAN-over-zenoh bus.
@@ -230,6 +247,7 @@ impl Session {
             bus_log,
             zenoh.as_ref(),
             shaker.is_some().then_some(ticks),
+            capture,
             Box::new(Silent),
             Arc::clone(&stop_io),
         )?;
@@ -264,7 +282,7 @@ impl Session {
             zenoh,
             recorder: Some(recorder),
             recorder_thread: None,
-            looped: Some(LoopSide { sim, io, rings, statuses, cfg }),
+            looped: Some(LoopSide { sim: source, io, rings, statuses, cfg }),
             finished: None,
         })
     }
@@ -322,7 +340,7 @@ impl Session {
             .spawn(move || {
                 let notes = setup::apply(&rt);
                 let report = runloop::run(
-                    &mut side.sim,
+                    side.sim.as_mut(),
                     &side.cfg,
                     side.io.as_mut(),
                     &mut side.rings,
@@ -345,7 +363,9 @@ impl Session {
         let zenoh = self.zenoh.take().map(ZenohPart::join);
         let recorded = match self.recorder_thread.take() {
             Some(h) => h.join().map_err(|_| RunError::Panicked("recorder"))??,
-            None => Recorded { history: Vec::new(), candump_lines: 0, mcap_messages: None, monitor: None },
+            None => {
+                Recorded { history: Vec::new(), candump_lines: 0, mcap_messages: None, monitor: None, response: None }
+            }
         };
         let (report, rt_notes, rig_last) =
             self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;
@@ -510,6 +530,7 @@ fn recorder_part(
     bus_log: Arc<ArrayQueue<LogItem>>,
     zenoh: Option<&ZenohPart>,
     rig_ticks: Option<u64>,
+    response: Option<super::drive::ResponseCapture>,
     progress: Box<dyn Progress>,
     stop: Arc<AtomicBool>,
 ) -> Result<RecorderPart, RunError> {
@@ -550,6 +571,7 @@ fn recorder_part(
         candump,
         mcap,
         monitor: rig_ticks.map(|ticks| RigMonitor::new(launch.rate_hz, ticks)),
+        response,
         zenoh_docs: zenoh.map(|z| Arc::clone(&z.docs)),
         zenoh_status: zenoh.map(|z| Arc::clone(&z.status)),
         progress,

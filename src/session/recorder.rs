@@ -52,6 +52,8 @@ pub struct Recorded {
     pub mcap_messages: Option<u64>,
     /// The live rig comparison, when a rig is driven.
     pub monitor: Option<RigMonitor>,
+    /// The rig's response to a played drive.
+    pub response: Option<super::drive::Response>,
 }
 
 /// Everything the recorder thread owns.
@@ -64,6 +66,7 @@ pub struct RecorderPart {
     pub candump: Option<(BufWriter<File>, std::path::PathBuf, String)>,
     pub mcap: Option<Recorder>,
     pub monitor: Option<RigMonitor>,
+    pub response: Option<super::drive::ResponseCapture>,
     /// Live comparison documents and statuses forwarded to zenoh.
     pub zenoh_docs: Option<Arc<ArrayQueue<(&'static str, String)>>>,
     pub zenoh_status: Option<Arc<ArrayQueue<StatusRecord>>>,
@@ -106,6 +109,9 @@ impl RecorderPart {
         let mut any = false;
         while let Ok(r) = self.records.pop() {
             any = true;
+            if let Some(c) = self.response.as_mut() {
+                c.push(&r);
+            }
             if let Some(l) = self.monitor.as_mut()
                 && let Some(doc) = l.push(&r)
             {
@@ -186,6 +192,7 @@ impl RecorderPart {
             Some(m) => Some(m.finish()?),
             None => None,
         };
-        Ok(Recorded { history, candump_lines, mcap_messages, monitor: self.monitor })
+        let response = self.response.map(super::drive::ResponseCapture::finish);
+        Ok(Recorded { history, candump_lines, mcap_messages, monitor: self.monitor, response })
     }
 }
