@@ -243,12 +243,17 @@ fn run_play(a: PlayArgs) -> Result<ExitCode> {
         r.interpolated
     );
     if let Some(t) = &target {
-        let e = roller_hil::rig::drive::rms_error_pct(
-            &t.floors_m_s2,
-            &r.floors_m_s2,
-            ctx.dt_s(),
-            InverseOptions::default().band_hz,
-        );
+        // A drive from `drive iterate` carries its pads around the target's span.
+        let n = t.floors_m_s2[0].len();
+        let pad = roller_hil::rig::drive::pad_samples(ctx.dt_s());
+        let y = if r.floors_m_s2[0].len() == n + 2 * pad {
+            roller_hil::rig::drive::target_span(&r.floors_m_s2, n, ctx.dt_s())
+        } else {
+            r.floors_m_s2.clone()
+        };
+        let band = InverseOptions::default().band_hz;
+        let reference = roller_hil::rig::drive::reference(&t.floors_m_s2, ctx.dt_s(), band);
+        let e = roller_hil::rig::drive::rms_error_pct(&reference, &y, ctx.dt_s(), band);
         eprintln!(
             "RMS error against the target {:?} %",
             e.iter().map(|e| (e * 100.0).round() / 100.0).collect::<Vec<_>>()

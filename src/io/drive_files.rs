@@ -253,3 +253,64 @@ pub fn read_frf(path: &Path, rig: &ShakerRig) -> Result<(FrfFile, Frf), DriveFil
     let frf = f.frf(path)?;
     Ok((f, frf))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::frf::estimate_h1;
+    use crate::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+
+    fn tmp(name: &str, text: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("roller-hil-drive-files-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    fn target_csv(rate_hz: f64, rows: usize, bad_row: Option<usize>) -> String {
+        let mut s = String::from("t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n");
+        for k in 0..rows {
+            let v = if Some(k) == bad_row { "NaN".to_string() } else { format!("{}", (k as f64 * 0.01).sin()) };
+            s.push_str(&format!("{},{v},0.1,0.2,0.3\n", k as f64 / rate_hz));
+        }
+        s
+    }
+
+    #[test]
+    fn a_bad_target_is_refused_with_its_file_and_line() {
+        let ok = tmp("ok.csv", &target_csv(1000.0, 5000, None));
+        assert_eq!(read_target(&ok, 1000.0).unwrap().floors_m_s2[0].len(), 5000);
+        let rate = tmp("rate.csv", &target_csv(500.0, 5000, None));
+        let e = read_target(&rate, 1000.0).unwrap_err().to_string();
+        assert!(e.contains("rate.csv") && e.contains("500.0") && e.contains("1000 Hz"), "{e}");
+        let nan = tmp("nan.csv", &target_csv(1000.0, 5000, Some(10)));
+        let e = read_target(&nan, 1000.0).unwrap_err().to_string();
+        assert!(e.contains("nan.csv:12:") && e.contains("floor1_accel_m_s2"), "{e}");
+        let short = tmp("short.csv", &target_csv(1000.0, 3000, None));
+        let e = read_target(&short, 1000.0).unwrap_err().to_string();
+        assert!(e.contains("short.csv") && e.contains("at least 4 s"), "{e}");
+        let missing = tmp("missing.csv", &target_csv(1000.0, 5000, None).replace("floor3_accel_m_s2", "floor3"));
+        let e = read_target(&missing, 1000.0).unwrap_err().to_string();
+        assert!(e.contains("missing.csv") && e.contains("`floor3_accel_m_s2`"), "{e}");
+    }
+
+    #[test]
+    fn an_frf_of_another_rig_is_refused_and_one_of_this_rig_round_trips() {
+        let rig = parse_shaker("r", EMBEDDED_SHAKER).unwrap();
+        let x: Vec<Vec<f64>> = (0..4).map(|i| (0..2048).map(|k| ((k * (7 + i)) % 13) as f64 - 6.0).collect()).collect();
+        let xs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
+        let frf = estimate_h1(&xs, &xs, 1000.0, 256).unwrap();
+        let f = FrfFile::new(&frf, &rig, 1000.0, vec![0.001; 4], "2026-12-17T00:00:00Z".into());
+        let p = tmp("frf.json", "");
+        write_frf(&p, &f).unwrap();
+        let (back, h) = read_frf(&p, &rig).unwrap();
+        assert_eq!((back, h.h.len()), (f.clone(), frf.h.len()));
+        let mut other = rig.clone();
+        other.actuators[2].x_m += 0.05;
+        let e = read_frf(&p, &other).unwrap_err().to_string();
+        assert!(e.contains("frf.json") && e.contains("another rig") && e.contains("actuator 3"), "{e}");
+        let cut = tmp("cut.json", &std::fs::read_to_string(&p).unwrap()[..500]);
+        assert!(read_frf(&cut, &rig).unwrap_err().to_string().contains("cut.json: not an FRF file"));
+    }
+}

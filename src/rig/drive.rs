@@ -245,18 +245,52 @@ pub fn reference(target: &[Vec<f64>], dt_s: f64, band_hz: (f64, f64)) -> Vec<Vec
     r
 }
 
-/// The first drive, `d0 = H⁺·r`, for a reference `r` (see [`reference`]).
+/// Lead-in and run-out of every drive around the target's span, s. The
+/// inverse of the cab's lightly damped modes (ζ ≈ 1 %, decaying over
+/// 2–3 s) rings before and after what it reproduces; without room, the
+/// FFT's circular wrap folds that ringing onto the target's first and last
+/// seconds (travel stalled at 20 % there, with 2 % in between). The
+/// error in the pads is "don't care": only the target's span is corrected.
+pub const PAD_S: f64 = 3.0;
+
+/// Samples of [`PAD_S`].
+pub fn pad_samples(dt_s: f64) -> usize {
+    (PAD_S / dt_s).round() as usize
+}
+
+/// `x` with [`PAD_S`] of zeros before and after.
+pub fn padded(x: &[Vec<f64>], dt_s: f64) -> Vec<Vec<f64>> {
+    let p = pad_samples(dt_s);
+    x.iter()
+        .map(|c| {
+            let mut v = vec![0.0; c.len() + 2 * p];
+            v[p..p + c.len()].copy_from_slice(c);
+            v
+        })
+        .collect()
+}
+
+/// The target span of a (padded) response.
+pub fn target_span(y: &[Vec<f64>], n: usize, dt_s: f64) -> Vec<Vec<f64>> {
+    let p = pad_samples(dt_s);
+    y.iter().map(|c| c.get(p..p + n).map_or_else(|| vec![f64::NAN; n], <[f64]>::to_vec)).collect()
+}
+
+/// The first drive, `d0 = H⁺·r`, for a reference `r` (see [`reference`]),
+/// with [`PAD_S`] before and after it.
 pub fn first_drive(frf: &Frf, r: &[Vec<f64>], dt_s: f64, o: &InverseOptions) -> Drive {
+    let r = padded(r, dt_s);
     let n = r.first().map_or(0, Vec::len);
-    let mut s = correction_spectra(frf, r, dt_s, o);
+    let mut s = correction_spectra(frf, &r, dt_s, o);
     to_drive(inverse_spectra(&mut s, n), dt_s)
 }
 
-/// `d_{k+1} = d_k + β·H⁺·(r − y_k)`, each line's growth capped.
+/// `d_{k+1} = d_k + β·H⁺·(r − y_k)`, each line's growth capped; `error`
+/// is on the target's span (the drive's pads are don't-care).
 pub fn next_drive(frf: &Frf, d: &Drive, error: &[Vec<f64>], beta: f64, o: &InverseOptions) -> Drive {
     let n = d.len();
     let old = spectra(&d.disp_m);
-    let delta = correction_spectra(frf, error, d.dt_s, o);
+    let delta = correction_spectra(frf, &padded(error, d.dt_s), d.dt_s, o);
     let mut new: Vec<Vec<C64>> = old
         .iter()
         .zip(&delta)
@@ -392,7 +426,7 @@ mod tests {
         let mut d = first_drive(&frf, &target, dt, &o);
         let mut errors = Vec::new();
         for _ in 0..6 {
-            let y = plant(&d);
+            let y = target_span(&plant(&d), target[0].len(), dt);
             let e: Vec<Vec<f64>> =
                 target.iter().zip(&y).map(|(r, y)| r.iter().zip(y).map(|(a, b)| a - b).collect()).collect();
             errors.push(rms_error_pct(&target, &y, dt, o.band_hz).into_iter().fold(0.0, f64::max));

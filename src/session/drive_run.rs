@@ -217,11 +217,17 @@ pub fn iterate(
         last_response: None,
     };
     let launch = ctx.quiet_launch();
-    let plan = |d: &Drive| DrivePlan { target_floors: Some(Arc::new(r.clone())), ..DrivePlan::new(d.clone()) };
+    let n = r.first().map_or(0, Vec::len);
+    let padded_target = Arc::new(law::padded(r, dt));
+    let plan = |d: &Drive| DrivePlan { target_floors: Some(Arc::clone(&padded_target)), ..DrivePlan::new(d.clone()) };
     if let Some(m) = model_setpoints {
-        match ctx.play(plan(&m), &launch) {
+        // The model's setpoints, padded like every drive (the rig at rest
+        // before and after them).
+        let [a, b, c, e] = <[Vec<f64>; 4]>::try_from(law::padded(&m.disp_m, dt)).unwrap_or_default();
+        match ctx.play(plan(&Drive { dt_s: m.dt_s, disp_m: [a, b, c, e] }), &launch) {
             Ok((resp, _)) => {
-                done.open_loop_error_pct = Some(law::rms_error_pct(r, &resp.floors_m_s2, dt, o.inverse.band_hz))
+                let y = law::target_span(&resp.floors_m_s2, n, dt);
+                done.open_loop_error_pct = Some(law::rms_error_pct(r, &y, dt, o.inverse.band_hz));
             }
             Err(e) => return Ok(stopped(done, "the open-loop play of the model's setpoints", e)),
         }
@@ -240,28 +246,24 @@ pub fn iterate(
                 return Ok(stopped(done, &format!("drive {k} (refused before it played)"), e));
             }
         }
-        drive_files::write_drive(&out.join(format!("drive_{k}.csv")), &d, target.t0_s)?;
+        drive_files::write_drive(&out.join(format!("drive_{k}.csv")), &d, target.t0_s - law::PAD_S)?;
         let resp = match ctx.play(plan(&d), &launch) {
             Ok((resp, _)) => resp,
             Err(e) => return Ok(stopped(done, &format!("iteration {k}"), e)),
         };
-        drive_files::write_response(
-            &out.join(format!("response_{k}.csv")),
-            target.t0_s,
-            dt,
-            &resp.floors_m_s2,
-            &resp.seat_m_s2,
-        )?;
-        let err = law::rms_error_pct(r, &resp.floors_m_s2, dt, o.inverse.band_hz);
+        let y = law::target_span(&resp.floors_m_s2, n, dt);
+        let seat = law::target_span(std::slice::from_ref(&resp.seat_m_s2), n, dt).remove(0);
+        drive_files::write_response(&out.join(format!("response_{k}.csv")), target.t0_s, dt, &y, &seat)?;
+        let err = law::rms_error_pct(r, &y, dt, o.inverse.band_hz);
         ctx.say(&format!(
             "iteration {k}: RMS error {:?} %, clipped {clipped:?}, interpolated {:?}",
             rounded(Some(&err)),
             resp.interpolated
         ));
         if k == 0 {
-            done.first_response = Some(resp.floors_m_s2.clone());
+            done.first_response = Some(y.clone());
         }
-        done.last_response = Some(resp.floors_m_s2.clone());
+        done.last_response = Some(y.clone());
         done.iterations.push(Iteration {
             k,
             rms_error_pct: err.clone(),
@@ -274,7 +276,7 @@ pub fn iterate(
         }
         if k < o.iterations {
             let e: Vec<Vec<f64>> =
-                r.iter().zip(&resp.floors_m_s2).map(|(a, b)| a.iter().zip(b).map(|(x, y)| x - y).collect()).collect();
+                r.iter().zip(&y).map(|(a, b)| a.iter().zip(b).map(|(x, y)| x - y).collect()).collect();
             d = law::next_drive(frf, &d, &e, o.gain, &o.inverse);
         }
     }
