@@ -80,14 +80,18 @@ impl Drop for Emulator {
 fn identify_then_iterate_reproduces_compact_28_and_travel_floors_on_the_hydraulic_rig() {
     let dir = common::tmpdir("drive-zenoh");
     let l = launch(&dir, 32_000 + (std::process::id() % 2_000) as u16);
-    let _emu = Emulator(
-        exe()
-            .args(["rig-emulator", "-q", l.to_str().unwrap(), "--duration", "600"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let emulator = |extra: &[&str]| {
+        Emulator(
+            exe()
+                .args(["rig-emulator", "-q", l.to_str().unwrap(), "--duration", "600"])
+                .args(extra)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap(),
+        )
+    };
+    let emu = emulator(&[]);
     let frf = dir.join("frf.json");
     let said = run(
         exe().args([
@@ -153,4 +157,18 @@ fn identify_then_iterate_reproduces_compact_28_and_travel_floors_on_the_hydrauli
     let e = errors(&s);
     assert!(s["open_loop_rms_error_pct"].is_null());
     assert!(s["converged"] == true && *e.last().unwrap() <= 5.0 && e.last() < e.first(), "{s:#}");
+
+    // A rig fault in the second play: the iteration stops there, the rig
+    // ramps to neutral, and what was done is kept and reported.
+    drop(emu);
+    let _emu = emulator(&["--fault", "heartbeat-stop@25"]);
+    let itf = dir.join("itfault");
+    let o = exe().args(args(&tr, &itf, "0.001")).output().unwrap();
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(4), "{said}");
+    let s = summary(&itf);
+    let why = s["stopped"].as_str().unwrap();
+    assert!(why.contains("iteration") && why.contains("HeartbeatLost"), "{why}");
+    assert!(!s["iterations"].as_array().unwrap().is_empty() && s["converged"] == false, "{s:#}");
+    assert!(itf.join("report/index.html").exists() && itf.join("response_0.csv").exists());
 }
