@@ -38,14 +38,15 @@ enum DriveCmd {
 struct IdentifyArgs {
     /// A launch file with a [shaker_rig] section and its bus.
     launch: PathBuf,
-    /// Noise duration, s.
-    #[arg(long, default_value_t = 60.0)]
+    /// Noise duration, s (14 Welch segments at the default segment).
+    #[arg(long, default_value_t = 120.0)]
     duration: f64,
     /// Fraction of each actuator's stroke, velocity and acceleration limit the noise may use.
     #[arg(long, default_value_t = 0.3)]
     level: f64,
-    /// Welch segment, s (the FRF's line spacing is its inverse).
-    #[arg(long, default_value_t = 4.096)]
+    /// Welch segment, s (the FRF's line spacing is its inverse: 0.12 Hz
+    /// resolves the cab's 1 %-damped modes well enough to iterate travel).
+    #[arg(long, default_value_t = 8.192)]
     segment: f64,
     #[arg(long, default_value_t = 1)]
     seed: u64,

@@ -122,7 +122,7 @@ pub struct IdentifyOptions {
 
 impl Default for IdentifyOptions {
     fn default() -> Self {
-        Self { duration_s: 60.0, level: 0.3, band_hz: (0.5, 50.0), segment_s: 4.096, seed: 1 }
+        Self { duration_s: 120.0, level: 0.3, band_hz: (0.5, 50.0), segment_s: 8.192, seed: 1 }
     }
 }
 
