@@ -66,3 +66,8 @@ fn fault_bus_off() {
 fn commands_in_invalid_states_are_refused_and_rogue_frames_never_move_the_state() {
     rig_peers::commands(LINK);
 }
+
+#[test]
+fn drive_iteration_on_the_hydraulic_rig_reduces_the_error_on_a_travel_target() {
+    rig_peers::drive_iteration(LINK, "rig-drive", 0.75);
+}

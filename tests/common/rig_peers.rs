@@ -748,3 +748,59 @@ pub fn replay_reproduces_the_session(link: Link, flag: &str) {
         return;
     }
 }
+
+/// Drive-file iteration on the servo-hydraulic rig: the emulator first,
+/// then `drive identify` (20 s of noise, 2.048 s segments) and three
+/// updates of `drive iterate` on a 4 s travel target (floors only). Light
+/// enough for the one-vCPU guest, where the emulator misses a third of its
+/// frames and the coarse FRF smears the cab's modes: the workflow must
+/// finish without a fault and the worst channel's error fall to at most
+/// `fall` × its first value (measured here: 91 % -> 47 %).
+pub fn drive_iteration(link: Link, name: &str, fall: f64) {
+    let dir = common::tmpdir(name);
+    let rig = root().join("rig/shaker-4post-hydraulic.toml");
+    let launch = write_launch_with(&link, &dir, 10.0, true, "", &rig);
+    let emu = emulator(&launch, &dir, 150.0, &[]);
+    let run = |args: &[&str], what: &str, limit_s: f64| {
+        let o = bounded(limit_s).args(args).stdout(Stdio::null()).stderr(Stdio::piped()).output().unwrap();
+        eprintln!("--- {what} ({}):\n{}", o.status, String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    let (l, frf) = (launch.display().to_string(), dir.join("frf.json").display().to_string());
+    let o = run(
+        &["drive", "identify", &l, "--duration", "20", "--segment", "2.048", "--out", &frf, "-q"],
+        "identify",
+        60.0,
+    );
+    assert!(o.status.success(), "identify");
+    let sim = dir.join("sim.csv").display().to_string();
+    assert!(
+        run(&["simulate", "--scenario", "travel", "--duration", "4", "--out", &sim], "simulate", 30.0).status.success()
+    );
+    let rec = roller_hil::record::Record::from_csv("sim", &std::fs::read_to_string(&sim).unwrap()).unwrap();
+    let mut csv = String::from("t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n");
+    for k in 0..rec.len() {
+        let f: Vec<String> =
+            (1..=4).map(|n| rec.column(&format!("floor{n}_accel_m_s2")).unwrap()[k].to_string()).collect();
+        csv.push_str(&format!("{},{}\n", rec.t_s[k], f.join(",")));
+    }
+    let target = dir.join("target.csv");
+    std::fs::write(&target, csv).unwrap();
+    let out = dir.join("iter").display().to_string();
+    let t = target.display().to_string();
+    let args =
+        ["drive", "iterate", &l, "--frf", &frf, "--target", &t, "--iterations", "3", "--tolerance", "3", "--out", &out];
+    let o = run(&args, "iterate", 90.0);
+    stop_peer(emu, "emulator");
+    let s = json(&dir.join("iter/report/summary.json"));
+    let worst: Vec<f64> = s["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["rms_error_pct"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).fold(0.0, f64::max))
+        .collect();
+    eprintln!("DRIVE-ITERATION worst channel per iteration {worst:?} %");
+    // 0: converged, 1: not converged; 4 (stopped) is a failure here.
+    assert!(matches!(o.status.code(), Some(0 | 1)) && s["stopped"].is_null(), "{s:#}");
+    assert!(worst.len() == 1 || worst[worst.len() - 1] <= fall * worst[0], "the error falls: {worst:?}");
+}
