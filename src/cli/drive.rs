@@ -103,6 +103,10 @@ struct PlayArgs {
     /// Where to write the response CSV.
     #[arg(long)]
     out: PathBuf,
+    /// With --target: where to write the compare report of the response
+    /// against the target (default: a `report` directory beside --out).
+    #[arg(long)]
+    report: Option<PathBuf>,
 }
 
 pub fn run(a: DriveArgs) -> Result<ExitCode> {
@@ -235,8 +239,7 @@ fn run_play(a: PlayArgs) -> Result<ExitCode> {
         plan.target_floors = Some(std::sync::Arc::new(t.floors_m_s2.clone()));
     }
     let (r, o) = ctx.play(plan, &ctx.launch)?;
-    drive_files::write_response(&a.out, 0.0, ctx.dt_s(), &r.floors_m_s2, &r.seat_m_s2)
-        .with_context(|| format!("writing {}", a.out.display()))?;
+    drive_files::write_response(&a.out, 0.0, ctx.dt_s(), &r.floors_m_s2, &r.seat_m_s2)?;
     eprintln!(
         "played {} s (clipped {clipped:?}); response {}; {:?} samples interpolated",
         o.report.ticks as f64 * ctx.dt_s(),
@@ -259,11 +262,48 @@ fn run_play(a: PlayArgs) -> Result<ExitCode> {
             "RMS error against the target {:?} %",
             e.iter().map(|e| (e * 100.0).round() / 100.0).collect::<Vec<_>>()
         );
+        let dir = a.report.clone().unwrap_or_else(|| a.out.with_file_name("report"));
+        compare_report(&ctx, &y, &reference, &dir)?;
     }
     if let Some(p) = &ctx.launch.mcap {
         eprintln!("recording: {}", p.display());
     }
     Ok(ExitCode::from(o.exit_code()))
+}
+
+/// The validation report (`compare`'s) of the response against the reference.
+fn compare_report(
+    ctx: &RigContext,
+    response: &[Vec<f64>],
+    reference: &[Vec<f64>],
+    dir: &std::path::Path,
+) -> Result<()> {
+    use roller_hil::analysis::record::FLOORS;
+    let rec = |origin: &str, cols: &[Vec<f64>]| roller_hil::record::Record {
+        origin: origin.into(),
+        fs_hz: 1.0 / ctx.dt_s(),
+        t_s: (0..cols[0].len()).map(|k| k as f64 * ctx.dt_s()).collect(),
+        columns: FLOORS.iter().zip(cols).map(|(n, c)| (n.to_string(), c.clone())).collect(),
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let span_s = response[0].len() as f64 * ctx.dt_s();
+    // As `run`'s rig report: above 20 Hz a rig's floor PSD peaks are its
+    // sensor noise as much as the target's.
+    let peaks = roller_hil::analysis::peaks::PeakOptions { f_max_hz: 20.0, ..Default::default() };
+    let opt = super::run::end_of_run_options(&ctx.params, 0.0, (span_s / 2.0).clamp(1.0, 8.192), peaks);
+    let tol = roller_hil::analysis::compare::Tolerances::default();
+    let c = super::analyze::compare_and_report(
+        &rec("rig (response)", response),
+        "rig (response)",
+        &rec("target (reference)", reference),
+        "target (reference)",
+        &opt,
+        &tol,
+        None,
+        dir,
+    )?;
+    eprintln!("compare report ({}): {}", if c.pass() { "PASS" } else { "FAIL" }, dir.join("index.html").display());
+    Ok(())
 }
 
 /// The current UTC date and time, ISO 8601 (for the FRF file).

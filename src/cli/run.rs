@@ -313,7 +313,7 @@ fn rig_summary(
 
 /// Analysis settings of the end-of-run summaries: pair kinematics on the
 /// rig's floor sensors, default weightings, MTVV over 1 s.
-fn end_of_run_options(
+pub(super) fn end_of_run_options(
     params: &roller_hil::model::Params,
     skip_s: f64,
     segment_s: f64,

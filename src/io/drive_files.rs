@@ -40,8 +40,13 @@ fn read(path: &Path) -> Result<String, DriveFileError> {
     std::fs::read_to_string(path).map_err(|source| DriveFileError::Io { file: path.display().to_string(), source })
 }
 
+/// Writes `text` to `path`, creating its directory.
 fn write(path: &Path, text: &str) -> Result<(), DriveFileError> {
-    std::fs::write(path, text).map_err(|source| DriveFileError::Io { file: path.display().to_string(), source })
+    let io = |source| DriveFileError::Io { file: path.display().to_string(), source };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    std::fs::write(path, text).map_err(io)
 }
 
 /// The four floor accelerations to reproduce, on the loop's time base.
