@@ -224,11 +224,8 @@ pub fn iterate(
         // The model's setpoints, padded like every drive (the rig at rest
         // before and after them).
         let [a, b, c, e] = <[Vec<f64>; 4]>::try_from(law::padded(&m.disp_m, dt)).unwrap_or_default();
-        match ctx.play(plan(&Drive { dt_s: m.dt_s, disp_m: [a, b, c, e] }), &launch) {
-            Ok((resp, _)) => {
-                let y = law::target_span(&resp.floors_m_s2, n, dt);
-                done.open_loop_error_pct = Some(law::rms_error_pct(r, &y, dt, o.inverse.band_hz));
-            }
+        match play_span(ctx, plan(&Drive { dt_s: m.dt_s, disp_m: [a, b, c, e] }), &launch, r, o.inverse.band_hz) {
+            Ok((_, _, err)) => done.open_loop_error_pct = Some(err),
             Err(e) => return Ok(stopped(done, "the open-loop play of the model's setpoints", e)),
         }
         ctx.say(&format!(
@@ -247,14 +244,12 @@ pub fn iterate(
             }
         }
         drive_files::write_drive(&out.join(format!("drive_{k}.csv")), &d, target.t0_s - law::PAD_S)?;
-        let resp = match ctx.play(plan(&d), &launch) {
-            Ok((resp, _)) => resp,
+        let (resp, y, err) = match play_span(ctx, plan(&d), &launch, r, o.inverse.band_hz) {
+            Ok(x) => x,
             Err(e) => return Ok(stopped(done, &format!("iteration {k}"), e)),
         };
-        let y = law::target_span(&resp.floors_m_s2, n, dt);
         let seat = law::target_span(std::slice::from_ref(&resp.seat_m_s2), n, dt).remove(0);
         drive_files::write_response(&out.join(format!("response_{k}.csv")), target.t0_s, dt, &y, &seat)?;
-        let err = law::rms_error_pct(r, &y, dt, o.inverse.band_hz);
         ctx.say(&format!(
             "iteration {k}: RMS error {:?} %, clipped {clipped:?}, interpolated {:?}",
             rounded(Some(&err)),
@@ -281,6 +276,25 @@ pub fn iterate(
         }
     }
     Ok(done)
+}
+
+/// A play's response, its floors on the target's span (pads cut off), and
+/// their RMS error per channel, %.
+type Played = (Response, Vec<Vec<f64>>, Vec<f64>);
+
+/// Plays `plan`: see [`Played`]; the error is against `r` in `band_hz`.
+fn play_span(
+    ctx: &RigContext,
+    plan: DrivePlan,
+    launch: &Launch,
+    r: &[Vec<f64>],
+    band_hz: (f64, f64),
+) -> Result<Played, DriveError> {
+    let dt = ctx.dt_s();
+    let (resp, _) = ctx.play(plan, launch)?;
+    let y = law::target_span(&resp.floors_m_s2, r.first().map_or(0, Vec::len), dt);
+    let err = law::rms_error_pct(r, &y, dt, band_hz);
+    Ok((resp, y, err))
 }
 
 fn stopped(mut done: Iterated, at: &str, e: DriveError) -> Iterated {
