@@ -52,21 +52,6 @@ fn errors(s: &serde_json::Value) -> Vec<f64> {
         .collect()
 }
 
-/// `simulate` floors only (no setpoint columns: no open-loop play).
-fn floors_only(src: &Path, dst: &Path) {
-    let rec = roller_hil::record::Record::from_csv("t", &std::fs::read_to_string(src).unwrap()).unwrap();
-    let mut s = String::from("t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n");
-    let cols: Vec<&[f64]> = (1..=4).map(|n| rec.column(&format!("floor{n}_accel_m_s2")).unwrap()).collect();
-    for k in 0..rec.len() {
-        s.push_str(&format!("{}", rec.t_s[k]));
-        for c in &cols {
-            s.push_str(&format!(",{}", c[k]));
-        }
-        s.push('\n');
-    }
-    std::fs::write(dst, s).unwrap();
-}
-
 struct Emulator(Child);
 
 impl Drop for Emulator {
@@ -150,7 +135,7 @@ fn identify_then_iterate_reproduces_compact_28_and_travel_floors_on_the_hydrauli
         "simulate",
     );
     let tr = dir.join("travel.csv");
-    floors_only(&tr_sim, &tr);
+    common::floors_only(&tr_sim, &tr);
     // The cheap FRF above (40 s, 4.096 s lines) smears the cab's 1 %-damped
     // modes: the rear floors converge by about 0.75 per iteration here, so
     // travel is held to 10 % (the default FRF reaches 3 % at k = 3:

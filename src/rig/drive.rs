@@ -48,18 +48,18 @@ impl Drive {
 
     /// Velocity of actuator `i` at sample `k`, m/s.
     pub fn vel_m_s(&self, i: usize, k: usize) -> f64 {
-        let d = &self.disp_m[i];
-        let at = |j: isize| d.get(j.max(0) as usize).copied().unwrap_or(0.0);
-        let k = k as isize;
-        (at(k + 1) - at(k - 1)) / (2.0 * self.dt_s)
+        (self.at(i, k + 1) - self.at(i, k.wrapping_sub(1))) / (2.0 * self.dt_s)
     }
 
     /// Acceleration of actuator `i` at sample `k`, m/s².
     pub fn accel_m_s2(&self, i: usize, k: usize) -> f64 {
-        let d = &self.disp_m[i];
-        let at = |j: isize| if j < 0 { 0.0 } else { d.get(j as usize).copied().unwrap_or(0.0) };
-        let k = k as isize;
-        (at(k + 1) - 2.0 * at(k) + at(k - 1)) / (self.dt_s * self.dt_s)
+        (self.at(i, k + 1) - 2.0 * self.at(i, k) + self.at(i, k.wrapping_sub(1))) / (self.dt_s * self.dt_s)
+    }
+
+    /// Displacement of actuator `i` at sample `k`; 0 (at rest) outside the
+    /// drive on either side, the same for velocity and acceleration.
+    fn at(&self, i: usize, k: usize) -> f64 {
+        self.disp_m[i].get(k).copied().unwrap_or(0.0)
     }
 
     /// Samples a limiter with `limits` would alter, per actuator.

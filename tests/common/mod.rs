@@ -53,3 +53,16 @@ pub fn zenoh_peer(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
     c.insert_json5("connect/endpoints", &eps(connect)).unwrap();
     zenoh::open(c).wait().unwrap()
 }
+
+/// A `simulate` CSV cut down to `t_s` and the four floor columns (a drive
+/// target without the model's setpoints, so no open-loop play).
+pub fn floors_only(src: &std::path::Path, dst: &std::path::Path) {
+    let rec = roller_hil::record::Record::from_csv("sim", &std::fs::read_to_string(src).unwrap()).unwrap();
+    let cols: Vec<&[f64]> = (1..=4).map(|n| rec.column(&format!("floor{n}_accel_m_s2")).unwrap()).collect();
+    let mut s = String::from("t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n");
+    for k in 0..rec.len() {
+        let f: Vec<String> = cols.iter().map(|c| c[k].to_string()).collect();
+        s.push_str(&format!("{},{}\n", rec.t_s[k], f.join(",")));
+    }
+    std::fs::write(dst, s).unwrap();
+}

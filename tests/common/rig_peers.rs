@@ -777,15 +777,8 @@ pub fn drive_iteration(link: Link, name: &str, fall: f64) {
     assert!(
         run(&["simulate", "--scenario", "travel", "--duration", "4", "--out", &sim], "simulate", 30.0).status.success()
     );
-    let rec = roller_hil::record::Record::from_csv("sim", &std::fs::read_to_string(&sim).unwrap()).unwrap();
-    let mut csv = String::from("t_s,floor1_accel_m_s2,floor2_accel_m_s2,floor3_accel_m_s2,floor4_accel_m_s2\n");
-    for k in 0..rec.len() {
-        let f: Vec<String> =
-            (1..=4).map(|n| rec.column(&format!("floor{n}_accel_m_s2")).unwrap()[k].to_string()).collect();
-        csv.push_str(&format!("{},{}\n", rec.t_s[k], f.join(",")));
-    }
     let target = dir.join("target.csv");
-    std::fs::write(&target, csv).unwrap();
+    common::floors_only(std::path::Path::new(&sim), &target);
     let out = dir.join("iter").display().to_string();
     let t = target.display().to_string();
     let args =
