@@ -68,11 +68,11 @@ fn zenoh_latency(seconds: u64) -> serde_json::Value {
 fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
     use roller_hil::can::Frame;
     use roller_hil::io::bus::{Bus, RxItem};
-    use roller_hil::io::zenoh_bus::ZenohBus;
+    use roller_hil::io::zenoh_bus::{Delivery, ZenohBus};
     let port = 27_449;
     let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
-    let a = ZenohBus::open(&sa, "roller/bench", "can0").unwrap();
-    let b = ZenohBus::open(&sb, "roller/bench", "can0").unwrap();
+    let a = ZenohBus::open(&sa, "roller/bench", "can0", Delivery::Lossy).unwrap();
+    let b = ZenohBus::open(&sb, "roller/bench", "can0", Delivery::Lossy).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let n = seconds * 1000;
     let rx = std::thread::spawn(move || {

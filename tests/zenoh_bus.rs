@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use roller_hil::can::{Frame, tunnel};
 use roller_hil::io::bus::{Bus, RxItem};
-use roller_hil::io::zenoh_bus::ZenohBus;
+use roller_hil::io::zenoh_bus::{Delivery, ZenohBus};
 use zenoh::Wait;
 
 /// What `bus` receives until it holds `n` items (or the liveness deadline
@@ -44,9 +44,11 @@ fn drain(bus: &ZenohBus, for_s: f64) -> Vec<RxItem> {
 fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     let port = 40_000 + (std::process::id() % 5_000) as u16 * 2;
     let (sa, sb) = (common::zenoh_peer(Some(port), None), common::zenoh_peer(None, Some(port)));
-    let a = ZenohBus::open(&sa, "roller/bt", "can0").unwrap();
-    let b = ZenohBus::open(&sb, "roller/bt", "can0").unwrap();
-    let other = ZenohBus::open(&sb, "roller/bt", "can1").unwrap();
+    // a sends a burst: lossless, so a loaded machine cannot drop a frame
+    // (a lossy sender would, by design; the bridge's receivers count it).
+    let a = ZenohBus::open(&sa, "roller/bt", "can0", Delivery::Lossless).unwrap();
+    let b = ZenohBus::open(&sb, "roller/bt", "can0", Delivery::Lossy).unwrap();
+    let other = ZenohBus::open(&sb, "roller/bt", "can1", Delivery::Lossy).unwrap();
     assert_eq!(a.name(), "zenoh:can0");
     std::thread::sleep(Duration::from_millis(500));
 
@@ -104,7 +106,7 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
 fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
     let port = 40_001 + (std::process::id() % 5_000) as u16 * 2;
     let s = common::zenoh_peer(Some(port), None);
-    let bus = ZenohBus::open(&s, "roller/rp", "can0").unwrap();
+    let bus = ZenohBus::open(&s, "roller/rp", "can0", Delivery::Lossy).unwrap();
     let dir = std::env::temp_dir().join(format!("roller-hil-test-{}-zreplay", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("two.log");

@@ -15,6 +15,7 @@ use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::config::launch::ZenohSettings;
 use roller_hil::config::rig::read_file;
 use roller_hil::io::bus::BusError;
+use roller_hil::io::zenoh_bus::Delivery;
 use roller_hil::record::Record;
 use roller_hil::replay::{self, Event, Payload};
 use roller_hil::rt::{clock, stats::Histogram};
@@ -139,12 +140,13 @@ pub fn run(a: ReplayArgs) -> Result<ExitCode> {
     let span_s = events.last().map(|e| e.t_s).unwrap_or(0.0);
     let zenoh = open_zenoh(&a)?;
     let prefix = format!("roller/{}", a.rig_id);
-    // `--can-interface zenoh:<bus>` puts the CAN events on the zenoh bus.
+    // `--can-interface zenoh:<bus>` puts the CAN events on the zenoh bus;
+    // a replay loses no frame to a slow transport (it waits, and shows it).
     let bus = a
         .transport
         .can_interface
         .as_deref()
-        .map(|i| open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str()))))
+        .map(|i| open_bus(i, zenoh.as_ref().map(|z| (z, prefix.as_str())), Delivery::Lossless))
         .transpose()?;
     let sinks = Sinks { bus, zenoh, prefix };
     let stop = roller_hil::session::realtime::stop_on_signals()?;

@@ -12,6 +12,7 @@ use clap::Args;
 use roller_hil::config::launch::{Launch, parse_launch};
 use roller_hil::config::rig::read_file;
 use roller_hil::config::shaker::load_shaker;
+use roller_hil::io::zenoh_bus::Delivery;
 use roller_hil::rig::controller::command_named;
 use roller_hil::rig::emulator::{FaultAt, parse_fault};
 use roller_hil::rt::setup;
@@ -103,7 +104,7 @@ pub fn run(a: EmulatorArgs) -> Result<ExitCode> {
     let (params, _, _) = ModelArgs::of_launch(&launch).load()?;
     let stop = stop_on_signals()?;
     let zenoh = zenoh_peer(&launch, &iface, &a)?;
-    let bus = open_bus(&iface, zenoh.as_ref().map(|(s, p)| (s, p.as_str())))?;
+    let bus = open_bus(&iface, zenoh.as_ref().map(|(s, p)| (s, p.as_str())), Delivery::Lossy)?;
     let mut emulator = Emulator::new(&db, &rig, &params, launch.mount, launch.rate_hz, bus, plan)?;
     // No mlockall: paging in the whole binary stalls a small machine (the UML
     // guest froze the bridge for ~100 ms), and the emulator is a test peer.

@@ -43,6 +43,19 @@ pub fn bus_name(iface: &str) -> Option<Result<&str, String>> {
     Some(Ok(name))
 }
 
+/// What a sender does when the zenoh transport cannot keep up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Drop the frame, as a CAN controller loses arbitration or a full
+    /// queue: the bridge's outputs, whose receivers count the loss by the
+    /// E2E alive counters. The sender never blocks.
+    Lossy,
+    /// Wait until the transport takes the frame: a replay or a recording
+    /// played back, where every frame matters and the sender is not the
+    /// real-time loop (its lateness shows in its pacing statistics).
+    Lossless,
+}
+
 #[derive(Default)]
 struct Inbox {
     items: Mutex<VecDeque<RxItem>>,
@@ -59,16 +72,18 @@ pub struct ZenohBus {
 }
 
 impl ZenohBus {
-    /// The bus `bus` under `prefix` (`roller/<rig-id>`) on an open session.
-    pub fn open(session: &zenoh::Session, prefix: &str, bus: &str) -> Result<Self, BusError> {
+    /// The bus `bus` under `prefix` (`roller/<rig-id>`) on an open session,
+    /// sending with `delivery`.
+    pub fn open(session: &zenoh::Session, prefix: &str, bus: &str, delivery: Delivery) -> Result<Self, BusError> {
         let e = |x: zenoh::Error| BusError::Io(std::io::Error::other(format!("zenoh bus {bus}: {x}")));
         let key = format!("{prefix}/can/{bus}");
         let publisher = session
             .declare_publisher(key.clone())
             .encoding(Encoding::APPLICATION_OCTET_STREAM)
-            // A bus that cannot keep up loses frames, as CAN does; the
-            // receiver's alive counters count them. Never block the sender.
-            .congestion_control(CongestionControl::Drop)
+            .congestion_control(match delivery {
+                Delivery::Lossy => CongestionControl::Drop,
+                Delivery::Lossless => CongestionControl::Block,
+            })
             .priority(Priority::RealTime)
             .express(true)
             .wait()

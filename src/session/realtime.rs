@@ -42,6 +42,7 @@ use super::recorder::{self, Progress, Recorded, RecorderPart};
 use super::transport::{BusPart, OpenBusError, open_bus};
 use super::zenoh_part::ZenohPart;
 use super::{SessionError, TerrainSource};
+use crate::io::zenoh_bus::Delivery;
 
 /// Why a session could not open, run or stop.
 #[derive(Debug, thiserror::Error)]
@@ -221,7 +222,7 @@ impl Session {
         let (statuses, statuses_rx) = rtrb::RingBuffer::<StatusRecord>::new(256);
         let bus = match &launch.can {
             Some(can) => {
-                let b = open_bus(&can.interface, zenoh.as_ref().and_then(|z| z.bus_session()))?;
+                let b = open_bus(&can.interface, zenoh.as_ref().and_then(|z| z.bus_session()), Delivery::Lossy)?;
                 let log = (launch.mcap.is_some() || can.candump_log.is_some()).then(|| Arc::clone(&bus_log));
                 let decoder = InputDecoder::new(db.clone());
                 Some(BusPart::new(b, ends, decoder, log, Arc::clone(&counters), Arc::clone(&stop_io)))

@@ -13,6 +13,7 @@ use crossbeam::queue::ArrayQueue;
 
 use crate::can::inputs::{Decoded, InputDecoder};
 use crate::io::bus::{self, Bus, BusCounters, BusError, LogItem, NullBus, TxReceiver};
+use crate::io::zenoh_bus::Delivery;
 use crate::rt::setup::{self, RtSettings};
 
 /// Why a CAN interface could not be opened.
@@ -34,15 +35,19 @@ pub enum OpenBusError {
 
 /// Opens a CAN transport by interface name: `null` discards frames,
 /// `zenoh` / `zenoh:<bus>` is CAN over zenoh on `zenoh`'s session and key
-/// prefix, anything else a SocketCAN interface.
-pub fn open_bus(iface: &str, zenoh: Option<(&zenoh::Session, &str)>) -> Result<Arc<dyn Bus>, OpenBusError> {
+/// prefix (sending with `delivery`), anything else a SocketCAN interface.
+pub fn open_bus(
+    iface: &str,
+    zenoh: Option<(&zenoh::Session, &str)>,
+    delivery: Delivery,
+) -> Result<Arc<dyn Bus>, OpenBusError> {
     if iface == "null" {
         return Ok(Arc::new(NullBus));
     }
     if let Some(name) = crate::io::zenoh_bus::bus_name(iface) {
         let name = name.map_err(OpenBusError::BadZenohName)?;
         let (session, prefix) = zenoh.ok_or_else(|| OpenBusError::NeedsZenoh { iface: iface.into() })?;
-        let b = crate::io::zenoh_bus::ZenohBus::open(session, prefix, name)
+        let b = crate::io::zenoh_bus::ZenohBus::open(session, prefix, name, delivery)
             .map_err(|source| OpenBusError::Zenoh { iface: iface.into(), source })?;
         return Ok(Arc::new(b));
     }
