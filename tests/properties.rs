@@ -59,9 +59,10 @@ proptest! {
         let soil = BekkerSoil { n, k_c: 60.0, k_phi, cohesion_pa: c, friction_angle_rad: phi, shear_modulus_m: 0.025 };
         let drum = Roll { radius_m: 0.76, width_m: 2.13, slip: 0.1 };
         let tyre = Roll { radius_m: 0.8, width_m: 0.59, slip: 0.1 };
-        let (a, b) = (drum_half_force(&gl, &soil, &drum, z, |_| 0.0), drum_half_force(&gl, &soil, &drum, z + dz, |_| 0.0));
+        let t = phi.tan();
+        let (a, b) = (drum_half_force(&gl, &soil, t, &drum, z, |_| 0.0), drum_half_force(&gl, &soil, t, &drum, z + dz, |_| 0.0));
         prop_assert!(a >= 0.0 && b >= a * (1.0 - 1e-12), "drum {} -> {}", a, b);
-        let (a, b) = (tyre_force(&gl, &soil, &tyre, z, delta, |_| 0.0), tyre_force(&gl, &soil, &tyre, z + dz, delta, |_| 0.0));
+        let (a, b) = (tyre_force(&gl, &soil, t, &tyre, z, delta, |_| 0.0), tyre_force(&gl, &soil, t, &tyre, z + dz, delta, |_| 0.0));
         prop_assert!(a >= 0.0 && b >= a * (1.0 - 1e-12), "tyre {} -> {}", a, b);
     }
 

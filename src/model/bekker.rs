@@ -3,6 +3,7 @@
 //!
 //! Real-time safe: no allocation, fixed 12-point quadrature.
 
+use super::fastmath;
 use super::params::{BekkerSoil, Roll};
 use super::quadrature::GaussLegendre;
 
@@ -13,20 +14,37 @@ pub type Gl12 = GaussLegendre<12>;
 /// finite as a contact patch closes.
 const MIN_LENGTH_M: f64 = 1e-9;
 
+/// Gauss nodes per integral (MODEL.md §4.6–4.7).
+const N: usize = 12;
+
 /// Bekker pressure `kk·z^n` for `z > 0`, else 0.
 ///
 /// `z^n` as `exp(n·ln z)`: libm's `pow` took two thirds of a travel tick,
 /// and for sinkages of millimetres to decimetres and n ≈ 1 the relative
 /// error of the identity is a few ulp (|n·ln z|·ε ≈ 5e-16).
-#[inline]
+#[cfg(test)]
 fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
     if z > 0.0 { kk * libm::exp(soil.n * libm::log(z)) } else { 0.0 }
 }
 
-/// Shear stress `τ = (c + p·tanφ)(1 − e^(−j/K))`.
-#[inline]
-fn shear(soil: &BekkerSoil, tan_phi: f64, p: f64, j: f64) -> f64 {
-    (soil.cohesion_pa + p * tan_phi) * (1.0 - libm::exp(-j / soil.shear_modulus_m))
+/// [`pressure`] at every node at once, so that `ln` and `exp` run two
+/// lanes at a time (`fastmath`, bit-identical to the scalar form).
+#[inline(always)]
+fn pressures(soil: &BekkerSoil, kk: f64, z: &[f64; N], p: &mut [f64; N]) {
+    let mut t = [0.0; N];
+    let mut u = [0.0; N];
+    for k in 0..N {
+        // ln 1 = 0 stands in for nodes out of the soil; they are masked below.
+        t[k] = if z[k] > 0.0 { z[k] } else { 1.0 };
+    }
+    fastmath::ln(&t, &mut u);
+    for k in 0..N {
+        t[k] = soil.n * u[k];
+    }
+    fastmath::exp(&t, &mut u);
+    for k in 0..N {
+        p[k] = if z[k] > 0.0 { kk * u[k] } else { 0.0 };
+    }
 }
 
 /// Shear displacement `j = r·s·max(0, asin(x_e/r) − asin(x/r))` at `x` on
@@ -34,20 +52,85 @@ fn shear(soil: &BekkerSoil, tan_phi: f64, p: f64, j: f64) -> f64 {
 /// §4.7). Beyond the edge (the 1.15 widening, or terrain rising above the
 /// circle) the soil has not been sheared backwards, so `j` is clamped at 0
 /// and `τ ≥ 0`; unclamped, `τ` went negative there.
-#[inline]
+#[cfg(test)]
 fn shear_displacement(slip_r: f64, asin_edge: f64, x: f64, r: f64) -> f64 {
     slip_r * (asin_edge - libm::asin(x / r)).max(0.0)
+}
+
+/// The Gauss nodes of `[a, b]` and the half-width `h`, as
+/// `GaussLegendre::integrate` places them.
+#[inline(always)]
+fn nodes(gl: &Gl12, a: f64, b: f64) -> ([f64; N], f64) {
+    let h = 0.5 * (b - a);
+    let m = 0.5 * (a + b);
+    (std::array::from_fn(|k| m + h * gl.nodes[k]), h)
+}
+
+/// `Σ w_k·v_k·h` in node order, as `GaussLegendre::integrate` sums.
+#[inline(always)]
+fn weighted_sum(gl: &Gl12, v: &[f64; N], h: f64) -> f64 {
+    let mut acc = 0.0;
+    for k in 0..N {
+        acc += gl.weights[k] * v[k];
+    }
+    acc * h
+}
+
+/// A contact arc of a roll of radius `r`: where it ends (`asin_edge`) and
+/// its slip radius `r·s`, for the shear term.
+struct Arc {
+    r: f64,
+    asin_edge: f64,
+    slip_r: f64,
+    tan_phi: f64,
+}
+
+/// An arc's Gauss nodes `x` (half-width `h`), the penetration `z` at each
+/// (≤ 0: out of the soil, no force) and `root = √(r²−x²)`.
+struct ArcNodes {
+    x: [f64; N],
+    h: f64,
+    z: [f64; N],
+    root: [f64; N],
+}
+
+/// `∫ (p + τ·x/√(r²−x²)) dx` over an arc's nodes.
+#[inline(always)]
+fn arc_integral(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64 {
+    let ArcNodes { x, h, z, root } = nodes;
+    let mut p = [0.0; N];
+    pressures(soil, kk, z, &mut p);
+    let mut t = [0.0; N];
+    let mut a = [0.0; N];
+    for k in 0..N {
+        t[k] = x[k] / arc.r;
+    }
+    fastmath::asin(&t, &mut a);
+    for k in 0..N {
+        // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
+        t[k] = -(arc.slip_r * (arc.asin_edge - a[k]).max(0.0)) / soil.shear_modulus_m;
+    }
+    let mut e = [0.0; N];
+    fastmath::exp(&t, &mut e);
+    for k in 0..N {
+        // τ = (c + p·tanφ)(1 − e^(−j/K)).
+        let tau = (soil.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[k]);
+        t[k] = if z[k] > 0.0 { p[k] + tau * x[k] / root[k] } else { 0.0 };
+    }
+    weighted_sum(gl, &t, *h)
 }
 
 /// Soil force under one tyre, N (positive = supporting).
 ///
 /// `z_g`: contact-node depth (positive down), `delta`: tyre deflection
 /// `z_h − z_g`, `q`: terrain elevation (positive up, ramp applied) as a
-/// function of the distance ahead of the contact centre.
-#[inline]
+/// function of the distance ahead of the contact centre; `tan_phi`:
+/// `tan` of the soil's friction angle.
+#[inline(always)]
 pub fn tyre_force(
     gl: &Gl12,
     soil: &BekkerSoil,
+    tan_phi: f64,
     tyre: &Roll,
     z_g: f64,
     delta: f64,
@@ -56,14 +139,17 @@ pub fn tyre_force(
     let r = tyre.radius_m;
     let d = delta.clamp(0.0, 0.5 * r);
     let a = libm::sqrt(2.0 * r * d - d * d);
-    let tan_phi = libm::tan(soil.friction_angle_rad);
 
     // Flat part: both halves of the flattened patch, 2·B·(k_c/b + k_φ)∫₀^a z^n.
     let mut f_flat = 0.0;
     if a > MIN_LENGTH_M {
         let b = tyre.width_m.min(2.0 * a);
         let kk = soil.k_c / b + soil.k_phi;
-        f_flat = 2.0 * tyre.width_m * gl.integrate(0.0, a, |x| pressure(soil, kk, z_g + q(x)));
+        let (x, h) = nodes(gl, 0.0, a);
+        let z = x.map(|x| z_g + q(x));
+        let mut p = [0.0; N];
+        pressures(soil, kk, &z, &mut p);
+        f_flat = 2.0 * tyre.width_m * weighted_sum(gl, &p, h);
     }
 
     // Front arc from the patch edge to where the tyre leaves the soil.
@@ -76,19 +162,14 @@ pub fn tyre_force(
     if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
         let b = tyre.width_m.min(l2);
         let kk = soil.k_c / b + soil.k_phi;
-        let asin_e = libm::asin(x_e / r);
-        let slip_r = r * tyre.slip;
-        f_arc = tyre.width_m
-            * gl.integrate(a, a + span, |x| {
-                let root = libm::sqrt(r * r - x * x);
-                let z = z_g + q(x) - ((r - d) - root).max(0.0);
-                if z <= 0.0 {
-                    return 0.0;
-                }
-                let p = pressure(soil, kk, z);
-                let j = shear_displacement(slip_r, asin_e, x, r);
-                p + shear(soil, tan_phi, p, j) * x / root
-            });
+        let arc = Arc { r, asin_edge: libm::asin(x_e / r), slip_r: r * tyre.slip, tan_phi };
+        let (x, h) = nodes(gl, a, a + span);
+        let root = x.map(|x| libm::sqrt(r * r - x * x));
+        let mut z = [0.0; N];
+        for k in 0..N {
+            z[k] = z_g + q(x[k]) - ((r - d) - root[k]).max(0.0);
+        }
+        f_arc = tyre.width_m * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root });
     }
     f_flat + f_arc
 }
@@ -96,9 +177,17 @@ pub fn tyre_force(
 /// Soil force under one drum half of width `B_d/2`, N.
 ///
 /// `depth`: drum-half bottom depth `Z_j` (positive down); `q`: that half's
-/// terrain elevation as a function of the distance ahead of the contact.
-#[inline]
-pub fn drum_half_force(gl: &Gl12, soil: &BekkerSoil, drum: &Roll, depth: f64, mut q: impl FnMut(f64) -> f64) -> f64 {
+/// terrain elevation as a function of the distance ahead of the contact;
+/// `tan_phi`: `tan` of the soil's friction angle.
+#[inline(always)]
+pub fn drum_half_force(
+    gl: &Gl12,
+    soil: &BekkerSoil,
+    tan_phi: f64,
+    drum: &Roll,
+    depth: f64,
+    mut q: impl FnMut(f64) -> f64,
+) -> f64 {
     let r = drum.radius_m;
     let half_w = 0.5 * drum.width_m;
     let sink0 = (depth + q(0.0)).clamp(0.0, r);
@@ -109,25 +198,23 @@ pub fn drum_half_force(gl: &Gl12, soil: &BekkerSoil, drum: &Roll, depth: f64, mu
     let end = (1.15 * l0).min(0.999 * r);
     let b = half_w.min(l0);
     let kk = soil.k_c / b + soil.k_phi;
-    let tan_phi = libm::tan(soil.friction_angle_rad);
-    let asin_l0 = libm::asin(l0 / r);
-    let slip_r = r * drum.slip;
-    half_w
-        * gl.integrate(0.0, end, |x| {
-            let root = libm::sqrt(r * r - x * x);
-            let z = depth + q(x) - (r - root);
-            if z <= 0.0 {
-                return 0.0;
-            }
-            let p = pressure(soil, kk, z);
-            let j = shear_displacement(slip_r, asin_l0, x, r);
-            p + shear(soil, tan_phi, p, j) * x / root
-        })
+    let arc = Arc { r, asin_edge: libm::asin(l0 / r), slip_r: r * drum.slip, tan_phi };
+    let (x, h) = nodes(gl, 0.0, end);
+    let root = x.map(|x| libm::sqrt(r * r - x * x));
+    let mut z = [0.0; N];
+    for k in 0..N {
+        z[k] = depth + q(x[k]) - (r - root[k]);
+    }
+    half_w * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn tan_phi(soil: &BekkerSoil) -> f64 {
+        libm::tan(soil.friction_angle_rad)
+    }
 
     pub(crate) fn loam() -> BekkerSoil {
         BekkerSoil {
@@ -161,8 +248,8 @@ mod tests {
     #[test]
     fn no_contact_no_force() {
         let gl = Gl12::new();
-        assert_eq!(drum_half_force(&gl, &loam(), &drum(), -0.01, |_| 0.0), 0.0);
-        assert_eq!(tyre_force(&gl, &loam(), &tyre(), -0.01, 0.0, |_| 0.0), 0.0);
+        assert_eq!(drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), -0.01, |_| 0.0), 0.0);
+        assert_eq!(tyre_force(&gl, &loam(), tan_phi(&loam()), &tyre(), -0.01, 0.0, |_| 0.0), 0.0);
     }
 
     #[test]
@@ -171,14 +258,14 @@ mod tests {
         let mut last = 0.0;
         for k in 1..40 {
             let z = k as f64 * 0.002;
-            let f = drum_half_force(&gl, &loam(), &drum(), z, |_| 0.0);
+            let f = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), z, |_| 0.0);
             assert!(f > last, "drum at {z}");
             last = f;
         }
         let mut last = 0.0;
         for k in 1..40 {
             let z = k as f64 * 0.002;
-            let f = tyre_force(&gl, &loam(), &tyre(), z, 0.02, |_| 0.0);
+            let f = tyre_force(&gl, &loam(), tan_phi(&loam()), &tyre(), z, 0.02, |_| 0.0);
             assert!(f > last, "tyre at {z}");
             last = f;
         }
@@ -240,7 +327,7 @@ mod tests {
         let end = (1.15 * l0).min(0.999 * r);
         // b = min(B/2, l0) = l0 enters k_c/b; k_c = 0 here, so kk = k_φ.
         let want = 0.5 * dr.width_m * clamped_shear_integral(&gl, r, dr.slip, l0, 0.0, end, z);
-        let got = drum_half_force(&gl, &shear_only_soil(), &dr, depth, rising);
+        let got = drum_half_force(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &dr, depth, rising);
         assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond l0 is not clamped at 0");
     }
 
@@ -259,15 +346,15 @@ mod tests {
         assert!(z(1.1 * x_e) > 0.0, "a node beyond x_e is in the soil");
         let span = (1.15 * x_e).min(0.999 * r);
         let want = ty.width_m * clamped_shear_integral(&gl, r, ty.slip, x_e, 0.0, span, z);
-        let got = tyre_force(&gl, &shear_only_soil(), &ty, z_g, 0.0, rising);
+        let got = tyre_force(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &ty, z_g, 0.0, rising);
         assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond x_e is not clamped at 0");
     }
 
     #[test]
     fn raised_terrain_equals_deeper_drum_on_flat() {
         let gl = Gl12::new();
-        let a = drum_half_force(&gl, &loam(), &drum(), 0.03, |_| 0.01);
-        let b = drum_half_force(&gl, &loam(), &drum(), 0.04, |_| 0.0);
+        let a = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), 0.03, |_| 0.01);
+        let b = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), 0.04, |_| 0.0);
         assert!((a - b).abs() < 1e-9 * b);
     }
 
@@ -290,7 +377,7 @@ mod tests {
         let l0 = (r * r - (r - z0) * (r - z0)).sqrt();
         let exact_integral = (z0 - r) * l0 + 0.5 * (l0 * (r * r - l0 * l0).sqrt() + r * r * (l0 / r).asin());
         let exact = 0.5 * dr.width_m * 1e6 * exact_integral;
-        let got = drum_half_force(&gl, &soil, &dr, z0, |_| 0.0);
+        let got = drum_half_force(&gl, &soil, tan_phi(&soil), &dr, z0, |_| 0.0);
         // The integrand has a kink at l0 inside the span, so quadrature is not exact.
         assert!((got - exact).abs() < 0.02 * exact, "{got} vs {exact}");
     }

@@ -108,6 +108,14 @@ pub struct Model {
     /// Weight of track 2 when interpolating the terrain at each drum half.
     half_track2_weight: [f64; 2],
     gl: Gl12,
+    /// `tan φ` of the tyre's and the drum's Bekker soil, once.
+    tan_phi: TanPhi,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TanPhi {
+    tyre: f64,
+    drum: f64,
 }
 
 impl Model {
@@ -149,6 +157,13 @@ impl Model {
             mounts: [f, f, r, r],
             half_track2_weight: [w(geometry.drum_half_y_m[0]), w(geometry.drum_half_y_m[1])],
             gl: Gl12::new(),
+            tan_phi: TanPhi {
+                tyre: libm::tan(scenario.tyre_soil.friction_angle_rad),
+                drum: match scenario.drum_ground {
+                    DrumGround::Bekker(s) => libm::tan(s.friction_angle_rad),
+                    DrumGround::AdamKopf(_) => 0.0,
+                },
+            },
             params,
         }
     }
@@ -175,7 +190,7 @@ impl Model {
     }
 
     /// Start-up ramp `r(t)` and its rate (MODEL.md §7).
-    #[inline]
+    #[inline(always)]
     pub fn ramp(&self, t_s: f64) -> (f64, f64) {
         if t_s >= self.ramp_s {
             return (1.0, 0.0);
@@ -188,7 +203,7 @@ impl Model {
     }
 
     /// Deflection and rate of cab mount `i`, `d_i` (MODEL.md §3).
-    #[inline]
+    #[inline(always)]
     pub fn mount_deflection(&self, x: &State, i: usize) -> (f64, f64) {
         let g = &self.geometry;
         let rel = |o: usize| {
@@ -199,7 +214,7 @@ impl Model {
     }
 
     /// Rear-tyre hub depth `z_hj` and rate.
-    #[inline]
+    #[inline(always)]
     pub fn hub(&self, x: &State, j: usize) -> (f64, f64) {
         let g = &self.geometry;
         let at = |o: usize| x[o + Z_RF] + g.tyre_x_m * x[o + PHI_RF] + g.tyre_y_m[j] * x[o + THETA_RF];
@@ -207,30 +222,30 @@ impl Model {
     }
 
     /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.
-    #[inline]
+    #[inline(always)]
     pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s) - self.params.wheelbase_m();
-        bekker::tyre_force(&self.gl, &self.tyre_soil, &self.params.tyre, z_g, delta, |x| {
-            r * self.terrain.sample(s + x).q_m[j]
+        bekker::tyre_force(&self.gl, &self.tyre_soil, self.tan_phi.tyre, &self.params.tyre, z_g, delta, |x| {
+            r * self.terrain.elevation(s + x)[j]
         })
     }
 
     /// Bekker soil force under drum half `j` at depth `depth` (travel).
-    #[inline]
-    pub fn drum_bekker_force(&self, soil: &BekkerSoil, t_s: f64, j: usize, depth: f64) -> f64 {
+    #[inline(always)]
+    fn drum_bekker_force(&self, soil: &BekkerSoil, t_s: f64, j: usize, depth: f64) -> f64 {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s);
         let w2 = self.half_track2_weight[j];
-        bekker::drum_half_force(&self.gl, soil, &self.params.drum, depth, |x| {
-            let q = self.terrain.sample(s + x).q_m;
+        bekker::drum_half_force(&self.gl, soil, self.tan_phi.drum, &self.params.drum, depth, |x| {
+            let q = self.terrain.elevation(s + x);
             r * (q[0] + w2 * (q[1] - q[0]))
         })
     }
 
     /// Adam–Kopf inputs of drum half `j`: penetration `Z_j + q_j`, its rate,
     /// and the element states, as the phase switch needs them after a step.
-    #[inline]
+    #[inline(always)]
     pub fn drum_half_state(&self, t_s: f64, x: &State, j: usize) -> HalfState {
         let ys = self.geometry.drum_half_y_m[j];
         let (q, qd) = self.drum_terrain(t_s, j);
@@ -243,7 +258,7 @@ impl Model {
     }
 
     /// Ramped terrain elevation under drum half `j` and its time rate.
-    #[inline]
+    #[inline(always)]
     fn drum_terrain(&self, t_s: f64, j: usize) -> (f64, f64) {
         let (r, rd) = self.ramp(t_s);
         let p = self.terrain.sample(self.drum_distance_m(t_s));

@@ -10,6 +10,7 @@ pub mod cab_rig;
 pub mod dof;
 pub mod dynamics;
 pub mod equilibrium;
+pub mod fastmath;
 pub mod modes;
 pub mod params;
 pub mod quadrature;

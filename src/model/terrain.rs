@@ -31,6 +31,24 @@ pub enum TerrainError {
     Synthesis(String),
 }
 
+/// `u.floor()`, bit for bit, without the libm call that baseline x86-64
+/// (no SSE4.1 `roundsd`) makes of it: truncate, then step down for a
+/// negative fraction. Integral values (and ±0, NaN, huge) return `u`.
+#[inline(always)]
+fn floor(u: f64) -> f64 {
+    if !(u.abs() < 4.0e15) {
+        return u.floor();
+    }
+    let t = (u as i64) as f64;
+    if t == u {
+        u
+    } else if t > u {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 /// One tabulated point: elevations and slopes of both tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Point {
@@ -102,12 +120,33 @@ impl Terrain {
     /// Linear interpolation at distance `s_m`. Real-time safe.
     #[inline]
     pub fn sample(&self, s_m: f64) -> TerrainSample {
+        let (a, b, frac) = self.cell(s_m);
+        let lerp = |x: f64, y: f64| x + (y - x) * frac;
+        TerrainSample {
+            q_m: [lerp(a.q_m[0], b.q_m[0]), lerp(a.q_m[1], b.q_m[1])],
+            dq_ds: [lerp(a.dq_ds[0], b.dq_ds[0]), lerp(a.dq_ds[1], b.dq_ds[1])],
+        }
+    }
+
+    /// The elevations of [`Terrain::sample`] alone (the Bekker integrals
+    /// read them at every Gauss node and need no slope). Real-time safe.
+    #[inline(always)]
+    pub fn elevation(&self, s_m: f64) -> [f64; 2] {
+        let (a, b, frac) = self.cell(s_m);
+        [a.q_m[0] + (b.q_m[0] - a.q_m[0]) * frac, a.q_m[1] + (b.q_m[1] - a.q_m[1]) * frac]
+    }
+
+    /// The grid points either side of `s_m` and the fraction between them.
+    #[inline(always)]
+    fn cell(&self, s_m: f64) -> (&Point, &Point, f64) {
         let n = self.points.len();
         let u = (s_m - self.s0_m) / self.ds_m;
-        let fl = u.floor();
+        let fl = floor(u);
         let mut frac = u - fl;
         let (i0, i1) = if self.periodic {
-            let i = (fl as i64).rem_euclid(n as i64) as usize;
+            // The remainder (an integer division) only when the point
+            // really lies outside the first period.
+            let i = if (0.0..n as f64).contains(&fl) { fl as usize } else { (fl as i64).rem_euclid(n as i64) as usize };
             (i, if i + 1 == n { 0 } else { i + 1 })
         } else if fl < 0.0 {
             frac = 0.0;
@@ -118,12 +157,7 @@ impl Terrain {
         } else {
             (fl as usize, fl as usize + 1)
         };
-        let (a, b) = (&self.points[i0], &self.points[i1]);
-        let lerp = |x: f64, y: f64| x + (y - x) * frac;
-        TerrainSample {
-            q_m: [lerp(a.q_m[0], b.q_m[0]), lerp(a.q_m[1], b.q_m[1])],
-            dq_ds: [lerp(a.dq_ds[0], b.dq_ds[0]), lerp(a.dq_ds[1], b.dq_ds[1])],
-        }
+        (&self.points[i0], &self.points[i1], frac)
     }
 
     /// The profile in the CSV format [`Terrain::from_csv`] reads, from
@@ -278,6 +312,29 @@ pub fn target_psd_m3(spec: &TerrainSpec, omega_rad_m: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_floor_is_floor_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut xs = vec![0.0, -0.0, 1.0, -1.0, 0.5, -0.5, 4.0e15, -4.5e15, 1e300, f64::NAN, f64::INFINITY, -1e-300];
+        xs.extend((0..200_000).map(|_| rng.random_range(-1e6..1e6)));
+        xs.extend((0..200_000).map(|_| (rng.random_range(-50_000i64..50_000) as f64) * 0.5));
+        for x in xs {
+            let (a, b) = (floor(x), x.floor());
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "floor({x:e}) = {a:e}, not {b:e}");
+        }
+    }
+
+    #[test]
+    fn elevation_is_the_sampled_elevation_on_and_off_the_period() {
+        let t = Terrain::synthetic(&poor(), 4).unwrap();
+        let (a, b) = t.range_m();
+        for k in -3000..3000 {
+            let s = a + (b - a) * k as f64 / 1000.0 + 1e-4;
+            assert_eq!(t.elevation(s), t.sample(s).q_m, "s = {s}");
+        }
+    }
 
     pub(crate) fn poor() -> TerrainSpec {
         TerrainSpec {
