@@ -91,38 +91,78 @@ fn ln_lane(x: f64) -> f64 {
     s * (hfsq + r) + dk * LN2_LO - hfsq + f + dk * LN2_HI
 }
 
-/// `out[i] = exp(x[i])`, bit for bit `libm::exp`.
-// Not inlined: as a function of its own each batch compiles to one
-// clean vector loop; inlined into the integrals, the compiler unrolled and
-// scattered it into lane shuffles and spills.
-#[inline(never)]
-pub fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+/// Runs `lane` on every element, then `slow` (libm) wherever `fast` says
+/// the argument lies outside the lane's range.
+#[inline(always)]
+fn batch<const N: usize>(
+    x: &[f64; N],
+    out: &mut [f64; N],
+    lane: impl Fn(f64) -> f64,
+    fast: impl Fn(f64) -> bool,
+    slow: fn(f64) -> f64,
+) {
     for i in 0..N {
-        out[i] = exp_lane(x[i].clamp(EXP_MIN, EXP_MAX));
+        out[i] = lane(x[i]);
     }
     for i in 0..N {
-        // `!contains` is also true for NaN.
-        if !(EXP_MIN..=EXP_MAX).contains(&x[i]) {
-            out[i] = libm::exp(x[i]);
+        if !fast(x[i]) {
+            out[i] = slow(x[i]);
         }
     }
 }
 
-/// `out[i] = ln(x[i])`, bit for bit `libm::log`.
-// Not inlined: as a function of its own each batch compiles to one
-// clean vector loop; inlined into the integrals, the compiler unrolled and
-// scattered it into lane shuffles and spills.
-#[inline(never)]
-pub fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    for i in 0..N {
-        out[i] = ln_lane(x[i]);
-    }
-    for i in 0..N {
-        if !(f64::MIN_POSITIVE..=f64::MAX).contains(&x[i]) {
-            out[i] = libm::log(x[i]);
-        }
-    }
+/// Whether this CPU runs the AVX2 builds of the batches.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
 }
+
+/// A batch function and its AVX2 build. The AVX2 build is the same code
+/// with four lanes instead of two: only IEEE basic operations change
+/// width (FMA is not enabled), so it gives the same bits, and the tests
+/// hold both to libm. Each batch is a function of its own (not inlined):
+/// so it compiles to one clean vector loop; inlined into the integrals,
+/// the compiler unrolled and scattered it into lane shuffles and spills.
+macro_rules! batch_fn {
+    ($(#[$doc:meta])* $name:ident, $avx:ident, $lane:expr, $fast:expr, $slow:path) => {
+        $(#[$doc])*
+        #[inline(never)]
+        pub fn $name<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+            #[cfg(target_arch = "x86_64")]
+            if avx2() {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { $avx(x, out) };
+            }
+            batch(x, out, $lane, $fast, $slow)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+            batch(x, out, $lane, $fast, $slow)
+        }
+    };
+}
+
+batch_fn!(
+    /// `out[i] = exp(x[i])`, bit for bit `libm::exp`.
+    exp,
+    exp_avx2,
+    |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)),
+    // `contains` is false for NaN.
+    |v: f64| (EXP_MIN..=EXP_MAX).contains(&v),
+    libm::exp
+);
+
+batch_fn!(
+    /// `out[i] = ln(x[i])`, bit for bit `libm::log`.
+    ln,
+    ln_avx2,
+    ln_lane,
+    |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v),
+    libm::log
+);
 
 const PS0: f64 = f64::from_bits(0x3fc5_5555_5555_5555); // 1.66666666666666657415e-1
 const PS1: f64 = f64::from_bits(0xbfd4_d612_03eb_6f7d); // -3.25565818622400915405e-1
@@ -147,22 +187,15 @@ fn asin_lane(x: f64) -> f64 {
     if x.abs() < ASIN_TINY { x } else { y }
 }
 
-/// `out[i] = asin(x[i])`, bit for bit `libm::asin`: the contact arcs put
-/// `x/r` below 0.5, and lanes at or beyond it take `libm`.
-// Not inlined: as a function of its own each batch compiles to one
-// clean vector loop; inlined into the integrals, the compiler unrolled and
-// scattered it into lane shuffles and spills.
-#[inline(never)]
-pub fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    for i in 0..N {
-        out[i] = asin_lane(x[i]);
-    }
-    for i in 0..N {
-        if !(x[i].abs() < 0.5) {
-            out[i] = libm::asin(x[i]);
-        }
-    }
-}
+batch_fn!(
+    /// `out[i] = asin(x[i])`, bit for bit `libm::asin`: the contact arcs
+    /// put `x/r` below 0.5, and lanes at or beyond it take `libm`.
+    asin,
+    asin_avx2,
+    asin_lane,
+    |v: f64| v.abs() < 0.5,
+    libm::asin
+);
 
 #[cfg(test)]
 mod tests {
@@ -197,6 +230,34 @@ mod tests {
                     want.to_bits() == b.to_bits() || (want.is_nan() && b.is_nan()),
                     "ln({a:e}) = {b:e}, libm {want:e}"
                 );
+            }
+        }
+    }
+
+    /// The baseline (two-lane) build gives the bits the AVX2 build and
+    /// libm give, where the test machine has AVX2 and the public functions
+    /// take that build.
+    #[test]
+    fn the_baseline_build_equals_libm_too() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
+        for _ in 0..50_000 {
+            let x: [f64; 12] = std::array::from_fn(|_| rng.random_range(-20.0..1.0));
+            let (mut e, mut l, mut a) = ([0.0; 12], [0.0; 12], [0.0; 12]);
+            batch(
+                &x,
+                &mut e,
+                |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)),
+                |v| (EXP_MIN..=EXP_MAX).contains(&v),
+                libm::exp,
+            );
+            let z = x.map(libm::exp);
+            batch(&z, &mut l, ln_lane, |v| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log);
+            let s = x.map(|v| v / 40.0);
+            batch(&s, &mut a, asin_lane, |v: f64| v.abs() < 0.5, libm::asin);
+            for i in 0..12 {
+                assert_eq!(e[i].to_bits(), libm::exp(x[i]).to_bits(), "exp({})", x[i]);
+                assert_eq!(l[i].to_bits(), libm::log(z[i]).to_bits(), "ln({})", z[i]);
+                assert_eq!(a[i].to_bits(), libm::asin(s[i]).to_bits(), "asin({})", s[i]);
             }
         }
     }
