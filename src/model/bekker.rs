@@ -15,7 +15,31 @@ pub type Gl12 = GaussLegendre<12>;
 const MIN_LENGTH_M: f64 = 1e-9;
 
 /// Gauss nodes per integral (MODEL.md §4.6–4.7).
-const N: usize = 12;
+pub const NODES: usize = 12;
+const N: usize = NODES;
+
+/// The terrain under a contact part: its elevation (ramp applied, positive
+/// up) at a distance `x` ahead of the contact centre, at one point or at
+/// all Gauss nodes of a part at once. A closure is a surface.
+pub trait Surface {
+    fn at(&mut self, x: f64) -> f64;
+
+    /// [`Surface::at`] at every node; a terrain table overrides it to
+    /// look all of them up as one batch.
+    #[inline(always)]
+    fn at_nodes(&mut self, x: &[f64; NODES], out: &mut [f64; NODES]) {
+        for k in 0..NODES {
+            out[k] = self.at(x[k]);
+        }
+    }
+}
+
+impl<F: FnMut(f64) -> f64> Surface for F {
+    #[inline(always)]
+    fn at(&mut self, x: f64) -> f64 {
+        self(x)
+    }
+}
 
 /// Bekker pressure `kk·z^n` for `z > 0`, else 0.
 ///
@@ -27,8 +51,34 @@ fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
     if z > 0.0 { kk * libm::exp(soil.n * libm::log(z)) } else { 0.0 }
 }
 
-/// [`pressure`] at every node at once, so that `ln` and `exp` run two
-/// lanes at a time (`fastmath`, bit-identical to the scalar form).
+/// Builds a kernel twice, for baseline x86-64 and for AVX2, and picks one
+/// per call by the CPU: the same code with four lanes instead of two, the
+/// same IEEE operations (no FMA) and so the same bits. A kernel is a
+/// function of its own, not inlined into the model's right-hand side:
+/// there the compiler scattered the batches into lane shuffles.
+macro_rules! kernel {
+    ($(#[$doc:meta])* fn $name:ident / $avx:ident / $body:ident ($($arg:ident: $ty:ty),*) -> f64) => {
+        $(#[$doc])*
+        #[inline(never)]
+        fn $name($($arg: $ty),*) -> f64 {
+            #[cfg(target_arch = "x86_64")]
+            if fastmath::avx2() {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { $avx($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx($($arg: $ty),*) -> f64 {
+            $body($($arg),*)
+        }
+    };
+}
+
+/// [`pressure`] at every node at once, so that `ln` and `exp` run as
+/// vector lanes (`fastmath`, bit-identical to the scalar form).
 #[inline(always)]
 fn pressures(soil: &BekkerSoil, kk: f64, z: &[f64; N], p: &mut [f64; N]) {
     let mut t = [0.0; N];
@@ -37,11 +87,11 @@ fn pressures(soil: &BekkerSoil, kk: f64, z: &[f64; N], p: &mut [f64; N]) {
         // ln 1 = 0 stands in for nodes out of the soil; they are masked below.
         t[k] = if z[k] > 0.0 { z[k] } else { 1.0 };
     }
-    fastmath::ln(&t, &mut u);
+    fastmath::ln_inline(&t, &mut u);
     for k in 0..N {
         t[k] = soil.n * u[k];
     }
-    fastmath::exp(&t, &mut u);
+    fastmath::exp_inline(&t, &mut u);
     for k in 0..N {
         p[k] = if z[k] > 0.0 { kk * u[k] } else { 0.0 };
     }
@@ -94,9 +144,27 @@ struct ArcNodes {
     root: [f64; N],
 }
 
-/// `∫ (p + τ·x/√(r²−x²)) dx` over an arc's nodes.
+kernel! {
+    /// `∫ (p + τ·x/√(r²−x²)) dx` over an arc's nodes.
+    fn arc_integral / arc_integral_avx2 / arc_integrand_sum
+        (gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64
+}
+
+kernel! {
+    /// `∫ kk·z^n dx` over nodes with penetrations `z` and half-width `h`.
+    fn pressure_integral / pressure_integral_avx2 / pressure_sum
+        (gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64
+}
+
 #[inline(always)]
-fn arc_integral(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64 {
+fn pressure_sum(gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64 {
+    let mut p = [0.0; N];
+    pressures(soil, kk, z, &mut p);
+    weighted_sum(gl, &p, h)
+}
+
+#[inline(always)]
+fn arc_integrand_sum(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64 {
     let ArcNodes { x, h, z, root } = nodes;
     let mut p = [0.0; N];
     pressures(soil, kk, z, &mut p);
@@ -105,13 +173,13 @@ fn arc_integral(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNod
     for k in 0..N {
         t[k] = x[k] / arc.r;
     }
-    fastmath::asin(&t, &mut a);
+    fastmath::asin_inline(&t, &mut a);
     for k in 0..N {
         // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
         t[k] = -(arc.slip_r * (arc.asin_edge - a[k]).max(0.0)) / soil.shear_modulus_m;
     }
     let mut e = [0.0; N];
-    fastmath::exp(&t, &mut e);
+    fastmath::exp_inline(&t, &mut e);
     for k in 0..N {
         // τ = (c + p·tanφ)(1 − e^(−j/K)).
         let tau = (soil.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[k]);
@@ -134,7 +202,7 @@ pub fn tyre_force(
     tyre: &Roll,
     z_g: f64,
     delta: f64,
-    mut q: impl FnMut(f64) -> f64,
+    mut q: impl Surface,
 ) -> f64 {
     let r = tyre.radius_m;
     let d = delta.clamp(0.0, 0.5 * r);
@@ -146,14 +214,14 @@ pub fn tyre_force(
         let b = tyre.width_m.min(2.0 * a);
         let kk = soil.k_c / b + soil.k_phi;
         let (x, h) = nodes(gl, 0.0, a);
-        let z = x.map(|x| z_g + q(x));
-        let mut p = [0.0; N];
-        pressures(soil, kk, &z, &mut p);
-        f_flat = 2.0 * tyre.width_m * weighted_sum(gl, &p, h);
+        let mut z = [0.0; N];
+        q.at_nodes(&x, &mut z);
+        let z = z.map(|q| z_g + q);
+        f_flat = 2.0 * tyre.width_m * pressure_integral(gl, soil, kk, &z, h);
     }
 
     // Front arc from the patch edge to where the tyre leaves the soil.
-    let s_e = (z_g + q(a)).max(0.0);
+    let s_e = (z_g + q.at(a)).max(0.0);
     let h = (r - d - s_e).clamp(0.0, r);
     let x_e = libm::sqrt(r * r - h * h).max(a);
     let l2 = x_e - a;
@@ -166,8 +234,9 @@ pub fn tyre_force(
         let (x, h) = nodes(gl, a, a + span);
         let root = x.map(|x| libm::sqrt(r * r - x * x));
         let mut z = [0.0; N];
+        q.at_nodes(&x, &mut z);
         for k in 0..N {
-            z[k] = z_g + q(x[k]) - ((r - d) - root[k]).max(0.0);
+            z[k] = z_g + z[k] - ((r - d) - root[k]).max(0.0);
         }
         f_arc = tyre.width_m * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root });
     }
@@ -186,11 +255,11 @@ pub fn drum_half_force(
     tan_phi: f64,
     drum: &Roll,
     depth: f64,
-    mut q: impl FnMut(f64) -> f64,
+    mut q: impl Surface,
 ) -> f64 {
     let r = drum.radius_m;
     let half_w = 0.5 * drum.width_m;
-    let sink0 = (depth + q(0.0)).clamp(0.0, r);
+    let sink0 = (depth + q.at(0.0)).clamp(0.0, r);
     let l0 = libm::sqrt(r * r - (r - sink0) * (r - sink0));
     if l0 <= MIN_LENGTH_M {
         return 0.0;
@@ -202,8 +271,9 @@ pub fn drum_half_force(
     let (x, h) = nodes(gl, 0.0, end);
     let root = x.map(|x| libm::sqrt(r * r - x * x));
     let mut z = [0.0; N];
+    q.at_nodes(&x, &mut z);
     for k in 0..N {
-        z[k] = depth + q(x[k]) - (r - root[k]);
+        z[k] = depth + z[k] - (r - root[k]);
     }
     half_w * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root })
 }

@@ -19,6 +19,43 @@ pub enum Ground {
     AdamKopf(HalfSoil),
 }
 
+/// The ramped terrain ahead of a contact at distance `s_m`: one track
+/// (`track`, a tyre) or both blended with track 2's weight (a drum half).
+struct TerrainSurface<'a> {
+    terrain: &'a Terrain,
+    s_m: f64,
+    ramp: f64,
+    track2_weight: Option<f64>,
+    track: usize,
+}
+
+impl TerrainSurface<'_> {
+    #[inline(always)]
+    fn of(&self, q: [f64; 2]) -> f64 {
+        match self.track2_weight {
+            Some(w2) => self.ramp * (q[0] + w2 * (q[1] - q[0])),
+            None => self.ramp * q[self.track],
+        }
+    }
+}
+
+impl bekker::Surface for TerrainSurface<'_> {
+    #[inline(always)]
+    fn at(&mut self, x: f64) -> f64 {
+        self.of(self.terrain.elevation(self.s_m + x))
+    }
+
+    #[inline(always)]
+    fn at_nodes(&mut self, x: &[f64; bekker::NODES], out: &mut [f64; bekker::NODES]) {
+        let s = x.map(|x| self.s_m + x);
+        let mut q = [[0.0; 2]; bekker::NODES];
+        self.terrain.elevations(&s, &mut q);
+        for k in 0..bekker::NODES {
+            out[k] = self.of(q[k]);
+        }
+    }
+}
+
 /// Attachment geometry in body coordinates (MODEL.md §2), m.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Geometry {
@@ -226,9 +263,8 @@ impl Model {
     pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s) - self.params.wheelbase_m();
-        bekker::tyre_force(&self.gl, &self.tyre_soil, self.tan_phi.tyre, &self.params.tyre, z_g, delta, |x| {
-            r * self.terrain.elevation(s + x)[j]
-        })
+        let surface = TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: None, track: j };
+        bekker::tyre_force(&self.gl, &self.tyre_soil, self.tan_phi.tyre, &self.params.tyre, z_g, delta, surface)
     }
 
     /// Bekker soil force under drum half `j` at depth `depth` (travel).
@@ -237,10 +273,8 @@ impl Model {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s);
         let w2 = self.half_track2_weight[j];
-        bekker::drum_half_force(&self.gl, soil, self.tan_phi.drum, &self.params.drum, depth, |x| {
-            let q = self.terrain.elevation(s + x);
-            r * (q[0] + w2 * (q[1] - q[0]))
-        })
+        let surface = TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: Some(w2), track: 0 };
+        bekker::drum_half_force(&self.gl, soil, self.tan_phi.drum, &self.params.drum, depth, surface)
     }
 
     /// Adam–Kopf inputs of drum half `j`: penetration `Z_j + q_j`, its rate,

@@ -114,7 +114,7 @@ fn batch<const N: usize>(
 /// Whether this CPU runs the AVX2 builds of the batches.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn avx2() -> bool {
+pub(crate) fn avx2() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
 }
 
@@ -185,6 +185,25 @@ fn asin_lane(x: f64) -> f64 {
     let q = 1.0 + z * (QS1 + z * (QS2 + z * (QS3 + z * QS4)));
     let y = x + x * (p / q);
     if x.abs() < ASIN_TINY { x } else { y }
+}
+
+/// The bodies of [`exp`], [`ln`] and [`asin`], inlined into a caller's
+/// own kernel (one call, one CPU-feature test, for a whole integrand).
+#[inline(always)]
+pub(crate) fn exp_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), |v: f64| (EXP_MIN..=EXP_MAX).contains(&v), libm::exp)
+}
+
+/// See [`exp_inline`].
+#[inline(always)]
+pub(crate) fn ln_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+    batch(x, out, ln_lane, |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log)
+}
+
+/// See [`exp_inline`].
+#[inline(always)]
+pub(crate) fn asin_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+    batch(x, out, asin_lane, |v: f64| v.abs() < 0.5, libm::asin)
 }
 
 batch_fn!(

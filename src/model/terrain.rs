@@ -49,6 +49,23 @@ fn floor(u: f64) -> f64 {
     }
 }
 
+/// Below this `|u|` [`floor_lane`] is exact: `u` truncates into an `i32`.
+const FLOOR_LANE_MAX: f64 = 2.0e9;
+
+/// [`floor`] for `|u| < FLOOR_LANE_MAX`, through `i32` so that it runs as
+/// vector lanes (x86-64 converts doubles to `i64` one at a time).
+#[inline(always)]
+fn floor_lane(u: f64) -> f64 {
+    let t = (u.clamp(-FLOOR_LANE_MAX, FLOOR_LANE_MAX) as i32) as f64;
+    if t == u {
+        u
+    } else if t > u {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 /// One tabulated point: elevations and slopes of both tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Point {
@@ -136,12 +153,41 @@ impl Terrain {
         [a.q_m[0] + (b.q_m[0] - a.q_m[0]) * frac, a.q_m[1] + (b.q_m[1] - a.q_m[1]) * frac]
     }
 
+    /// [`Terrain::elevation`] at `N` distances at once (the Gauss nodes of
+    /// a contact part): the grid position and its floor run as vector
+    /// lanes, the table reads and interpolation overlap. Same bits.
+    #[inline(always)]
+    pub fn elevations<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; 2]; N]) {
+        let mut u = [0.0; N];
+        let mut fl = [0.0; N];
+        for k in 0..N {
+            u[k] = (s_m[k] - self.s0_m) / self.ds_m;
+        }
+        for k in 0..N {
+            fl[k] = floor_lane(u[k]);
+        }
+        for k in 0..N {
+            if !(u[k].abs() < FLOOR_LANE_MAX) {
+                fl[k] = floor(u[k]);
+            }
+        }
+        for k in 0..N {
+            let (a, b, frac) = self.cell_at(u[k], fl[k]);
+            out[k] = [a.q_m[0] + (b.q_m[0] - a.q_m[0]) * frac, a.q_m[1] + (b.q_m[1] - a.q_m[1]) * frac];
+        }
+    }
+
     /// The grid points either side of `s_m` and the fraction between them.
     #[inline(always)]
     fn cell(&self, s_m: f64) -> (&Point, &Point, f64) {
-        let n = self.points.len();
         let u = (s_m - self.s0_m) / self.ds_m;
-        let fl = floor(u);
+        self.cell_at(u, floor(u))
+    }
+
+    /// [`Terrain::cell`] from the grid position `u` and its floor `fl`.
+    #[inline(always)]
+    fn cell_at(&self, u: f64, fl: f64) -> (&Point, &Point, f64) {
+        let n = self.points.len();
         let mut frac = u - fl;
         let (i0, i1) = if self.periodic {
             // The remainder (an integer division) only when the point
@@ -321,6 +367,9 @@ mod tests {
         xs.extend((0..200_000).map(|_| rng.random_range(-1e6..1e6)));
         xs.extend((0..200_000).map(|_| (rng.random_range(-50_000i64..50_000) as f64) * 0.5));
         for x in xs {
+            if x.abs() < FLOOR_LANE_MAX {
+                assert_eq!(floor_lane(x).to_bits(), x.floor().to_bits(), "floor_lane({x:e})");
+            }
             let (a, b) = (floor(x), x.floor());
             assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "floor({x:e}) = {a:e}, not {b:e}");
         }
@@ -333,6 +382,23 @@ mod tests {
         for k in -3000..3000 {
             let s = a + (b - a) * k as f64 / 1000.0 + 1e-4;
             assert_eq!(t.elevation(s), t.sample(s).q_m, "s = {s}");
+        }
+        // The batch gives the same bits, on the period and off it.
+        let mut batch = [[0.0; 2]; 12];
+        for k in -300..300 {
+            let s: [f64; 12] = std::array::from_fn(|i| a + (b - a) * (k as f64 / 100.0 + i as f64 * 0.0137) - 0.3);
+            t.elevations(&s, &mut batch);
+            for i in 0..12 {
+                assert_eq!(batch[i].map(f64::to_bits), t.elevation(s[i]).map(f64::to_bits), "s = {}", s[i]);
+            }
+        }
+        let open = Terrain::from_csv("t.csv", "s_m,left_m,right_m\n0,0.01,0.02\n0.5,0.03,-0.01\n1,0.0,0.04\n").unwrap();
+        for k in -20..40 {
+            let s: [f64; 12] = std::array::from_fn(|i| (k as f64 + i as f64 * 0.31) * 0.05);
+            open.elevations(&s, &mut batch);
+            for i in 0..12 {
+                assert_eq!(batch[i], open.elevation(s[i]), "s = {}", s[i]);
+            }
         }
     }
 
