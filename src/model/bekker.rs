@@ -7,8 +7,29 @@ use super::fastmath;
 use super::params::{BekkerSoil, Roll};
 use super::quadrature::GaussLegendre;
 
-/// Quadrature used by every Bekker integral.
-pub type Gl12 = GaussLegendre<12>;
+/// The 12-point rule every Bekker integral uses, and whether this CPU
+/// runs the integrands' AVX2 build (asked once, here, not per integral).
+#[derive(Debug, Clone, Copy)]
+pub struct Gl12 {
+    rule: GaussLegendre<12>,
+    avx2: bool,
+}
+
+impl Gl12 {
+    pub fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        Self { rule: GaussLegendre::new(), avx2 }
+    }
+}
+
+impl Default for Gl12 {
+    fn default() -> Self {
+        Self::new()
+    }
+}
 
 /// Below this length a contact part carries no force; it keeps `k_c/b`
 /// finite as a contact patch closes.
@@ -57,13 +78,13 @@ fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
 /// function of its own, not inlined into the model's right-hand side:
 /// there the compiler scattered the batches into lane shuffles.
 macro_rules! kernel {
-    ($(#[$doc:meta])* fn $name:ident / $avx:ident / $body:ident ($($arg:ident: $ty:ty),*) -> f64) => {
+    ($(#[$doc:meta])* fn $name:ident / $avx:ident / $body:ident ($($arg:ident: $ty:ty),*) -> f64; avx2 if $avx2:expr) => {
         $(#[$doc])*
         #[inline(never)]
         fn $name($($arg: $ty),*) -> f64 {
             #[cfg(target_arch = "x86_64")]
-            if fastmath::avx2() {
-                // SAFETY: the CPU has AVX2.
+            if $avx2 {
+                // SAFETY: `Gl12::new` found AVX2 on this CPU.
                 return unsafe { $avx($($arg),*) };
             }
             $body($($arg),*)
@@ -113,7 +134,7 @@ fn shear_displacement(slip_r: f64, asin_edge: f64, x: f64, r: f64) -> f64 {
 fn nodes(gl: &Gl12, a: f64, b: f64) -> ([f64; N], f64) {
     let h = 0.5 * (b - a);
     let m = 0.5 * (a + b);
-    (std::array::from_fn(|k| m + h * gl.nodes[k]), h)
+    (std::array::from_fn(|k| m + h * gl.rule.nodes[k]), h)
 }
 
 /// `Σ w_k·v_k·h` in node order, as `GaussLegendre::integrate` sums.
@@ -121,7 +142,7 @@ fn nodes(gl: &Gl12, a: f64, b: f64) -> ([f64; N], f64) {
 fn weighted_sum(gl: &Gl12, v: &[f64; N], h: f64) -> f64 {
     let mut acc = 0.0;
     for k in 0..N {
-        acc += gl.weights[k] * v[k];
+        acc += gl.rule.weights[k] * v[k];
     }
     acc * h
 }
@@ -147,13 +168,13 @@ struct ArcNodes {
 kernel! {
     /// `∫ (p + τ·x/√(r²−x²)) dx` over an arc's nodes.
     fn arc_integral / arc_integral_avx2 / arc_integrand_sum
-        (gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64
+        (gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64; avx2 if gl.avx2
 }
 
 kernel! {
     /// `∫ kk·z^n dx` over nodes with penetrations `z` and half-width `h`.
     fn pressure_integral / pressure_integral_avx2 / pressure_sum
-        (gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64
+        (gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64; avx2 if gl.avx2
 }
 
 #[inline(always)]
@@ -230,7 +251,7 @@ pub fn tyre_force(
     if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
         let b = tyre.width_m.min(l2);
         let kk = soil.k_c / b + soil.k_phi;
-        let arc = Arc { r, asin_edge: libm::asin(x_e / r), slip_r: r * tyre.slip, tan_phi };
+        let arc = Arc { r, asin_edge: fastmath::asin1(x_e / r), slip_r: r * tyre.slip, tan_phi };
         let (x, h) = nodes(gl, a, a + span);
         let root = x.map(|x| libm::sqrt(r * r - x * x));
         let mut z = [0.0; N];
@@ -267,7 +288,7 @@ pub fn drum_half_force(
     let end = (1.15 * l0).min(0.999 * r);
     let b = half_w.min(l0);
     let kk = soil.k_c / b + soil.k_phi;
-    let arc = Arc { r, asin_edge: libm::asin(l0 / r), slip_r: r * drum.slip, tan_phi };
+    let arc = Arc { r, asin_edge: fastmath::asin1(l0 / r), slip_r: r * drum.slip, tan_phi };
     let (x, h) = nodes(gl, 0.0, end);
     let root = x.map(|x| libm::sqrt(r * r - x * x));
     let mut z = [0.0; N];
@@ -372,7 +393,7 @@ mod tests {
     ) -> f64 {
         let soil = shear_only_soil();
         let kk = soil.k_c / 1.0 + soil.k_phi;
-        gl.integrate(from, to, |x| {
+        gl.rule.integrate(from, to, |x| {
             if z(x) <= 0.0 {
                 return 0.0;
             }
@@ -432,7 +453,7 @@ mod tests {
     fn drum_pressure_term_matches_closed_form_for_linear_soil() {
         // n = 1, no shear: F = (B/2)·kk·∫(z0 − (r − √(r²−x²)))dx over [0, l0]
         // (the 1.15 extension lies beyond the contact and adds nothing).
-        let gl = GaussLegendre::<12>::new();
+        let gl = Gl12::new();
         let soil = BekkerSoil {
             n: 1.0,
             k_c: 0.0,

@@ -206,6 +206,12 @@ pub(crate) fn asin_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
     batch(x, out, asin_lane, |v: f64| v.abs() < 0.5, libm::asin)
 }
 
+/// `asin(x)` of one argument, bit for bit `libm::asin`.
+#[inline(always)]
+pub fn asin1(x: f64) -> f64 {
+    if x.abs() < 0.5 { asin_lane(x) } else { libm::asin(x) }
+}
+
 batch_fn!(
     /// `out[i] = asin(x[i])`, bit for bit `libm::asin`: the contact arcs
     /// put `x/r` below 0.5, and lanes at or beyond it take `libm`.
@@ -323,6 +329,7 @@ mod tests {
             asin(&x, &mut got);
             for (a, b) in x.iter().zip(got) {
                 let want = libm::asin(*a);
+                assert!(want.to_bits() == asin1(*a).to_bits() || want.is_nan(), "asin1({a:e})");
                 assert!(
                     want.to_bits() == b.to_bits() || (want.is_nan() && b.is_nan()),
                     "asin({a:e}) = {b:e}, libm {want:e}"
