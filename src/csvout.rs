@@ -34,24 +34,105 @@ pub fn time_decimals(dt_s: f64) -> usize {
     d
 }
 
+/// Appends `v` in Rust's `{:e}` layout (shortest round-trip digits,
+/// `d.ddde<exp>`) from `ryu`'s digits, at a fraction of std's cost (its
+/// float formatting was a quarter of a `simulate` run). The text is std's
+/// except where the last of 17 digits is an exact tie: ryu rounds it half
+/// to even, std away from zero; both read back as the same bits.
+fn push_exp(buf: &mut String, digits: &mut ryu::Buffer, v: f64) {
+    if !v.is_finite() || v == 0.0 {
+        // NaN, ±inf and ±0 are rare; std writes them (`NaN`, `inf`, `-0e0`).
+        push_fmt(buf, format_args!("{v:e}"));
+        return;
+    }
+    let text = digits.format_finite(v);
+    let text = match text.strip_prefix('-') {
+        Some(t) => {
+            buf.push('-');
+            t
+        }
+        None => text,
+    };
+    let bytes = text.as_bytes();
+    let mut dot = bytes.len();
+    for (i, &c) in bytes.iter().enumerate() {
+        match c {
+            // ryu's scientific form is already std's: `d[.ddd]e<exp>`.
+            b'e' => return buf.push_str(text),
+            b'.' => dot = i,
+            _ => {}
+        }
+    }
+    // A plain decimal `iii.fff` (at most 17 significant digits and 5
+    // leading zeros): its significant digits and their exponent.
+    let mut d = [0u8; 32];
+    let mut n = 0;
+    for &c in bytes.iter().filter(|&&c| c != b'.') {
+        d[n] = c;
+        n += 1;
+    }
+    let lead = d[..n].iter().take_while(|&&c| c == b'0').count();
+    let end = n - d[..n].iter().rev().take_while(|&&c| c == b'0').count();
+    buf.push(char::from(d[lead]));
+    if end > lead + 1 {
+        buf.push('.');
+        d[lead + 1..end].iter().for_each(|&c| buf.push(char::from(c)));
+    }
+    buf.push('e');
+    push_int(buf, dot as i64 - 1 - lead as i64);
+}
+
+/// Appends formatted text; writing to a `String` cannot fail.
+fn push_fmt(buf: &mut String, args: std::fmt::Arguments) {
+    if buf.write_fmt(args).is_err() {
+        unreachable!("fmt::Write for String is infallible");
+    }
+}
+
+/// Appends a decimal integer.
+fn push_int(buf: &mut String, v: i64) {
+    if v < 0 {
+        buf.push('-');
+    }
+    let mut digits = [0u8; 20];
+    let mut n = v.unsigned_abs();
+    let mut at = digits.len();
+    loop {
+        at -= 1;
+        digits[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    digits[at..].iter().for_each(|&d| buf.push(char::from(d)));
+}
+
 /// Appends one record (with newline) to `buf`.
 pub fn push_row(buf: &mut String, o: &TickOutputs, t_decimals: usize) {
-    let _ = write!(buf, "{:.*}", t_decimals, o.t_s);
-    let mut f = |v: f64| {
-        let _ = write!(buf, ",{v:e}");
+    let mut digits = ryu::Buffer::new();
+    push_fmt(buf, format_args!("{:.*}", t_decimals, o.t_s));
+    let mut f = |buf: &mut String, v: f64| {
+        buf.push(',');
+        push_exp(buf, &mut digits, v);
     };
-    f(o.seat_accel_m_s2);
-    f(o.cab_pitch_accel_rad_s2);
-    f(o.cab_roll_accel_rad_s2);
-    o.floor_accel_m_s2.iter().for_each(|&v| f(v));
-    o.rf_mount_disp_m.iter().for_each(|&v| f(v));
-    o.rf_mount_vel_m_s.iter().for_each(|&v| f(v));
-    o.rf_mount_accel_m_s2.iter().for_each(|&v| f(v));
-    o.forces.drum_soil_n.iter().for_each(|&v| f(v));
-    let _ = write!(buf, ",{},{}", o.drum_phase[0].code(), o.drum_phase[1].code());
-    let _ = write!(buf, ",{:e},{:e}", o.forces.tyre_n[0], o.forces.tyre_n[1]);
-    let _ = write!(buf, ",{},{}", o.tyre_hop[0] as u8, o.tyre_hop[1] as u8);
-    let _ = writeln!(buf, ",{:e}", o.forces.exciter_n);
+    f(buf, o.seat_accel_m_s2);
+    f(buf, o.cab_pitch_accel_rad_s2);
+    f(buf, o.cab_roll_accel_rad_s2);
+    for group in [&o.floor_accel_m_s2, &o.rf_mount_disp_m, &o.rf_mount_vel_m_s, &o.rf_mount_accel_m_s2] {
+        group.iter().for_each(|&v| f(buf, v));
+    }
+    o.forces.drum_soil_n.iter().for_each(|&v| f(buf, v));
+    for p in o.drum_phase {
+        buf.push(',');
+        push_int(buf, i64::from(p.code()));
+    }
+    o.forces.tyre_n.iter().for_each(|&v| f(buf, v));
+    for hop in o.tyre_hop {
+        buf.push_str(if hop { ",1" } else { ",0" });
+    }
+    f(buf, o.forces.exciter_n);
+    buf.push('\n');
 }
 
 #[cfg(test)]
@@ -68,5 +149,45 @@ mod tests {
         assert!(row.starts_with("1.234,"));
         assert_eq!(time_decimals(1e-3), 3);
         assert_eq!(time_decimals(2.5e-4), 5);
+    }
+
+    /// `push_exp` writes exactly what `{:e}` writes: random bit patterns
+    /// (every exponent), values the model produces, and the edges of
+    /// ryu's decimal and scientific forms.
+    #[test]
+    fn exp_text_is_std_text() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut xs: Vec<f64> = (0..400_000).map(|_| f64::from_bits(rng.random::<u64>())).collect();
+        xs.extend((0..400_000).map(|_| rng.random_range(-1e5..1e5) * libm::exp(rng.random_range(-30.0..5.0))));
+        for e in -30..=30 {
+            let p = 10f64.powi(e);
+            xs.extend([p, -p, 1.5 * p, p.next_up(), p.next_down(), 123_456.789 * p]);
+        }
+        xs.extend([0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 5e-324, f64::MAX, f64::MIN_POSITIVE]);
+        let mut digits = ryu::Buffer::new();
+        let mut got = String::new();
+        let mut ties = 0;
+        let n = xs.len();
+        for x in xs {
+            got.clear();
+            push_exp(&mut got, &mut digits, x);
+            let want = format!("{x:e}");
+            // Where the 17th digit is an exact tie ryu rounds half to even
+            // (as Python's repr) and std away from zero: both read back as
+            // `x`, with as many digits. Everywhere else the text is std's.
+            if got != want {
+                assert_eq!(got.len(), want.len(), "{got} vs {want}");
+                assert_eq!(got.parse::<f64>().map(f64::to_bits), Ok(x.to_bits()), "{got} vs {want}");
+                ties += 1;
+            }
+        }
+        assert!(ties * 1000 < n, "{ties} of {n} differ from std");
+        let mut s = String::new();
+        for v in [-1234567i64, -1, 0, 7, 10, 99, 100, i64::MAX, i64::MIN + 1] {
+            s.clear();
+            push_int(&mut s, v);
+            assert_eq!(s, v.to_string());
+        }
     }
 }
