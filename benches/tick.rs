@@ -118,7 +118,9 @@ fn main() {
         "ticks": rows,
         "offline": rtf,
         "noise": {"travel_rubber_median_start_us": first.median_us, "travel_rubber_median_end_us": last.median_us, "relative_drift": drift},
-        "targets": {"travel_p99_us": 50.0, "compaction_p99_us": 100.0, "offline_real_time_factor": 50.0},
+        // Issue 13's targets, for the reader; the bench asserts none.
+        "targets": {"travel_median_us": 3.0, "travel_p99_us": 6.0, "compaction_median_us": 8.0,
+                    "offline_travel_real_time_factor": 250.0, "offline_compaction_real_time_factor": 80.0},
     });
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let path = dir.join("tick.json");
