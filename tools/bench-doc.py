@@ -413,7 +413,7 @@ def document():
         "in `benches/results/`), then `python3 tools/bench-doc.py`.",
         "",
         "Back to the [README](../README.md). The figures were measured on this "
-        "project's 2-core build machine, a shared Xeon VM, unless a section "
+        "project's 2-core build machine, a shared VM (Intel Xeon or AMD EPYC: each section names the CPU its run had), unless a section "
         "says otherwise.",
         "",
         table(
