@@ -17,10 +17,18 @@ use roller_hil::rt::runloop::TickRecord;
 use roller_hil::rt::stats::Histogram;
 use zenoh::Wait;
 
+/// `LOW_LATENCY` picks zenoh's low-latency transport with QoS off for the
+/// sessions opened next, as `[zenoh] low_latency = true` does.
+static LOW_LATENCY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").unwrap();
     c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    if LOW_LATENCY.load(std::sync::atomic::Ordering::Relaxed) {
+        c.insert_json5("transport/unicast/lowlatency", "true").unwrap();
+        c.insert_json5("transport/unicast/qos/enabled", "false").unwrap();
+    }
     if let Some(p) = listen {
         c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{p}\"]")).unwrap();
     }
@@ -31,7 +39,7 @@ fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
 }
 
 fn zenoh_latency(seconds: u64) -> serde_json::Value {
-    let port = 27_447;
+    let port = 27_447 + 10 * u16::from(LOW_LATENCY.load(std::sync::atomic::Ordering::Relaxed));
     let a = session(Some(port), None);
     let b = session(None, Some(port));
     std::thread::sleep(Duration::from_millis(500));
@@ -69,7 +77,7 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
     use roller_hil::can::Frame;
     use roller_hil::io::bus::{Bus, RxItem};
     use roller_hil::io::zenoh_bus::{Delivery, ZenohBus};
-    let port = 27_449;
+    let port = 27_449 + 10 * u16::from(LOW_LATENCY.load(std::sync::atomic::Ordering::Relaxed));
     let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
     let a = ZenohBus::open(&sa, "roller/bench", "can0", Delivery::Lossy).unwrap();
     let b = ZenohBus::open(&sb, "roller/bench", "can0", Delivery::Lossy).unwrap();
@@ -166,9 +174,17 @@ fn main() {
     let cz = can_over_zenoh_latency(seconds.min(20));
     let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, same run: {ratio:.2}");
+    // The same two on zenoh's low-latency transport: the difference is the
+    // hand-off from the sending thread to zenoh's TX task.
+    LOW_LATENCY.store(true, std::sync::atomic::Ordering::Relaxed);
+    println!("low-latency transport (QoS off):");
+    let zl = zenoh_latency(seconds.min(20));
+    let czl = can_over_zenoh_latency(seconds.min(20));
     let rp = replay_timing(seconds);
     let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "can_over_zenoh_latency": cz,
-        "can_over_zenoh_vs_raw_p50_ratio": ratio, "recorder": rec, "replay": rp});
+        "can_over_zenoh_vs_raw_p50_ratio": ratio,
+        "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl},
+        "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);
     std::fs::write(dir.join("transport.json"), format!("{doc:#}\n")).unwrap();

@@ -150,3 +150,29 @@ fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
     let first = seq[0];
     assert_eq!(seq, (first..2000).collect::<Vec<_>>());
 }
+
+/// Two sessions on zenoh's low-latency transport (`[zenoh] low_latency`):
+/// frames cross between them in order, with nothing lost, as on the
+/// default transport.
+#[test]
+fn low_latency_sessions_carry_can_frames_in_order() {
+    use roller_hil::config::launch::ZenohSettings;
+    let port = 40_002 + (std::process::id() % 5_000) as u16 * 2;
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut a = ZenohSettings::peer(vec![ep.clone()], vec![], "ll");
+    let mut b = ZenohSettings::peer(vec![], vec![ep], "ll");
+    a.low_latency = true;
+    b.low_latency = true;
+    let (sa, sb) = (roller_hil::io::zenoh_io::open(&a).unwrap(), roller_hil::io::zenoh_io::open(&b).unwrap());
+    let tx = ZenohBus::open(&sa, "roller/ll", "can0", Delivery::Lossless).unwrap();
+    let rx = ZenohBus::open(&sb, "roller/ll", "can0", Delivery::Lossy).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let frames: Vec<Frame> = (0..300u32).map(|k| Frame::new(0x200, false, false, &k.to_le_bytes())).collect();
+    for chunk in frames.chunks(4) {
+        assert_eq!(tx.send_batch(chunk).0, chunk.len());
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let got = drain_n(&rx, frames.len(), 0.2);
+    let want: Vec<RxItem> = frames.iter().map(|f| RxItem::Frame(*f)).collect();
+    assert_eq!(got, want, "every frame, in order");
+}

@@ -295,6 +295,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
             tls_root_ca: None,
             tls_listen_certificate: None,
             tls_listen_private_key: None,
+            low_latency: false,
         };
         let session = zenoh_io::open(&s).unwrap();
         let (mut ticks, ticks_rx) = rtrb::RingBuffer::new(2048);

@@ -273,21 +273,29 @@ def transport_section():
     s.append("")
     if d is None:
         return "\n".join(s) + "\n" + not_measured("transport.json", "cargo bench --bench transport")
-    z, c = d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {})
     rows = []
-    if z:
-        rows.append(["zenoh, one sample per tick", us(z.get("p50_us")), us(z.get("p99_us")), us(z.get("max_us")),
-                     f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
-    if c:
-        rows.append(["CAN over zenoh, four setpoint frames per batch", us(c.get("p50_us")), us(c.get("p99_us")),
-                     us(c.get("max_us")),
-                     f"{group(c.get('sets', 0))} of {group(c.get('sent_sets', 0))} sets, {group(c.get('frames_received', 0))} frames"])
+    ll = d.get("low_latency_transport", {})
+    for label, z, c in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {})),
+                        (" (low-latency transport)", ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}))]:
+        if z:
+            rows.append([f"zenoh, one sample per tick{label}", us(z.get("p50_us")), us(z.get("p99_us")),
+                         us(z.get("max_us")), f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
+        if c:
+            rows.append([f"CAN over zenoh, four setpoint frames per batch{label}", us(c.get("p50_us")),
+                         us(c.get("p99_us")), us(c.get("max_us")),
+                         f"{group(c.get('sets', 0))} of {group(c.get('sent_sets', 0))} sets, "
+                         f"{group(c.get('frames_received', 0))} frames"])
     if rows:
         s.append(table(["loopback latency at 1 kHz", "p50", "p99", "max", "received"], rows))
         s.append("")
     r = d.get("can_over_zenoh_vs_raw_p50_ratio")
     if r is not None:
         s.append(f"- CAN over zenoh at p50: {r:.2f} × raw zenoh, same run.")
+    if ll:
+        s.append("- The low-latency rows are `[zenoh] low_latency = true` (zenoh's low-latency unicast "
+                 "transport, QoS off) in the same run: the sending thread writes the sample to the link "
+                 "instead of handing it to zenoh's TX task. The rest is the receiving side's wake-up of "
+                 "zenoh's RX runtime thread.")
     rec = d.get("recorder")
     if rec:
         s.append(

@@ -31,6 +31,7 @@
 //! tls_root_ca = "ca.pem"         # optional, with tls/ endpoints
 //! tls_listen_certificate = "server.pem"   # optional, for a tls/ listener
 //! tls_listen_private_key = "server.key"
+//! low_latency = false            # zenoh's low-latency transport, QoS off (both ends)
 //!
 //! [shaker_rig]                   # optional: drive a shaker rig (RIG_SETPOINT_n)
 //! file = "../rig/shaker-4post.toml"   # optional (default: embedded)
@@ -73,6 +74,12 @@ pub struct ZenohSettings {
     /// Certificate and key a `tls/` listener presents.
     pub tls_listen_certificate: Option<PathBuf>,
     pub tls_listen_private_key: Option<PathBuf>,
+    /// zenoh's low-latency unicast transport with QoS off: a sample is
+    /// written to the link by the sending thread, not handed to zenoh's TX
+    /// task (about 20 µs less at p50 on loopback, see docs/benchmarks.md).
+    /// Takes effect only where the other end enables it too; priorities
+    /// are then ignored.
+    pub low_latency: bool,
 }
 
 impl ZenohSettings {
@@ -88,6 +95,7 @@ impl ZenohSettings {
             tls_root_ca: None,
             tls_listen_certificate: None,
             tls_listen_private_key: None,
+            low_latency: false,
         }
     }
 }
@@ -207,6 +215,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         let tls_root_ca = z.opt_string("tls_root_ca")?.map(path);
         let tls_listen_certificate = z.opt_string("tls_listen_certificate")?.map(path);
         let tls_listen_private_key = z.opt_string("tls_listen_private_key")?.map(path);
+        let low_latency = if z.has("low_latency") { z.boolean("low_latency")? } else { false };
         z.finish()?;
         Some(ZenohSettings {
             mode,
@@ -217,6 +226,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
             tls_root_ca,
             tls_listen_certificate,
             tls_listen_private_key,
+            low_latency,
         })
     } else {
         None
@@ -293,5 +303,17 @@ mod tests {
             .unwrap();
         assert_eq!(l.scenario, "/x/s.toml");
         assert_eq!(l.csv, Some(PathBuf::from("/x/o/r.csv")));
+    }
+
+    #[test]
+    fn zenoh_low_latency_is_off_unless_asked_and_must_be_a_boolean() {
+        let p = Path::new("/x/l.toml");
+        let with =
+            |z: &str| parse_launch(p, &format!("[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[zenoh]\n{z}"));
+        let zenoh = |l: Launch| l.zenoh.unwrap();
+        assert!(!zenoh(with("rig_id = \"a\"\n").unwrap()).low_latency);
+        assert!(zenoh(with("low_latency = true\n").unwrap()).low_latency);
+        let e = with("low_latency = \"yes\"\n").unwrap_err().to_string();
+        assert!(e.contains("zenoh.low_latency"), "{e}");
     }
 }

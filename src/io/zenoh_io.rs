@@ -46,6 +46,11 @@ pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
     c.insert_json5("scouting/multicast/enabled", "false").map_err(e)?;
     c.insert_json5("listen/endpoints", &serde_json::to_string(&s.listen).unwrap_or_default()).map_err(e)?;
     c.insert_json5("connect/endpoints", &serde_json::to_string(&s.connect).unwrap_or_default()).map_err(e)?;
+    if s.low_latency {
+        // zenoh refuses the low-latency transport with QoS on.
+        c.insert_json5("transport/unicast/lowlatency", "true").map_err(e)?;
+        c.insert_json5("transport/unicast/qos/enabled", "false").map_err(e)?;
+    }
     for (key, file) in [
         ("transport/link/tls/root_ca_certificate", &s.tls_root_ca),
         ("transport/link/tls/listen_certificate", &s.tls_listen_certificate),
