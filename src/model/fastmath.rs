@@ -227,36 +227,30 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
 
-    fn check_exp(xs: &[f64]) {
-        for chunk in xs.chunks(8) {
-            let mut x = [0.0; 8];
+    /// Holds `batch` to `reference` bit for bit on every `x` (batches of
+    /// 12, the last padded with `pad`).
+    fn check(name: &str, xs: &[f64], pad: f64, batch: fn(&[f64; 12], &mut [f64; 12]), reference: fn(f64) -> f64) {
+        for chunk in xs.chunks(12) {
+            let mut x = [pad; 12];
             x[..chunk.len()].copy_from_slice(chunk);
-            let mut got = [0.0; 8];
-            exp(&x, &mut got);
+            let mut got = [0.0; 12];
+            batch(&x, &mut got);
             for (a, b) in x.iter().zip(got) {
-                let want = libm::exp(*a);
+                let want = reference(*a);
                 assert!(
                     want.to_bits() == b.to_bits() || (want.is_nan() && b.is_nan()),
-                    "exp({a:e}) = {b:e}, libm {want:e}"
+                    "{name}({a:e}) = {b:e}, libm {want:e}"
                 );
             }
         }
     }
 
+    fn check_exp(xs: &[f64]) {
+        check("exp", xs, 0.0, exp, libm::exp);
+    }
+
     fn check_ln(xs: &[f64]) {
-        for chunk in xs.chunks(8) {
-            let mut x = [1.0; 8];
-            x[..chunk.len()].copy_from_slice(chunk);
-            let mut got = [0.0; 8];
-            ln(&x, &mut got);
-            for (a, b) in x.iter().zip(got) {
-                let want = libm::log(*a);
-                assert!(
-                    want.to_bits() == b.to_bits() || (want.is_nan() && b.is_nan()),
-                    "ln({a:e}) = {b:e}, libm {want:e}"
-                );
-            }
-        }
+        check("ln", xs, 1.0, ln, libm::log);
     }
 
     /// The baseline (two-lane) build gives the bits the AVX2 build and
@@ -322,19 +316,9 @@ mod tests {
         xs.extend((0..200_000).map(|_| rng.random_range(-1e-7..1e-7)));
         xs.extend([0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 1.5, f64::NAN, ASIN_TINY, -ASIN_TINY, 5e-324, 0.975]);
         xs.extend([0.5f64.next_down(), ASIN_TINY.next_down(), ASIN_TINY.next_up(), f64::MIN_POSITIVE]);
-        for chunk in xs.chunks(12) {
-            let mut x = [0.0; 12];
-            x[..chunk.len()].copy_from_slice(chunk);
-            let mut got = [0.0; 12];
-            asin(&x, &mut got);
-            for (a, b) in x.iter().zip(got) {
-                let want = libm::asin(*a);
-                assert!(want.to_bits() == asin1(*a).to_bits() || want.is_nan(), "asin1({a:e})");
-                assert!(
-                    want.to_bits() == b.to_bits() || (want.is_nan() && b.is_nan()),
-                    "asin({a:e}) = {b:e}, libm {want:e}"
-                );
-            }
+        check("asin", &xs, 0.0, asin, libm::asin);
+        for x in xs {
+            assert!(libm::asin(x).to_bits() == asin1(x).to_bits() || x.is_nan() || x.abs() > 1.0, "asin1({x:e})");
         }
     }
 
