@@ -1,7 +1,11 @@
 //! Bekker–Wong soft-soil contact forces for the rear tyres (MODEL.md §4.6)
 //! and the drum halves (§4.7). Pure functions of depth and terrain.
 //!
-//! Real-time safe: no allocation, fixed 12-point quadrature.
+//! Real-time safe: no allocation, fixed 12-point quadrature. The 12 nodes
+//! of an integral are evaluated as one batch (terrain, then `fastmath`'s
+//! `ln`, `exp` and `asin` as vector lanes), and each integrand is built for
+//! baseline x86-64 and for AVX2; both give the bits the scalar libm code
+//! gave. Nothing here reads the terrain table itself: a [`Surface`] does.
 
 use super::fastmath;
 use super::params::{BekkerSoil, Roll};
@@ -73,7 +77,7 @@ fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
 }
 
 /// Builds a kernel twice, for baseline x86-64 and for AVX2, and picks one
-/// per call by the CPU: the same code with four lanes instead of two, the
+/// per call by `Gl12`'s CPU test: the same code with four lanes instead of two, the
 /// same IEEE operations (no FMA) and so the same bits. A kernel is a
 /// function of its own, not inlined into the model's right-hand side:
 /// there the compiler scattered the batches into lane shuffles.
