@@ -112,11 +112,11 @@ fn pressures(soil: &BekkerSoil, kk: f64, z: &[f64; N], p: &mut [f64; N]) {
         // ln 1 = 0 stands in for nodes out of the soil; they are masked below.
         t[k] = if z[k] > 0.0 { z[k] } else { 1.0 };
     }
-    fastmath::ln_inline(&t, &mut u);
+    fastmath::ln(&t, &mut u);
     for k in 0..N {
         t[k] = soil.n * u[k];
     }
-    fastmath::exp_inline(&t, &mut u);
+    fastmath::exp(&t, &mut u);
     for k in 0..N {
         p[k] = if z[k] > 0.0 { kk * u[k] } else { 0.0 };
     }
@@ -198,13 +198,13 @@ fn arc_integrand_sum(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &A
     for k in 0..N {
         t[k] = x[k] / arc.r;
     }
-    fastmath::asin_inline(&t, &mut a);
+    fastmath::asin(&t, &mut a);
     for k in 0..N {
         // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
         t[k] = -(arc.slip_r * (arc.asin_edge - a[k]).max(0.0)) / soil.shear_modulus_m;
     }
     let mut e = [0.0; N];
-    fastmath::exp_inline(&t, &mut e);
+    fastmath::exp(&t, &mut e);
     for k in 0..N {
         // τ = (c + p·tanφ)(1 − e^(−j/K)).
         let tau = (soil.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[k]);

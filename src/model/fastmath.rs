@@ -111,58 +111,21 @@ fn batch<const N: usize>(
     }
 }
 
-/// Whether this CPU runs the AVX2 builds of the batches.
-#[cfg(target_arch = "x86_64")]
+/// `out[i] = exp(x[i])`, bit for bit `libm::exp`. Inlined into a caller's
+/// kernel (`bekker`'s integrands), which is built for baseline x86-64 and
+/// for AVX2: the same IEEE operations on two or four lanes (FMA is not
+/// enabled), so the same bits; the tests hold both builds to libm.
 #[inline(always)]
-pub(crate) fn avx2() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
-}
-
-/// A batch function and its AVX2 build. The AVX2 build is the same code
-/// with four lanes instead of two: only IEEE basic operations change
-/// width (FMA is not enabled), so it gives the same bits, and the tests
-/// hold both to libm. Each batch is a function of its own (not inlined):
-/// so it compiles to one clean vector loop; inlined into the integrals,
-/// the compiler unrolled and scattered it into lane shuffles and spills.
-macro_rules! batch_fn {
-    ($(#[$doc:meta])* $name:ident, $avx:ident, $lane:expr, $fast:expr, $slow:path) => {
-        $(#[$doc])*
-        #[inline(never)]
-        pub fn $name<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-            #[cfg(target_arch = "x86_64")]
-            if avx2() {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { $avx(x, out) };
-            }
-            batch(x, out, $lane, $fast, $slow)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
-        fn $avx<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-            batch(x, out, $lane, $fast, $slow)
-        }
-    };
-}
-
-batch_fn!(
-    /// `out[i] = exp(x[i])`, bit for bit `libm::exp`.
-    exp,
-    exp_avx2,
-    |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)),
+pub fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
     // `contains` is false for NaN.
-    |v: f64| (EXP_MIN..=EXP_MAX).contains(&v),
-    libm::exp
-);
+    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), |v: f64| (EXP_MIN..=EXP_MAX).contains(&v), libm::exp)
+}
 
-batch_fn!(
-    /// `out[i] = ln(x[i])`, bit for bit `libm::log`.
-    ln,
-    ln_avx2,
-    ln_lane,
-    |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v),
-    libm::log
-);
+/// `out[i] = ln(x[i])`, bit for bit `libm::log`; see [`exp`].
+#[inline(always)]
+pub fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+    batch(x, out, ln_lane, |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log)
+}
 
 const PS0: f64 = f64::from_bits(0x3fc5_5555_5555_5555); // 1.66666666666666657415e-1
 const PS1: f64 = f64::from_bits(0xbfd4_d612_03eb_6f7d); // -3.25565818622400915405e-1
@@ -187,49 +150,60 @@ fn asin_lane(x: f64) -> f64 {
     if x.abs() < ASIN_TINY { x } else { y }
 }
 
-/// The bodies of [`exp`], [`ln`] and [`asin`], inlined into a caller's
-/// own kernel (one call, one CPU-feature test, for a whole integrand).
-#[inline(always)]
-pub(crate) fn exp_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), |v: f64| (EXP_MIN..=EXP_MAX).contains(&v), libm::exp)
-}
-
-/// See [`exp_inline`].
-#[inline(always)]
-pub(crate) fn ln_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    batch(x, out, ln_lane, |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log)
-}
-
-/// See [`exp_inline`].
-#[inline(always)]
-pub(crate) fn asin_inline<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    batch(x, out, asin_lane, |v: f64| v.abs() < 0.5, libm::asin)
-}
-
 /// `asin(x)` of one argument, bit for bit `libm::asin`.
 #[inline(always)]
 pub fn asin1(x: f64) -> f64 {
     if x.abs() < 0.5 { asin_lane(x) } else { libm::asin(x) }
 }
 
-batch_fn!(
-    /// `out[i] = asin(x[i])`, bit for bit `libm::asin`: the contact arcs
-    /// put `x/r` below 0.5, and lanes at or beyond it take `libm`.
-    asin,
-    asin_avx2,
-    asin_lane,
-    |v: f64| v.abs() < 0.5,
-    libm::asin
-);
+/// `out[i] = asin(x[i])`, bit for bit `libm::asin`: the contact arcs put
+/// `x/r` below 0.5, and lanes at or beyond it take `libm`; see [`exp`].
+#[inline(always)]
+pub fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+    batch(x, out, asin_lane, |v: f64| v.abs() < 0.5, libm::asin)
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
 
+    /// The batches as the AVX2 kernels build them.
+    #[cfg(target_arch = "x86_64")]
+    mod avx2 {
+        #[target_feature(enable = "avx2")]
+        pub fn exp(x: &[f64; 12], out: &mut [f64; 12]) {
+            super::exp(x, out)
+        }
+        #[target_feature(enable = "avx2")]
+        pub fn ln(x: &[f64; 12], out: &mut [f64; 12]) {
+            super::ln(x, out)
+        }
+        #[target_feature(enable = "avx2")]
+        pub fn asin(x: &[f64; 12], out: &mut [f64; 12]) {
+            super::asin(x, out)
+        }
+    }
+
+    /// Holds both builds of a batch to `reference` (see [`check_build`]);
+    /// the AVX2 one where the CPU has AVX2.
+    fn check(name: &str, xs: &[f64], pad: f64, batch: fn(&[f64; 12], &mut [f64; 12]), reference: fn(f64) -> f64) {
+        check_build(name, xs, pad, batch, reference);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY (each closure): the CPU has AVX2, tested just above.
+            let avx2: fn(&[f64; 12], &mut [f64; 12]) = match name {
+                "exp" => |x, o| unsafe { avx2::exp(x, o) },
+                "ln" => |x, o| unsafe { avx2::ln(x, o) },
+                _ => |x, o| unsafe { avx2::asin(x, o) },
+            };
+            check_build(name, xs, pad, avx2, reference);
+        }
+    }
+
     /// Holds `batch` to `reference` bit for bit on every `x` (batches of
     /// 12, the last padded with `pad`).
-    fn check(name: &str, xs: &[f64], pad: f64, batch: fn(&[f64; 12], &mut [f64; 12]), reference: fn(f64) -> f64) {
+    fn check_build(name: &str, xs: &[f64], pad: f64, batch: fn(&[f64; 12], &mut [f64; 12]), reference: fn(f64) -> f64) {
         for chunk in xs.chunks(12) {
             let mut x = [pad; 12];
             x[..chunk.len()].copy_from_slice(chunk);
