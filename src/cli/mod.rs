@@ -1,6 +1,7 @@
 //! clap subcommands. Errors are reported once, here, with `anyhow` context.
 
 mod analyze;
+mod calibrate;
 mod drive;
 mod modes;
 mod replay;
@@ -49,6 +50,8 @@ enum Cmd {
     /// told otherwise, to where the launch file's `[zenoh]` listens plus its
     /// connect endpoints, and listens nowhere.
     RigEmulator(rig_emulator::EmulatorArgs),
+    /// Fit model parameters within bounds to a measured record or published figures (CAL.toml).
+    Calibrate(calibrate::CalibrateArgs),
     /// Drive-file iteration on the shaker rig: identify its FRF, iterate drives until it reproduces a target, play a drive.
     Drive(drive::DriveArgs),
 }
@@ -195,7 +198,10 @@ fn end_quietly_on_a_closed_pipe() {
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
-    if matches!(cli.cmd, Cmd::Simulate(_) | Cmd::Modes(_) | Cmd::Analyze(_) | Cmd::Compare(_) | Cmd::Study(_)) {
+    if matches!(
+        cli.cmd,
+        Cmd::Simulate(_) | Cmd::Modes(_) | Cmd::Analyze(_) | Cmd::Compare(_) | Cmd::Study(_) | Cmd::Calibrate(_)
+    ) {
         end_quietly_on_a_closed_pipe();
     }
     let result = match cli.cmd {
@@ -209,6 +215,7 @@ pub fn run() -> ExitCode {
         Cmd::Replay(a) => replay::run(a),
         Cmd::RigEmulator(a) => rig_emulator::run(a),
         Cmd::Drive(a) => drive::run(a),
+        Cmd::Calibrate(a) => calibrate::run(a),
     };
     match result {
         Ok(code) => code,

@@ -3,7 +3,9 @@
 //! Errors name the file, line and key. Nothing here holds a default value for
 //! a physical parameter: the numbers live in the files under `rig/`.
 
+pub mod calibration;
 pub mod doc;
+pub mod edit;
 pub mod error;
 pub mod launch;
 pub mod paper;

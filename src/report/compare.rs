@@ -21,7 +21,7 @@ pub enum ReportError {
     Plot(#[from] plot::PlotError),
 }
 
-fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ReportError> {
+pub(super) fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ReportError> {
     let path = dir.join(name);
     std::fs::write(&path, bytes).map_err(|source| ReportError::Io { path: path.display().to_string(), source })
 }
@@ -31,7 +31,7 @@ pub fn psd_unit(name: &str) -> &'static str {
     if name.ends_with("rad_s2") { "PSD [(rad/s²)²/Hz]" } else { "PSD [(m/s²)²/Hz]" }
 }
 
-fn esc(s: &str) -> String {
+pub(super) fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 

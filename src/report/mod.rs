@@ -5,6 +5,7 @@
 //! Everything here turns numbers into bytes; what to compute lives in
 //! `analysis`, and which files to write is decided by the CLI.
 
+pub mod calibration;
 pub mod compare;
 pub mod drive;
 pub mod ensemble;

@@ -10,6 +10,7 @@
 //! It checks, before any step is taken, that a measured profile covers the
 //! distance the run will read.
 
+pub mod calibrate;
 pub mod drive;
 pub mod drive_run;
 pub mod emulator;
