@@ -159,7 +159,9 @@ fn bad_calibration_files_are_refused_with_their_line() {
     let dir = tmpdir("cal-bad");
     simulate_truth(&dir, "hydraulic", 8.0, 1, &dir.join("measured.csv"));
     let good = cal_text("hydraulic", 8.0, 1, 10).replace("band_hz", "segment_s = 2.0\nband_hz");
-    let cases: [(&str, &str, &str); 7] = [
+    let twice = "[[parameter]]\npath = \"rig.cab_mounts.front.c_r\"\nmin = 10.0\nmax = 1000.0\nscale = \"log\"\ntied = [\"rig.cab_mounts.rear.c_r\"]\n[objective]";
+    let cases: [(&str, &str, &str); 8] = [
+        ("[objective]", twice, "is already fitted for the hydraulic mount by the parameter on line 9"),
         (
             "path = \"rig.cab_mounts.rear.c_r\"",
             "path = \"rig.cab_mounts.rear.c_x\"",
@@ -221,4 +223,23 @@ fn every_numeric_path_of_the_shipped_rig_and_scenarios_can_be_set() {
             assert_ne!(format!("{sc:?}"), format!("{sc0:?}"), "{name} {path}");
         }
     }
+}
+
+#[test]
+fn a_fit_is_the_same_whatever_the_thread_count() {
+    let dir = tmpdir("cal-threads");
+    simulate_truth(&dir, "hydraulic", 8.0, 1, &dir.join("measured.csv"));
+    let cal = dir.join("cal.toml");
+    std::fs::write(&cal, cal_text("hydraulic", 8.0, 2, 12).replace("band_hz", "segment_s = 2.0\nband_hz")).unwrap();
+    let fit = |threads: usize| {
+        let spec = parse_calibration(&cal, &std::fs::read_to_string(&cal).unwrap()).unwrap();
+        let c = Calibration::open(spec).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let o = roller_hil::session::calibrate::run(&c, &pool, &|_| {}).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (bits(&o.best.theta), o.history.iter().map(|e| e.objective.to_bits()).collect::<Vec<_>>())
+    };
+    let (one, three) = (fit(1), fit(3));
+    assert_eq!(one, three);
+    assert!(one.1.len() >= 3, "{} evaluations", one.1.len());
 }

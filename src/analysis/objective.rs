@@ -190,7 +190,7 @@ mod tests {
         let a = ResidualSet { name: "a".into(), weight: 3.0, raw: vec![1.0, 1.0] };
         let b = ResidualSet { name: "b".into(), weight: 1.0, raw: vec![2.0] };
         assert!((objective(&[a.clone(), b]) - (3.0 * 1.0 + 4.0) / 4.0).abs() < 1e-12);
-        assert_eq!(weighted(&[a.clone()]).len(), 2);
+        assert_eq!(weighted(std::slice::from_ref(&a)).len(), 2);
         let zero = ResidualSet { weight: 0.0, ..a };
         assert!(weighted(&[zero]).is_empty());
         assert!((wrms_set("w", 1.0, 1.1, 1.0).raw[0] - 0.1).abs() < 1e-12);

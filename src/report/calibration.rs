@@ -61,7 +61,7 @@ pub fn summary_json(spec: &CalibrationSpec, out: &Outcome, facts: RunFacts) -> V
             json!({"path": p.path, "mount": p.mount.map(MountKind::name), "initial": p.initial, "fitted": p.fitted,
                    "min": p.min, "max": p.max, "scale": if s.bounds.scale == Scale::Log { "log" } else { "linear" },
                    "tied": s.tied.iter().map(ToString::to_string).collect::<Vec<_>>(),
-                   "std_error": p.std_error.map_or(Value::Null, |v| num_or_null(v)),
+                   "std_error": p.std_error.map_or(Value::Null, num_or_null),
                    "sensitivity": num_or_null(p.sensitivity), "at_bound": p.at_bound})
         })
         .collect();

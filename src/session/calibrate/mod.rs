@@ -45,7 +45,7 @@ pub enum CalibrationError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error("{file}:{line}: parameter `{path}`: {source}")]
-    Parameter { file: String, line: usize, path: String, source: EditError },
+    Parameter { file: String, line: usize, path: String, source: Box<EditError> },
     #[error("{file}:{line}: parameter `{path}` = {value} ({which} bound): the {target} file refuses it: {source}")]
     BoundRefused {
         file: String,
@@ -56,6 +56,10 @@ pub enum CalibrationError {
         target: &'static str,
         source: Box<ConfigError>,
     },
+    #[error(
+        "{file}:{line}: parameter `{path}` is already fitted for the {mount} mount by the parameter on line {first}"
+    )]
+    Duplicate { file: String, line: usize, path: String, mount: &'static str, first: usize },
     #[error("{file}:{line}: parameter `{path}`: initial value {initial} lies outside [{min}, {max}]")]
     InitialOutside { file: String, line: usize, path: String, initial: f64, min: f64, max: f64 },
     #[error(transparent)]
@@ -89,7 +93,7 @@ const FIGURE_SIGNALS: [&str; 3] = ["seat_accel_m_s2", "cab_pitch_accel_rad_s2", 
 #[derive(Debug, Clone)]
 pub enum TargetData {
     Record { origin: String, signals: Vec<SignalSummary> },
-    Figures { file: String, figures: PaperResults },
+    Figures { file: String, figures: Box<PaperResults> },
 }
 
 /// A parameter resolved against the files it edits.
@@ -183,7 +187,7 @@ impl Calibration {
                 file: self.spec.file.clone(),
                 line: p.line,
                 path: path.to_string(),
-                source,
+                source: Box::new(source),
             };
             let initial = self.doc(p.path.target).get(&p.path.key).map_err(|e| err(&p.path, e))?;
             let b = p.bounds;
@@ -203,7 +207,35 @@ impl Calibration {
             }
             out.push(Param { spec: p.clone(), initial, tied });
         }
+        self.check_unique(&out)?;
         Ok(out)
+    }
+
+    /// No path (tied ones included) may be written twice for one mount.
+    fn check_unique(&self, params: &[Param]) -> Result<(), CalibrationError> {
+        let mut seen: Vec<(String, MountKind, usize)> = Vec::new();
+        for p in params {
+            let paths = std::iter::once(&p.spec.path).chain(p.tied.iter().map(|(t, _)| t));
+            for path in paths {
+                for &m in &self.spec.model.mounts {
+                    if p.spec.mount.is_some_and(|pm| pm != m) {
+                        continue;
+                    }
+                    let key = path.to_string();
+                    if let Some((_, _, first)) = seen.iter().find(|(k, sm, _)| *k == key && *sm == m) {
+                        return Err(CalibrationError::Duplicate {
+                            file: self.spec.file.clone(),
+                            line: p.spec.line,
+                            path: key,
+                            mount: m.name(),
+                            first: *first,
+                        });
+                    }
+                    seen.push((key, m, p.spec.line));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The initial parameter vector (the files' values).
@@ -227,7 +259,7 @@ impl Calibration {
                             value,
                             which,
                             target,
-                            source: Box::new(source),
+                            source,
                         });
                     }
                 }
@@ -260,13 +292,17 @@ impl Calibration {
     }
 
     /// The parsed model of `mount` at `theta`; the error says which file refused it.
-    fn model_for(&self, theta: &[f64], mount: MountKind) -> Result<(Params, Scenario), (&'static str, ConfigError)> {
+    fn model_for(
+        &self,
+        theta: &[f64],
+        mount: MountKind,
+    ) -> Result<(Params, Scenario), (&'static str, Box<ConfigError>)> {
         let (rig_text, sc_text) = self.texts(theta, mount).map_err(|e| {
-            ("rig", ConfigError::Syntax { file: self.rig_file.clone(), line: 0, message: e.to_string() })
+            ("rig", Box::new(ConfigError::Syntax { file: self.rig_file.clone(), line: 0, message: e.to_string() }))
         })?;
-        let params = rig::parse_rig(&self.rig_file, &rig_text).map_err(|e| ("rig", e))?;
-        let sc =
-            rig::parse_scenario(&self.scenario_file, &sc_text, &params, &self.catalog).map_err(|e| ("scenario", e))?;
+        let params = rig::parse_rig(&self.rig_file, &rig_text).map_err(|e| ("rig", Box::new(e)))?;
+        let sc = rig::parse_scenario(&self.scenario_file, &sc_text, &params, &self.catalog)
+            .map_err(|e| ("scenario", Box::new(e)))?;
         Ok((params, sc))
     }
 
@@ -282,7 +318,7 @@ impl Calibration {
                         return Err(CalibrationError::FigureSignal { cal: self.spec.file.clone(), signal: s.clone() });
                     }
                 }
-                Ok(TargetData::Figures { file: name, figures })
+                Ok(TargetData::Figures { file: name, figures: Box::new(figures) })
             }
         }
     }
