@@ -160,7 +160,12 @@ fn bad_calibration_files_are_refused_with_their_line() {
     simulate_truth(&dir, "hydraulic", 8.0, 1, &dir.join("measured.csv"));
     let good = cal_text("hydraulic", 8.0, 1, 10).replace("band_hz", "segment_s = 2.0\nband_hz");
     let twice = "[[parameter]]\npath = \"rig.cab_mounts.front.c_r\"\nmin = 10.0\nmax = 1000.0\nscale = \"log\"\ntied = [\"rig.cab_mounts.rear.c_r\"]\n[objective]";
-    let cases: [(&str, &str, &str); 8] = [
+    let cases: [(&str, &str, &str); 9] = [
+        (
+            "scale = \"log\"\n[[parameter]]",
+            "scale = \"log\"\ninitial = 5000.0\n[[parameter]]",
+            "initial value 5000 lies outside [10, 1000]",
+        ),
         ("[objective]", twice, "is already fitted for the hydraulic mount by the parameter on line 9"),
         (
             "path = \"rig.cab_mounts.rear.c_r\"",

@@ -76,6 +76,8 @@ pub struct ParameterSpec {
     pub tied: Vec<ParamPath>,
     /// The mount whose model it applies to; `None`: every mount.
     pub mount: Option<MountKind>,
+    /// Where the search starts; `None`: the value in the file.
+    pub initial: Option<f64>,
     /// Line of its `[[parameter]]` table, for errors found later.
     pub line: usize,
 }
@@ -294,8 +296,9 @@ fn parameter_spec(p: &Section) -> Result<ParameterSpec, ConfigError> {
     let tied =
         if p.has("tied") { p.strings("tied")?.iter().map(|t| parsed(t)).collect::<Result<_, _>>()? } else { vec![] };
     let mount = if p.has("mount") { Some(mount_of(p, "mount")?) } else { None };
+    let initial = if p.has("initial") { Some(p.checked("initial", "", Check::Finite)?) } else { None };
     p.finish()?;
-    Ok(ParameterSpec { path, bounds: Bounds { min, max, scale }, tied, mount, line: p.line() })
+    Ok(ParameterSpec { path, bounds: Bounds { min, max, scale }, tied, mount, initial, line: p.line() })
 }
 
 fn objective_spec(o: &Section, measured: &Measured) -> Result<ObjectiveSpec, ConfigError> {
@@ -387,6 +390,9 @@ dir = "out/cal"
         assert_eq!((c.model.mounts.as_slice(), c.model.seeds, c.budget), ([MountKind::Hydraulic].as_slice(), 2, 200));
         assert_eq!(c.parameters[0].path.to_string(), "rig.cab_mounts.rear.c_r");
         assert_eq!(c.parameters[0].tied[0].key, "cab_mounts.front.c_r");
+        assert_eq!(c.parameters[0].initial, None);
+        let started = parse(&CAL.replacen("scale = \"log\"", "scale = \"log\"\ninitial = 50", 1)).unwrap();
+        assert_eq!(started.parameters[0].initial, Some(50.0));
         assert_eq!(c.parameters[1].path.target, Target::Scenario);
         assert_eq!(c.objective.signals.len(), 3);
         assert_eq!(c.output_dir, PathBuf::from("/cal/out/cal"));

@@ -100,8 +100,12 @@ pub enum TargetData {
 #[derive(Debug, Clone)]
 pub struct Param {
     pub spec: ParameterSpec,
+    /// Where the search starts: the file's value, or the calibration
+    /// file's `initial`.
     pub initial: f64,
-    /// Tied paths and their initial values.
+    /// The value in the rig or scenario file.
+    pub file_value: f64,
+    /// Tied paths and their values in the files.
     pub tied: Vec<(ParamPath, f64)>,
 }
 
@@ -189,7 +193,8 @@ impl Calibration {
                 path: path.to_string(),
                 source: Box::new(source),
             };
-            let initial = self.doc(p.path.target).get(&p.path.key).map_err(|e| err(&p.path, e))?;
+            let file_value = self.doc(p.path.target).get(&p.path.key).map_err(|e| err(&p.path, e))?;
+            let initial = p.initial.unwrap_or(file_value);
             let b = p.bounds;
             if !(initial >= b.min && initial <= b.max) {
                 return Err(CalibrationError::InitialOutside {
@@ -205,7 +210,7 @@ impl Calibration {
             for t in &p.tied {
                 tied.push((t.clone(), self.doc(t.target).get(&t.key).map_err(|e| err(t, e))?));
             }
-            out.push(Param { spec: p.clone(), initial, tied });
+            out.push(Param { spec: p.clone(), initial, file_value, tied });
         }
         self.check_unique(&out)?;
         Ok(out)
@@ -238,7 +243,7 @@ impl Calibration {
         Ok(())
     }
 
-    /// The initial parameter vector (the files' values).
+    /// The initial parameter vector.
     pub fn initial(&self) -> Vec<f64> {
         self.params.iter().map(|p| p.initial).collect()
     }
@@ -282,8 +287,8 @@ impl Calibration {
             set(&p.spec.path, v)?;
             for (t, t0) in &p.tied {
                 let moved = match p.spec.bounds.scale {
-                    Scale::Log => t0 * (v / p.initial),
-                    Scale::Linear => t0 + (v - p.initial),
+                    Scale::Log => t0 * (v / p.file_value),
+                    Scale::Linear => t0 + (v - p.file_value),
                 };
                 set(t, moved)?;
             }

@@ -260,7 +260,10 @@ fn finish(
         .map(|(j, p)| {
             let at_bound = u_best[j] <= 1e-3 || u_best[j] >= 1.0 - 1e-3;
             let fitted = best.theta[j];
-            let path = p.spec.path.to_string();
+            let path = match p.spec.mount {
+                Some(m) => format!("{} [{}]", p.spec.path, m.name()),
+                None => p.spec.path.to_string(),
+            };
             if at_bound {
                 warnings.push(format!(
                     "{path} ended at a bound ({fitted:.4e}); the fit wants a value outside [{}, {}]",
@@ -278,7 +281,7 @@ fn finish(
                 _ => {}
             }
             FittedParameter {
-                path,
+                path: p.spec.path.to_string(),
                 mount: p.spec.mount,
                 initial: p.initial,
                 fitted,
