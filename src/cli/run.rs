@@ -45,12 +45,20 @@ pub struct RunArgs {
     /// Arm and start the shaker rig on its first valid heartbeat (as `[shaker_rig] auto_start = true`).
     #[arg(long)]
     pub auto_start: bool,
+    /// Serve the live view to Foxglove on HOST:PORT (overrides `[foxglove] listen`); `off` disables it.
+    #[arg(long)]
+    pub foxglove_listen: Option<String>,
 }
 
 /// The command line over the launch file: a script can point a session anywhere.
 fn apply_overrides(launch: &mut Launch, a: &RunArgs) -> Result<()> {
     if let Some(p) = &a.record {
         launch.mcap = Some(p.clone());
+    }
+    match a.foxglove_listen.as_deref() {
+        Some("off") => launch.foxglove = None,
+        Some(addr) => launch.foxglove = Some(addr.to_string()),
+        None => {}
     }
     if let Some(i) = &a.transport.can_interface {
         match launch.can.as_mut() {
@@ -141,6 +149,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         drive: None,
     };
     let mut session = Session::open(launch.clone(), &launch_text, &params, &scenario, &opts)?;
+    for w in &session.terrain_warnings {
+        eprintln!("warning: {w}");
+    }
     if let Some(rig) = session.shaker() {
         let auto = a.auto_start || launch.shaker.as_ref().is_some_and(|s| s.auto_start);
         eprintln!(
@@ -192,6 +203,9 @@ fn report(launch: &Launch, o: &Outcome) {
     if let (Some(p), Some(n)) = (&launch.mcap, o.recorded.mcap_messages) {
         let drops = report.dropped_records + o.counters.log_dropped.load(Ordering::Relaxed);
         eprintln!("recorded {n} messages to {} ({} dropped)", p.display(), drops);
+    }
+    if let Some(f) = &o.foxglove {
+        eprintln!("foxglove: served {} messages on port {} ({} dropped at its queue)", f.sent, f.port, f.dropped);
     }
     for (ok, n) in &o.rt_notes {
         eprintln!("rt setup: {}{n}", if *ok { "" } else { "warning: " });

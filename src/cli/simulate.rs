@@ -10,9 +10,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use roller_hil::config::rig::read_file;
+use roller_hil::config::crg::{self, track_y_m};
 use roller_hil::csvout;
-use roller_hil::model::{MountKind, Phase, Terrain};
+use roller_hil::model::{MountKind, Phase};
 use roller_hil::session::{self, TerrainSource};
 
 use super::ModelArgs;
@@ -29,13 +29,13 @@ pub struct SimulateArgs {
     /// Seed of the synthetic terrain.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Measured terrain profile, CSV `s_m,left_m,right_m` on a uniform grid.
+    /// Measured terrain profile: an ASAM OpenCRG file (`.crg`; the tracks are read at the wheel tracks' lateral positions) or CSV `s_m,left_m,right_m` on a uniform grid.
     #[arg(long)]
     pub terrain_file: Option<PathBuf>,
     /// Treat the terrain file as periodic instead of refusing a run longer than it.
     #[arg(long)]
     pub terrain_wrap: bool,
-    /// Write the terrain profile used by this run (same CSV format as --terrain-file).
+    /// Write the terrain profile used by this run: OpenCRG KDBI for a `.crg` name, else the CSV of --terrain-file.
     #[arg(long)]
     pub export_terrain: Option<PathBuf>,
     /// Output CSV (1 row per tick); `-` for standard output. With --seeds, a directory.
@@ -67,8 +67,10 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
     }
     let source = match &a.terrain_file {
         Some(p) => {
-            let name = p.display().to_string();
-            let terrain = Terrain::from_csv(&name, &read_file(p)?)?;
+            let (terrain, warnings) = crg::load_terrain(p, track_y_m(&params))?;
+            for w in warnings {
+                eprintln!("warning: {w}");
+            }
             TerrainSource::Measured { terrain, wrap: a.terrain_wrap }
         }
         None => TerrainSource::Synthetic { seed: a.seed },
@@ -93,7 +95,13 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
         let t = &sim.model().terrain;
         let (lo, hi) = t.range_m();
         let end = if t.is_periodic() { sim.model().terrain_span_m(duration_s).1.max(hi) } else { hi };
-        std::fs::write(path, t.to_csv(lo, end)).with_context(|| format!("writing {}", path.display()))?;
+        let bytes = if crg::is_crg(path) {
+            let [right, left] = track_y_m(&params);
+            crg::to_crg(t, lo, end, right, left)
+        } else {
+            t.to_csv(lo, end).into_bytes()
+        };
+        std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))?;
     }
 
     let ticks = session::ticks_for(duration_s, scenario.dt_tick_s);

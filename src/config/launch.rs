@@ -5,6 +5,8 @@
 //! scenario = "travel"            # preset name or a scenario file
 //! mount = "rubber"               # rubber | hydraulic | pneumatic
 //! seed = 1
+//! terrain_file = "road.crg"      # optional: a measured road (OpenCRG or CSV) instead of the seeded one
+//! terrain_wrap = false           # optional: treat it as periodic
 //! duration = 55                  # s, optional (default: the scenario's)
 //! rig = "../rig/xs120.toml"      # optional (default: embedded)
 //!
@@ -37,6 +39,9 @@
 //! file = "../rig/shaker-4post.toml"   # optional (default: embedded)
 //! auto_start = true              # arm and start on the first valid heartbeat
 //! report = "out/rig-report"      # optional: compare report written at stop
+//!
+//! [foxglove]                     # optional: a live view in Foxglove / Lichtblick
+//! listen = "127.0.0.1:8765"      # WebSocket server (foxglove.sdk.v1), channels as the MCAP's
 //!
 //! [outputs]                      # optional
 //! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
@@ -115,6 +120,9 @@ pub struct Launch {
     pub scenario: String,
     pub mount: MountKind,
     pub seed: u64,
+    /// A measured road instead of the seeded synthetic one, and whether it wraps.
+    pub terrain_file: Option<PathBuf>,
+    pub terrain_wrap: bool,
     pub duration_s: Option<f64>,
     pub rig: Option<PathBuf>,
     pub rate_hz: f64,
@@ -123,6 +131,8 @@ pub struct Launch {
     pub can: Option<CanSettings>,
     pub zenoh: Option<ZenohSettings>,
     pub shaker: Option<ShakerSettings>,
+    /// Where the Foxglove WebSocket server listens (`HOST:PORT`), if at all.
+    pub foxglove: Option<String>,
     pub csv: Option<PathBuf>,
     pub status: Option<PathBuf>,
     pub mcap: Option<PathBuf>,
@@ -150,6 +160,8 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         _ => MountKind::Rubber,
     };
     let seed = if s.has("seed") { s.number("seed")? as u64 } else { 1 };
+    let terrain_file = s.opt_string("terrain_file")?.map(path);
+    let terrain_wrap = if s.has("terrain_wrap") { s.boolean("terrain_wrap")? } else { false };
     let duration_s = if s.has("duration") { Some(s.number("duration")?).filter(|d| *d > 0.0) } else { None };
     let rig = s.opt_string("rig")?.map(path);
     s.finish()?;
@@ -243,6 +255,15 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         None
     };
 
+    let foxglove = if root.has("foxglove") {
+        let f = root.table("foxglove")?;
+        let listen = f.string("listen")?;
+        f.finish()?;
+        Some(listen)
+    } else {
+        None
+    };
+
     let (mut csv, mut status, mut mcap) = (None, None, None);
     if root.has("outputs") {
         let o = root.table("outputs")?;
@@ -257,6 +278,8 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         scenario,
         mount,
         seed,
+        terrain_file,
+        terrain_wrap,
         duration_s,
         rig,
         rate_hz,
@@ -265,6 +288,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         can,
         zenoh,
         shaker,
+        foxglove,
         csv,
         status,
         mcap,

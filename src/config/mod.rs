@@ -4,6 +4,7 @@
 //! a physical parameter: the numbers live in the files under `rig/`.
 
 pub mod calibration;
+pub mod crg;
 pub mod doc;
 pub mod edit;
 pub mod error;

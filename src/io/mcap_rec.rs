@@ -281,104 +281,142 @@ impl WallClock {
     }
 }
 
-/// An open recording.
+/// One recorded channel: its topic and JSON Schema (MCAP and Foxglove
+/// alike).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelDef {
+    pub topic: &'static str,
+    pub schema_name: &'static str,
+    pub schema: &'static str,
+}
+
+const fn def(topic: &'static str, schema_name: &'static str, schema: &'static str) -> ChannelDef {
+    ChannelDef { topic, schema_name, schema }
+}
+
+// Channel indices into [`channel_defs`], in registration order.
+const SCALAR0: usize = 0;
+const OUTPUTS: usize = 7;
+const STATS: usize = 8;
+const CAN_TX: usize = 9;
+const CAN_RX: usize = 10;
+const MEASURED0: usize = 11;
+const INGEST0: usize = 17;
+const RIG: usize = 21;
+const RIG_EVENTS: usize = 22;
+const LIVE: usize = 23;
+const INPUTS: usize = 24;
+const SCHEDULE: usize = 25;
+
+/// Every channel a recording has, in the order of the indices above.
+pub fn channel_defs() -> Vec<ChannelDef> {
+    let mut v: Vec<ChannelDef> = SCALAR_TOPICS.iter().map(|t| def(t, "roller_hil.Scalar", SCALAR_SCHEMA)).collect();
+    v.push(def("/outputs", "roller_hil.TickOutputs", OUTPUTS_SCHEMA));
+    v.push(def("/loop/stats", "roller_hil.LoopStats", STATS_SCHEMA));
+    v.push(def("/can/tx", "roller_hil.CanFrame", CAN_SCHEMA));
+    v.push(def("/can/rx", "roller_hil.CanFrame", CAN_SCHEMA));
+    v.extend(MEASURED_TOPICS.iter().map(|t| def(t, "roller_hil.Scalar", SCALAR_SCHEMA)));
+    v.extend(INGEST_TOPICS.iter().map(|t| def(t, "roller_hil.Scalar", SCALAR_SCHEMA)));
+    v.push(def("/rig/state", "roller_hil.RigTick", RIG_SCHEMA));
+    v.push(def("/rig/events", "roller_hil.Json", JSON_SCHEMA));
+    v.push(def("/compare/live", "roller_hil.Json", JSON_SCHEMA));
+    v.push(def(INPUTS_TOPIC, "roller_hil.Json", JSON_SCHEMA));
+    v.push(def(SCHEDULE_TOPIC, "roller_hil.Json", JSON_SCHEMA));
+    v
+}
+
+/// Where every recorded message also goes (a live viewer): the channel's
+/// index in [`channel_defs`], the log time (ns since the Unix epoch) and
+/// the JSON payload. Called on the recorder thread; must not block.
+pub trait Tap: Send {
+    fn message(&mut self, channel: usize, log_time_ns: u64, payload: &[u8]);
+}
+
+/// An open recording: an MCAP file, a [`Tap`], or both.
 pub struct Recorder {
     path: String,
-    w: Writer<BufWriter<File>>,
-    scalar_ch: [u16; 7],
-    outputs_ch: u16,
-    stats_ch: u16,
-    can_tx_ch: u16,
-    can_rx_ch: u16,
-    /// Measured floor sensors 1..4, then derived pitch and roll.
-    measured_ch: [u16; 6],
-    /// Raw ingested samples, at the tick they arrived.
-    ingest_ch: [u16; 4],
-    rig_ch: u16,
-    rig_events_ch: u16,
-    live_ch: u16,
-    inputs_ch: u16,
-    schedule_ch: u16,
+    w: Option<Writer<BufWriter<File>>>,
+    /// MCAP channel id of each channel index.
+    mcap_ids: Vec<u16>,
+    tap: Option<Box<dyn Tap>>,
     last_rig: Option<(crate::rig::state::RigState, Option<crate::rig::state::FaultCause>)>,
     seq: u32,
     clock: WallClock,
     buf: String,
-    /// Messages written.
+    /// Messages written to the file.
     pub messages: u64,
+}
+
+fn mcap_file(
+    path: &Path,
+    attachments: &[(&str, &[u8], &str)],
+) -> Result<(Writer<BufWriter<File>>, Vec<u16>), McapError> {
+    let name = path.display().to_string();
+    let err = |e: &dyn std::fmt::Display| McapError { path: name.clone(), message: e.to_string() };
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(|e| err(&e))?;
+    }
+    let file = File::create(path).map_err(|e| err(&e))?;
+    let mut w = WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile("")
+        .library(concat!("roller-hil ", env!("CARGO_PKG_VERSION")))
+        // Small chunks bound what a SIGKILL can lose (recover keeps every complete chunk).
+        .chunk_size(Some(256 * 1024))
+        .create(BufWriter::with_capacity(64 << 10, file))
+        .map_err(|e| err(&e))?;
+    let meta = BTreeMap::new();
+    let mut schemas: Vec<(&str, u16)> = Vec::new();
+    let mut ids = Vec::new();
+    for d in channel_defs() {
+        let schema = match schemas.iter().find(|(n, _)| *n == d.schema_name) {
+            Some((_, id)) => *id,
+            None => {
+                let id = w.add_schema(d.schema_name, "jsonschema", d.schema.as_bytes()).map_err(|e| err(&e))?;
+                schemas.push((d.schema_name, id));
+                id
+            }
+        };
+        ids.push(w.add_channel(schema, d.topic, "json", &meta).map_err(|e| err(&e))?);
+    }
+    let t = now_ns();
+    for (n, bytes, media) in attachments {
+        w.attach(&Attachment {
+            log_time: t,
+            create_time: t,
+            name: n.to_string(),
+            media_type: media.to_string(),
+            data: std::borrow::Cow::Borrowed(bytes),
+        })
+        .map_err(|e| err(&e))?;
+    }
+    Ok((w, ids))
 }
 
 impl Recorder {
     /// Creates `path` and writes the attachments (name, bytes, media type).
     pub fn create(path: &Path, attachments: &[(&str, &[u8], &str)]) -> Result<Self, McapError> {
-        let name = path.display().to_string();
-        let err = |e: &dyn std::fmt::Display| McapError { path: name.clone(), message: e.to_string() };
-        if let Some(d) = path.parent() {
-            std::fs::create_dir_all(d).map_err(|e| err(&e))?;
-        }
-        let file = File::create(path).map_err(|e| err(&e))?;
-        let mut w = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .profile("")
-            .library(concat!("roller-hil ", env!("CARGO_PKG_VERSION")))
-            // Small chunks bound what a SIGKILL can lose (recover keeps every complete chunk).
-            .chunk_size(Some(256 * 1024))
-            .create(BufWriter::with_capacity(64 << 10, file))
-            .map_err(|e| err(&e))?;
-        let meta = BTreeMap::new();
-        let scalar = w.add_schema("roller_hil.Scalar", "jsonschema", SCALAR_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let outputs =
-            w.add_schema("roller_hil.TickOutputs", "jsonschema", OUTPUTS_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let stats = w.add_schema("roller_hil.LoopStats", "jsonschema", STATS_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let can = w.add_schema("roller_hil.CanFrame", "jsonschema", CAN_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let mut scalar_ch = [0u16; 7];
-        for (k, t) in SCALAR_TOPICS.iter().enumerate() {
-            scalar_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
-        }
-        let outputs_ch = w.add_channel(outputs, "/outputs", "json", &meta).map_err(|e| err(&e))?;
-        let stats_ch = w.add_channel(stats, "/loop/stats", "json", &meta).map_err(|e| err(&e))?;
-        let can_tx_ch = w.add_channel(can, "/can/tx", "json", &meta).map_err(|e| err(&e))?;
-        let can_rx_ch = w.add_channel(can, "/can/rx", "json", &meta).map_err(|e| err(&e))?;
-        let mut measured_ch = [0u16; 6];
-        for (k, t) in MEASURED_TOPICS.iter().enumerate() {
-            measured_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
-        }
-        let mut ingest_ch = [0u16; 4];
-        for (k, t) in INGEST_TOPICS.iter().enumerate() {
-            ingest_ch[k] = w.add_channel(scalar, t, "json", &meta).map_err(|e| err(&e))?;
-        }
-        let rig = w.add_schema("roller_hil.RigTick", "jsonschema", RIG_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let doc = w.add_schema("roller_hil.Json", "jsonschema", JSON_SCHEMA.as_bytes()).map_err(|e| err(&e))?;
-        let rig_ch = w.add_channel(rig, "/rig/state", "json", &meta).map_err(|e| err(&e))?;
-        let rig_events_ch = w.add_channel(doc, "/rig/events", "json", &meta).map_err(|e| err(&e))?;
-        let live_ch = w.add_channel(doc, "/compare/live", "json", &meta).map_err(|e| err(&e))?;
-        let inputs_ch = w.add_channel(doc, INPUTS_TOPIC, "json", &meta).map_err(|e| err(&e))?;
-        let schedule_ch = w.add_channel(doc, SCHEDULE_TOPIC, "json", &meta).map_err(|e| err(&e))?;
-        let t = now_ns();
-        for (n, bytes, media) in attachments {
-            w.attach(&Attachment {
-                log_time: t,
-                create_time: t,
-                name: n.to_string(),
-                media_type: media.to_string(),
-                data: std::borrow::Cow::Borrowed(bytes),
-            })
-            .map_err(|e| err(&e))?;
-        }
+        Self::open(Some(path), attachments, None)
+    }
+
+    /// A recording to `path` (if any) and to `tap` (if any).
+    pub fn open(
+        path: Option<&Path>,
+        attachments: &[(&str, &[u8], &str)],
+        tap: Option<Box<dyn Tap>>,
+    ) -> Result<Self, McapError> {
+        let (w, mcap_ids) = match path {
+            Some(p) => {
+                let (w, ids) = mcap_file(p, attachments)?;
+                (Some(w), ids)
+            }
+            None => (None, Vec::new()),
+        };
         Ok(Self {
-            path: name,
+            path: path.map_or_else(|| "(live view)".to_string(), |p| p.display().to_string()),
             w,
-            scalar_ch,
-            outputs_ch,
-            stats_ch,
-            can_tx_ch,
-            can_rx_ch,
-            measured_ch,
-            ingest_ch,
-            rig_ch,
-            rig_events_ch,
-            live_ch,
-            inputs_ch,
-            schedule_ch,
+            mcap_ids,
+            tap,
             last_rig: None,
             seq: 0,
             clock: WallClock::now(),
@@ -387,11 +425,15 @@ impl Recorder {
         })
     }
 
-    fn put(&mut self, ch: u16, log_time: u64, publish_time: u64) -> Result<(), McapError> {
+    fn put(&mut self, ch: usize, log_time: u64, publish_time: u64) -> Result<(), McapError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(ch, log_time, self.buf.as_bytes());
+        }
+        let Some(w) = self.w.as_mut() else { return Ok(()) };
         self.seq = self.seq.wrapping_add(1);
-        let h = MessageHeader { channel_id: ch, sequence: self.seq, log_time, publish_time };
-        self.w
-            .write_to_known_channel(&h, self.buf.as_bytes())
+        let channel_id = self.mcap_ids.get(ch).copied().unwrap_or(0);
+        let h = MessageHeader { channel_id, sequence: self.seq, log_time, publish_time };
+        w.write_to_known_channel(&h, self.buf.as_bytes())
             .map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
         self.messages += 1;
         Ok(())
@@ -403,33 +445,33 @@ impl Recorder {
         let vals = scalars(&r.outputs);
         for k in 0..vals.len() {
             scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, vals[k]);
-            self.put(self.scalar_ch[k], now, pt)?;
+            self.put(SCALAR0 + k, now, pt)?;
         }
         outputs_json(&mut self.buf, r);
-        self.put(self.outputs_ch, now, pt)?;
+        self.put(OUTPUTS, now, pt)?;
         // Measured inputs next to the simulated values, when there are any.
         let m = &r.measured;
         for k in 0..4 {
             if m.arrived[k] {
                 scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, m.floor_m_s2[k]);
-                self.put(self.ingest_ch[k], now, pt)?;
+                self.put(INGEST0 + k, now, pt)?;
             }
         }
         for k in 0..4 {
             if m.fresh[k] {
                 scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, m.floor_m_s2[k]);
-                self.put(self.measured_ch[k], now, pt)?;
+                self.put(MEASURED0 + k, now, pt)?;
             }
         }
         for (k, v) in [m.pitch_pairs_rad_s2, m.roll_pairs_rad_s2].into_iter().enumerate() {
             if let Some(v) = v {
                 scalar_json(&mut self.buf, r.outputs.tick, r.outputs.t_s, v);
-                self.put(self.measured_ch[4 + k], now, pt)?;
+                self.put(MEASURED0 + 4 + k, now, pt)?;
             }
         }
         if let Some(g) = &r.rig {
             rig_json(&mut self.buf, g);
-            self.put(self.rig_ch, now, pt)?;
+            self.put(RIG, now, pt)?;
             // What a replay cannot recreate without pacing: the slot and the
             // loop health the rig controller saw.
             let h = &g.health;
@@ -446,16 +488,16 @@ impl Recorder {
                 h.rig_error_streak,
                 h.stop_requested
             );
-            self.put(self.schedule_ch, now, pt)?;
+            self.put(SCHEDULE, now, pt)?;
             // State changes and answered commands, as discrete events.
             if self.last_rig != Some((g.state, g.cause)) {
                 self.last_rig = Some((g.state, g.cause));
                 self.buf = serde_json::json!({"tick": g.tick, "event": "state", "state": g.state.name(), "cause": g.cause.map(|c| c.name())}).to_string();
-                self.put(self.rig_events_ch, now, pt)?;
+                self.put(RIG_EVENTS, now, pt)?;
             }
             for a in g.acks.iter().flatten() {
                 self.buf = ack_json(a, g.tick);
-                self.put(self.rig_events_ch, now, pt)?;
+                self.put(RIG_EVENTS, now, pt)?;
             }
         }
         Ok(())
@@ -473,14 +515,14 @@ impl Recorder {
             Input::Sample(m) => serde_json::json!({"tick": li.tick, "sensor": m.sensor + 1, "seq": m.seq, "t_s": m.t_s, "value": m.value_m_s2}).to_string(),
             Input::Command(c) => serde_json::json!({"tick": li.tick, "command": c.code, "seq": c.seq}).to_string(),
         };
-        self.put(self.inputs_ch, now_ns(), (t_s * 1e9).round() as u64)
+        self.put(INPUTS, now_ns(), (t_s * 1e9).round() as u64)
     }
 
     /// Records the live comparison document.
     pub fn live(&mut self, doc: &str, t_s: f64) -> Result<(), McapError> {
         self.buf.clear();
         self.buf.push_str(doc);
-        self.put(self.live_ch, now_ns(), (t_s * 1e9) as u64)
+        self.put(LIVE, now_ns(), (t_s * 1e9) as u64)
     }
 
     /// Records a loop statistics record.
@@ -503,7 +545,7 @@ impl Recorder {
             s.dropped_records
         );
         let t = now_ns();
-        self.put(self.stats_ch, t, (s.t_s * 1e9) as u64)
+        self.put(STATS, t, (s.t_s * 1e9) as u64)
     }
 
     /// Records a raw CAN frame.
@@ -520,14 +562,21 @@ impl Recorder {
         }
         self.buf.push_str("\"}");
         let t = item.at.duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
-        let ch = if item.tx { self.can_tx_ch } else { self.can_rx_ch };
+        let ch = if item.tx { CAN_TX } else { CAN_RX };
         self.put(ch, t, t)
     }
 
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<u64, McapError> {
-        self.w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
+        if let Some(w) = self.w.as_mut() {
+            w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
+        }
         Ok(self.messages)
+    }
+
+    /// Whether messages go to a file (not only to a tap).
+    pub fn has_file(&self) -> bool {
+        self.w.is_some()
     }
 }
 

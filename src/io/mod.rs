@@ -8,6 +8,7 @@
 pub mod bridge;
 pub mod bus;
 pub mod drive_files;
+pub mod foxglove;
 pub mod mcap_rec;
 pub mod mcap_recover;
 #[cfg(feature = "socketcan")]

@@ -273,6 +273,35 @@ impl Terrain {
         Ok(t)
     }
 
+    /// A measured profile from its two tracks on a uniform grid from
+    /// `s0_m` with step `ds_m` (slopes by central differences, as
+    /// [`Terrain::from_csv`]); every value must be finite.
+    pub fn from_tracks(
+        origin: &str,
+        s0_m: f64,
+        ds_m: f64,
+        right_m: &[f64],
+        left_m: &[f64],
+    ) -> Result<Self, TerrainError> {
+        let n = right_m.len().min(left_m.len());
+        if n < 3 {
+            return Err(TerrainError::TooShort { file: origin.into(), rows: n, min: 3 });
+        }
+        if !(ds_m > 0.0 && ds_m.is_finite() && s0_m.is_finite()) {
+            return Err(TerrainError::NotUniform { file: origin.into(), line: 0, step_m: ds_m, expected_m: ds_m });
+        }
+        let points =
+            right_m[..n].iter().zip(&left_m[..n]).map(|(r, l)| Point { q_m: [*r, *l], dq_ds: [0.0; 2] }).collect();
+        let mut t = Terrain { s0_m, ds_m, periodic: false, points, origin: origin.to_string() };
+        t.finite_difference_slopes(false);
+        Ok(t)
+    }
+
+    /// Elevations of tracks 1 (right) and 2 (left) at every grid point.
+    pub fn tracks(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.points.iter().map(|p| p.q_m[0]).collect(), self.points.iter().map(|p| p.q_m[1]).collect())
+    }
+
     fn finite_difference_slopes(&mut self, wrap: bool) {
         let n = self.points.len();
         let q: Vec<[f64; 2]> = self.points.iter().map(|p| p.q_m).collect();

@@ -96,7 +96,7 @@ impl RigContext {
     /// own drive and response files; each play would overwrite them).
     fn quiet_launch(&self) -> Launch {
         let mut l = self.launch.clone();
-        (l.mcap, l.csv) = (None, None);
+        (l.mcap, l.csv, l.foxglove) = (None, None, None);
         if let Some(c) = l.can.as_mut() {
             c.candump_log = None;
         }

@@ -65,6 +65,8 @@ pub enum RunError {
     Zenoh(#[from] ZenohError),
     #[error("recording: {0}")]
     Record(#[from] crate::io::mcap_rec::McapError),
+    #[error(transparent)]
+    Foxglove(#[from] crate::io::foxglove::FoxgloveError),
     #[error("{}: {source}", path.display())]
     File { path: PathBuf, source: std::io::Error },
     #[error("starting the {thread} thread: {source}")]
@@ -93,9 +95,20 @@ pub struct RunOptions {
     pub drive: Option<super::drive::DrivePlan>,
 }
 
+/// The live view's counters at stop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoxgloveReport {
+    pub listen: String,
+    pub port: u16,
+    pub sent: u64,
+    pub dropped: u64,
+}
+
 /// What a finished session did; the caller reports it.
 pub struct Outcome {
     pub report: LoopReport,
+    /// The live view: where it listened and what it sent and dropped.
+    pub foxglove: Option<FoxgloveReport>,
     /// Real-time setup: (granted, note).
     pub rt_notes: Vec<(bool, String)>,
     pub bus_name: String,
@@ -160,6 +173,9 @@ pub struct Session {
     recorder_thread: Option<JoinHandle<Result<Recorded, RunError>>>,
     looped: Option<LoopSide>,
     finished: Option<Finished>,
+    /// What loading the launch file's terrain file ignored (a CRG's heading, say).
+    pub terrain_warnings: Vec<String>,
+    foxglove: Option<crate::io::foxglove::FoxgloveServer>,
 }
 
 /// The scenario at the launch file's loop rate: the rate sets the control
@@ -188,8 +204,17 @@ impl Session {
         if !(duration_s > 0.0 && duration_s.is_finite()) {
             return Err(RunError::Invalid("--duration must be positive".into()));
         }
-        let sim =
-            super::build(params, scenario, launch.mount, TerrainSource::Synthetic { seed: launch.seed }, duration_s)?;
+        let mut terrain_warnings = Vec::new();
+        let terrain = match &launch.terrain_file {
+            Some(path) => {
+                let (terrain, warnings) = crate::config::crg::load_terrain(path, crate::config::crg::track_y_m(params))
+                    .map_err(|e| RunError::Invalid(e.to_string()))?;
+                terrain_warnings = warnings;
+                TerrainSource::Measured { terrain, wrap: launch.terrain_wrap }
+            }
+            None => TerrainSource::Synthetic { seed: launch.seed },
+        };
+        let sim = super::build(params, scenario, launch.mount, terrain, duration_s)?;
         let mut ticks = super::ticks_for(duration_s, scenario.dt_tick_s);
         let stop_loop = stop_on_signals()?;
         let stop_io = Arc::new(AtomicBool::new(false));
@@ -236,6 +261,14 @@ impl Session {
         }
         w.attach_replay(opts.inputs.as_deref(), &db)?;
         let input_log = w.attach_input_log(launch.mcap.is_some());
+        // The live view starts now, so that a port in use fails before anything runs.
+        let (foxglove, foxglove_tap) = match &launch.foxglove {
+            Some(listen) => {
+                let (server, tap) = crate::io::foxglove::start(listen, &crate::io::mcap_rec::channel_defs())?;
+                (Some(server), Some(tap))
+            }
+            None => (None, None),
+        };
         let recorder = recorder_part(
             &launch,
             launch_text,
@@ -251,6 +284,7 @@ impl Session {
             capture,
             Box::new(Silent),
             Arc::clone(&stop_io),
+            foxglove_tap,
         )?;
         let qio = w.qio.take().ok_or(RunError::Invalid("the loop's I/O was taken twice".into()))?;
         let loop_counters = qio.loop_counters();
@@ -269,6 +303,8 @@ impl Session {
             fast: opts.fast,
         };
         Ok(Self {
+            terrain_warnings,
+            foxglove,
             ticks,
             duration_s,
             dt_tick_s: scenario.dt_tick_s,
@@ -370,7 +406,18 @@ impl Session {
         };
         let (report, rt_notes, rig_last) =
             self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;
+        let foxglove = self.foxglove.take().map(|f| {
+            let r = FoxgloveReport {
+                listen: self.launch.foxglove.clone().unwrap_or_default(),
+                port: f.port,
+                sent: f.sent.load(Ordering::Relaxed),
+                dropped: f.dropped.load(Ordering::Relaxed),
+            };
+            f.stop();
+            r
+        });
         let outcome = Outcome {
+            foxglove,
             report,
             rt_notes,
             bus_name: self.bus_name().to_string(),
@@ -534,6 +581,7 @@ fn recorder_part(
     response: Option<super::drive::ResponseCapture>,
     progress: Box<dyn Progress>,
     stop: Arc<AtomicBool>,
+    foxglove_tap: Option<crate::io::foxglove::FoxgloveTap>,
 ) -> Result<RecorderPart, RunError> {
     let csv = match &launch.csv {
         Some(p) => {
@@ -548,8 +596,9 @@ fn recorder_part(
         Some(p) => Some((recorder::create(p)?, p.clone(), bus_name.to_string())),
         None => None,
     };
-    let mcap = match &launch.mcap {
-        Some(p) => {
+    let mcap = match (&launch.mcap, foxglove_tap) {
+        (None, None) => None,
+        (p, tap) => {
             let rig_text = match &launch.rig {
                 Some(r) => read_file(r)?,
                 None => crate::config::rig::EMBEDDED_RIG.to_string(),
@@ -559,9 +608,12 @@ fn recorder_part(
                 ("rig.toml", rig_text.as_bytes(), "application/toml"),
                 ("roller_hil.dbc", EMBEDDED_DBC.as_bytes(), "text/plain"),
             ];
-            Some(Recorder::create(p, &attachments)?)
+            Some(Recorder::open(
+                p.as_deref(),
+                &attachments,
+                tap.map(|t| Box::new(t) as Box<dyn crate::io::mcap_rec::Tap>),
+            )?)
         }
-        None => None,
     };
     Ok(RecorderPart {
         records,

@@ -28,6 +28,7 @@ pub fn document(launch: &Launch, o: &Outcome) -> Value {
         "loop_io": o.loop_counters.to_json(),
         "zenoh": o.zenoh.as_ref().map(|z| z.to_json()),
         "mcap_messages": o.recorded.mcap_messages,
+        "foxglove": o.foxglove.as_ref().map(|f| json!({"listen": f.listen, "port": f.port, "sent": f.sent, "dropped": f.dropped})),
         "rx_lost_frames": o.decoder.as_ref().map(|d| d.lost_frames()),
         "inputs": inputs(o),
         "candump_lines": launch.can.as_ref().and_then(|c| c.candump_log.as_ref()).map(|_| o.recorded.candump_lines),
