@@ -497,11 +497,9 @@ impl CrgRoad {
 /// `v_right_m` and `v_left_m`.
 pub fn to_crg(t: &Terrain, from_m: f64, to_m: f64, v_right_m: f64, v_left_m: f64) -> Vec<u8> {
     let ds = t.grid_m();
-    let (s0, _) = t.range_m();
-    let k0 = ((from_m - s0) / ds).floor() as i64;
-    let k1 = ((to_m - s0) / ds).ceil() as i64;
-    let u0 = s0 + k0 as f64 * ds;
-    let rows: Vec<[f64; 2]> = (k0..=k1).map(|k| t.sample(s0 + k as f64 * ds).q_m).collect();
+    let (k0, k1) = t.grid_span(from_m, to_m);
+    let u0 = t.grid_s(k0);
+    let rows: Vec<[f64; 2]> = (k0..=k1).map(|k| t.sample(t.grid_s(k)).q_m).collect();
     let kv = |k: &str, v: f64| format!("{k:<25}= {v:?}\n");
     let mut h = String::from("$CT\n");
     h += &format!("Two wheel tracks of {}, written by roller-hil {}\n$\n", t.origin, env!("CARGO_PKG_VERSION"));

@@ -206,15 +206,25 @@ impl Terrain {
         (&self.points[i0], &self.points[i1], frac)
     }
 
+    /// Grid indices `(k0, k1)` from at or before `from_m` to at or after
+    /// `to_m` (the span an export writes).
+    pub fn grid_span(&self, from_m: f64, to_m: f64) -> (i64, i64) {
+        (((from_m - self.s0_m) / self.ds_m).floor() as i64, ((to_m - self.s0_m) / self.ds_m).ceil() as i64)
+    }
+
+    /// Distance of grid index `k`, m.
+    pub fn grid_s(&self, k: i64) -> f64 {
+        self.s0_m + k as f64 * self.ds_m
+    }
+
     /// The profile in the CSV format [`Terrain::from_csv`] reads, from
     /// `from_m` to at least `to_m` on this terrain's grid.
     pub fn to_csv(&self, from_m: f64, to_m: f64) -> String {
-        let k0 = ((from_m - self.s0_m) / self.ds_m).floor() as i64;
-        let k1 = ((to_m - self.s0_m) / self.ds_m).ceil() as i64;
+        let (k0, k1) = self.grid_span(from_m, to_m);
         let mut out = String::with_capacity(((k1 - k0).max(0) as usize + 1) * 48);
         out.push_str("s_m,left_m,right_m\n");
         for k in k0..=k1 {
-            let s = self.s0_m + k as f64 * self.ds_m;
+            let s = self.grid_s(k);
             let p = self.sample(s);
             out.push_str(&format!("{s:.6},{:e},{:e}\n", p.q_m[1], p.q_m[0]));
         }

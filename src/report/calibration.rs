@@ -35,10 +35,6 @@ pub struct CalibratedFiles {
     pub scenario: String,
 }
 
-fn rms(raw: &[f64]) -> f64 {
-    (raw.iter().map(|r| r * r).sum::<f64>() / raw.len().max(1) as f64).sqrt()
-}
-
 fn figures_json(initial: &[Figure], best: &[Figure]) -> Value {
     initial
         .iter()
@@ -70,7 +66,7 @@ pub fn summary_json(spec: &CalibrationSpec, out: &Outcome, facts: RunFacts) -> V
         .sets
         .iter()
         .zip(&out.best.sets)
-        .map(|(a, b)| json!({"name": a.name, "weight": a.weight, "rms_initial": num_or_null(rms(&a.raw)), "rms_final": num_or_null(rms(&b.raw))}))
+        .map(|(a, b)| json!({"name": a.name, "weight": a.weight, "rms_initial": num_or_null(a.mean_square().sqrt()), "rms_final": num_or_null(b.mean_square().sqrt())}))
         .collect();
     let (target, figures) = match &out.target {
         TargetSummary::Record { origin, .. } => (json!({"record": origin}), Value::Null),
@@ -204,8 +200,8 @@ fn residual_table(out: &Outcome) -> String {
             "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td></tr>",
             esc(&a.name),
             a.weight,
-            rms(&a.raw),
-            rms(&b.raw)
+            a.mean_square().sqrt(),
+            b.mean_square().sqrt()
         );
     }
     h + "</table>"

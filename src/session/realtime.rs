@@ -67,6 +67,8 @@ pub enum RunError {
     Record(#[from] crate::io::mcap_rec::McapError),
     #[error(transparent)]
     Foxglove(#[from] crate::io::foxglove::FoxgloveError),
+    #[error(transparent)]
+    Terrain(#[from] crate::config::crg::TerrainFileError),
     #[error("{}: {source}", path.display())]
     File { path: PathBuf, source: std::io::Error },
     #[error("starting the {thread} thread: {source}")]
@@ -207,8 +209,8 @@ impl Session {
         let mut terrain_warnings = Vec::new();
         let terrain = match &launch.terrain_file {
             Some(path) => {
-                let (terrain, warnings) = crate::config::crg::load_terrain(path, crate::config::crg::track_y_m(params))
-                    .map_err(|e| RunError::Invalid(e.to_string()))?;
+                let (terrain, warnings) =
+                    crate::config::crg::load_terrain(path, crate::config::crg::track_y_m(params))?;
                 terrain_warnings = warnings;
                 TerrainSource::Measured { terrain, wrap: launch.terrain_wrap }
             }

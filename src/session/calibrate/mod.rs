@@ -24,7 +24,6 @@ use super::{SessionError, TerrainSource};
 use crate::analysis::calibration::{CaseResult, Evaluation, Figure, SignalSummary, TargetSummary};
 use crate::analysis::fit::Scale;
 use crate::analysis::kinematics::sensors_at;
-use crate::analysis::metrics::{PAPER_BAND_HZ, band_max};
 use crate::analysis::objective::{self, Band, ResidualSet};
 use crate::analysis::record::{self as rec_analysis, AnalysisError, AnalyzeOptions};
 use crate::batch::{self, BatchError};
@@ -349,13 +348,7 @@ impl Calibration {
                 let (lo_hz, hi_hz) = self.spec.objective.band_hz;
                 return Err(CalibrationError::NoPower { file: name, signal: s.clone(), lo_hz, hi_hz });
             }
-            signals.push(SignalSummary {
-                name: s.clone(),
-                band_max_psd: band_max(&sa.psd, PAPER_BAND_HZ.0, PAPER_BAND_HZ.1).map_or(f64::NAN, |b| b.psd),
-                psd: sa.psd.clone(),
-                band_power,
-                weighted_rms: sa.weighted_rms,
-            });
+            signals.push(SignalSummary { band_power, ..summary_of(sa) });
         }
         Ok(signals)
     }
@@ -383,13 +376,7 @@ impl Calibration {
             .iter()
             .map(|(s, _)| {
                 let sa = a.signal(s).ok_or_else(|| format!("{origin}: the model has no signal `{s}`"))?;
-                Ok(SignalSummary {
-                    name: s.clone(),
-                    band_power: Vec::new(),
-                    psd: sa.psd.clone(),
-                    weighted_rms: sa.weighted_rms,
-                    band_max_psd: sa.band_max.map_or(f64::NAN, |b| b.psd),
-                })
+                Ok(summary_of(sa))
             })
             .collect()
     }
@@ -492,6 +479,18 @@ impl Calibration {
             }
             TargetData::Figures { figures: p, .. } => figures(p, cases, weights).into_iter().map(|f| f.set).collect(),
         }
+    }
+}
+
+/// A signal's PSD, weighted RMS and paper-band maximum (band powers are
+/// the caller's: a member's are taken from the ensemble mean).
+fn summary_of(sa: &crate::analysis::record::SignalAnalysis) -> SignalSummary {
+    SignalSummary {
+        name: sa.name.clone(),
+        band_power: Vec::new(),
+        psd: sa.psd.clone(),
+        weighted_rms: sa.weighted_rms,
+        band_max_psd: sa.band_max.map_or(f64::NAN, |b| b.psd),
     }
 }
 
