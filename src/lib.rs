@@ -38,4 +38,5 @@ pub mod replay;
 pub mod report;
 pub mod rig;
 pub mod rt;
+#[cfg(feature = "net")]
 pub mod session;

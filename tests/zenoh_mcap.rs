@@ -286,17 +286,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
     use std::sync::atomic::AtomicBool;
     for (offset, binary) in [(5u16, false), (6, true)] {
         let p = port(offset);
-        let s = ZenohSettings {
-            mode: "peer".into(),
-            listen: vec![format!("tcp/127.0.0.1:{p}")],
-            connect: vec![],
-            rig_id: "ip".into(),
-            binary,
-            tls_root_ca: None,
-            tls_listen_certificate: None,
-            tls_listen_private_key: None,
-            low_latency: false,
-        };
+        let s = ZenohSettings { binary, ..ZenohSettings::peer(vec![format!("tcp/127.0.0.1:{p}")], vec![], "ip") };
         let session = zenoh_io::open(&s).unwrap();
         let (mut ticks, ticks_rx) = rtrb::RingBuffer::new(2048);
         let statuses = Arc::new(ArrayQueue::new(8));
@@ -398,4 +388,72 @@ fn zenoh_rig_commands_are_answered_and_refused_in_invalid_states() {
         topics.get("/rig/events").copied().unwrap_or(0) >= 3,
         "the two answered commands and the state: {topics:?}"
     );
+}
+
+/// `(topic, seq, log_time)` of every message of `path`, by the PyPI reader
+/// too when `python` is set: both must read the same file the same way.
+fn seat_log(path: &Path) -> (Vec<(u64, u64)>, BTreeMap<String, usize>) {
+    let bytes = std::fs::read(path).unwrap();
+    let (mut seat, mut counts) = (Vec::new(), BTreeMap::new());
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        *counts.entry(m.channel.topic.clone()).or_insert(0) += 1;
+        if m.channel.topic == "/seat/accel" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            seat.push((v["seq"].as_u64().unwrap(), m.log_time));
+        }
+    }
+    (seat, counts)
+}
+
+#[test]
+fn sigkill_at_a_random_moment_loses_at_most_the_last_chunk_interval() {
+    use rand::RngExt;
+    let dir = tmpdir("mcap-kill");
+    let run = spawn(&launch(&dir, port(7), 30.0));
+    let path = dir.join("run.mcap");
+    let t0 = Instant::now();
+    while !path.exists() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "no recording started");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let after_ms = rand::rng().random_range(1_500..6_000u64);
+    std::thread::sleep(Duration::from_millis(after_ms));
+    let kill_ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64;
+    assert!(std::process::Command::new("kill").args(["-KILL", &run.id().to_string()]).status().unwrap().success());
+    let out = run.wait_with_output().unwrap();
+    assert!(!out.status.success(), "the run was not killed");
+
+    let fixed = dir.join("fixed.mcap");
+    let o = bin().args(["recover", path.to_str().unwrap(), fixed.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "recover: {}", String::from_utf8_lossy(&o.stderr));
+    let (seat, counts) = seat_log(&fixed);
+    // Every tick from the first, in order, none missing...
+    assert!(seat.iter().enumerate().all(|(k, (seq, _))| *seq == k as u64), "recovered ticks have gaps");
+    // ...up to one chunk interval before the kill.
+    let last_ns = seat.last().map_or(0, |s| s.1);
+    let lost_ms = (kill_ns.saturating_sub(last_ns)) as f64 * 1e-6;
+    eprintln!(
+        "SIGKILL after {after_ms} ms of recording: {} ticks recovered, the last {lost_ms:.0} ms before the kill lost ({} bytes written, {} recovered)",
+        seat.len(),
+        std::fs::metadata(&path).unwrap().len(),
+        std::fs::metadata(&fixed).unwrap().len()
+    );
+    let interval_ms = roller_hil::io::mcap_rec::CHUNK_INTERVAL_NS as f64 * 1e-6;
+    assert!(lost_ms <= interval_ms, "lost the last {lost_ms:.0} ms, more than one chunk interval ({interval_ms} ms)");
+    for topic in ["/outputs", "/cab/floor/1/accel", "/cab/floor/4/accel"] {
+        assert!(
+            counts[topic].abs_diff(seat.len()) <= 1,
+            "{topic}: {} messages for {} ticks",
+            counts[topic],
+            seat.len()
+        );
+    }
+
+    // The PyPI reader (installed by .ci/run) opens the recovered file and counts the same.
+    let script = "import sys, json\nfrom mcap.reader import make_reader\nr = make_reader(open(sys.argv[1], 'rb'))\nn = {}\nfor schema, channel, message in r.iter_messages():\n    n[channel.topic] = n.get(channel.topic, 0) + 1\nprint(json.dumps(n))\n";
+    let py = std::process::Command::new("python3").args(["-c", script, fixed.to_str().unwrap()]).output().unwrap();
+    assert!(py.status.success(), "python mcap reader: {}", String::from_utf8_lossy(&py.stderr));
+    let theirs: BTreeMap<String, usize> = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(theirs, counts, "the PyPI reader counts differently");
 }

@@ -3,6 +3,7 @@
 mod analyze;
 mod calibrate;
 mod drive;
+mod lab_certs;
 mod modes;
 mod replay;
 mod rig_emulator;
@@ -54,6 +55,8 @@ enum Cmd {
     Calibrate(calibrate::CalibrateArgs),
     /// Drive-file iteration on the shaker rig: identify its FRF, iterate drives until it reproduces a target, play a drive.
     Drive(drive::DriveArgs),
+    /// Certificates for a lab's zenoh router with mutual TLS: CA, router, bridges, rig controllers, operators, viewers.
+    LabCerts(lab_certs::LabCertsArgs),
 }
 
 /// Cab mount type.
@@ -215,6 +218,7 @@ pub fn run() -> ExitCode {
         Cmd::Replay(a) => replay::run(a),
         Cmd::RigEmulator(a) => rig_emulator::run(a),
         Cmd::Drive(a) => drive::run(a),
+        Cmd::LabCerts(a) => lab_certs::run(a),
         Cmd::Calibrate(a) => calibrate::run(a),
     };
     match result {

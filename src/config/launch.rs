@@ -33,6 +33,9 @@
 //! tls_root_ca = "ca.pem"         # optional, with tls/ endpoints
 //! tls_listen_certificate = "server.pem"   # optional, for a tls/ listener
 //! tls_listen_private_key = "server.key"
+//! tls_connect_certificate = "bridge.rig1.pem"  # optional: this node's identity (turns mTLS on)
+//! tls_connect_private_key = "bridge.rig1.key"
+//! tls_mtls = false               # a tls/ listener demands client certificates
 //! low_latency = false            # zenoh's low-latency transport, QoS off (both ends)
 //!
 //! [shaker_rig]                   # optional: drive a shaker rig (RIG_SETPOINT_n)
@@ -79,6 +82,15 @@ pub struct ZenohSettings {
     /// Certificate and key a `tls/` listener presents.
     pub tls_listen_certificate: Option<PathBuf>,
     pub tls_listen_private_key: Option<PathBuf>,
+    /// Certificate and key this node presents when it connects over `tls/`
+    /// (mutual TLS: a lab router's access control keys on its common name).
+    /// Setting them turns zenoh's `enable_mtls` on: zenoh sends no client
+    /// certificate without it.
+    pub tls_connect_certificate: Option<PathBuf>,
+    pub tls_connect_private_key: Option<PathBuf>,
+    /// A `tls/` listener of this node refuses clients without a certificate
+    /// signed by `tls_root_ca`.
+    pub tls_mtls: bool,
     /// zenoh's low-latency unicast transport with QoS off: a sample is
     /// written to the link by the sending thread, not handed to zenoh's TX
     /// task (about 20 µs less at p50 on loopback, see docs/benchmarks.md).
@@ -100,6 +112,9 @@ impl ZenohSettings {
             tls_root_ca: None,
             tls_listen_certificate: None,
             tls_listen_private_key: None,
+            tls_connect_certificate: None,
+            tls_connect_private_key: None,
+            tls_mtls: false,
             low_latency: false,
         }
     }
@@ -227,6 +242,9 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         let tls_root_ca = z.opt_string("tls_root_ca")?.map(path);
         let tls_listen_certificate = z.opt_string("tls_listen_certificate")?.map(path);
         let tls_listen_private_key = z.opt_string("tls_listen_private_key")?.map(path);
+        let tls_connect_certificate = z.opt_string("tls_connect_certificate")?.map(path);
+        let tls_connect_private_key = z.opt_string("tls_connect_private_key")?.map(path);
+        let tls_mtls = if z.has("tls_mtls") { z.boolean("tls_mtls")? } else { false };
         let low_latency = if z.has("low_latency") { z.boolean("low_latency")? } else { false };
         z.finish()?;
         Some(ZenohSettings {
@@ -238,6 +256,9 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
             tls_root_ca,
             tls_listen_certificate,
             tls_listen_private_key,
+            tls_connect_certificate,
+            tls_connect_private_key,
+            tls_mtls,
             low_latency,
         })
     } else {

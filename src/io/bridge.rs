@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::bus::{BusCounters, TxSender};
-use super::zenoh_io::MeasuredSample;
+use super::zenoh_wire::MeasuredSample;
 use crate::analysis::kinematics::FloorKinematics;
 use crate::can::Frame;
 use crate::can::dbc::Database;

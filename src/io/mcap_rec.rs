@@ -19,7 +19,7 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 
 use super::bridge::{Input, InputReplay, LoggedInput, ZenohCommand};
 use super::bus::LogItem;
-use super::zenoh_io::MeasuredSample;
+use super::zenoh_wire::MeasuredSample;
 use crate::rig::controller::LoopHealth;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
@@ -83,17 +83,17 @@ pub use crate::analysis::channels::{MEASURED_TOPICS, TOPICS as SCALAR_TOPICS};
 pub const INGEST_TOPICS: [&str; 4] =
     ["/ingest/floor/1/accel", "/ingest/floor/2/accel", "/ingest/floor/3/accel", "/ingest/floor/4/accel"];
 
-/// Calls `each(topic, json)` for every message on `topics`, in file order;
-/// an error names the file, the message and its topic.
+/// Calls `each(topic, json)` for every message on `topics` of the MCAP
+/// `bytes` (named `name`), in file order; an error names the file, the
+/// message and its topic.
 fn each_json(
-    path: &Path,
+    name: &str,
+    bytes: &[u8],
     topics: &[&str],
     mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>,
 ) -> Result<(), McapError> {
-    let name = path.display().to_string();
-    let err = |message: String| McapError { path: name.clone(), message };
-    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| err(e.to_string()))?;
+    let err = |message: String| McapError { path: name.to_string(), message };
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| err(e.to_string()))?;
     for (k, m) in stream.enumerate() {
         let m = m.map_err(|e| err(format!("message {k}: {e}")))?;
         let topic = m.channel.topic.as_str();
@@ -106,10 +106,22 @@ fn each_json(
     Ok(())
 }
 
+fn read_all(path: &Path) -> Result<(String, Vec<u8>), McapError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| McapError { path: name.clone(), message: e.to_string() })?;
+    Ok((name, bytes))
+}
+
 /// Recorded ingest samples `(tick, sensor, value)` of a recording.
 pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, McapError> {
+    let (name, bytes) = read_all(path)?;
+    read_ingest_bytes(&name, &bytes)
+}
+
+/// [`read_ingest`] of a recording in memory.
+pub fn read_ingest_bytes(name: &str, bytes: &[u8]) -> Result<Vec<(u64, usize, f64)>, McapError> {
     let mut out = Vec::new();
-    each_json(path, &INGEST_TOPICS, |topic, v| {
+    each_json(name, bytes, &INGEST_TOPICS, |topic, v| {
         let sensor = INGEST_TOPICS.iter().position(|t| *t == topic).unwrap_or(0);
         match (v["seq"].as_u64(), v["value"].as_f64()) {
             (Some(seq), Some(value)) => {
@@ -184,8 +196,18 @@ fn parse_input(v: &serde_json::Value, db: &crate::can::dbc::Database) -> Result<
 /// `None` for a recording made before the log existed (replay its
 /// `/ingest` samples instead).
 pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<InputReplay>, McapError> {
+    let (name, bytes) = read_all(path)?;
+    read_replay_bytes(&name, &bytes, db)
+}
+
+/// [`read_replay`] of a recording in memory.
+pub fn read_replay_bytes(
+    name: &str,
+    bytes: &[u8],
+    db: &crate::can::dbc::Database,
+) -> Result<Option<InputReplay>, McapError> {
     let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
-    each_json(path, &[INPUTS_TOPIC, SCHEDULE_TOPIC], |topic, v| {
+    each_json(name, bytes, &[INPUTS_TOPIC, SCHEDULE_TOPIC], |topic, v| {
         if topic == INPUTS_TOPIC {
             inputs.push(parse_input(v, db)?);
             return Ok(());
@@ -343,9 +365,18 @@ pub struct Recorder {
     seq: u32,
     clock: WallClock,
     buf: String,
+    /// Log time at which the open chunk's interval began.
+    chunk_since_ns: Option<u64>,
     /// Messages written to the file.
     pub messages: u64,
 }
+
+/// The longest a chunk stays open: at this interval of log time the
+/// recorder closes its chunk and writes it out to the file (not only to its
+/// buffer), so a SIGKILL or power cut of the process loses at most the last
+/// interval; `recover` keeps every complete chunk. Chunks also close at
+/// 256 KiB of messages (about 0.25 s of a rig session).
+pub const CHUNK_INTERVAL_NS: u64 = 1_000_000_000;
 
 fn mcap_file(
     path: &Path,
@@ -421,6 +452,7 @@ impl Recorder {
             seq: 0,
             clock: WallClock::now(),
             buf: String::with_capacity(1024),
+            chunk_since_ns: None,
             messages: 0,
         })
     }
@@ -499,6 +531,17 @@ impl Recorder {
                 self.buf = ack_json(a, g.tick);
                 self.put(RIG_EVENTS, now, pt)?;
             }
+        }
+        self.close_chunk_if_due(now)
+    }
+
+    /// Writes the open chunk out once it spans [`CHUNK_INTERVAL_NS`].
+    fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<(), McapError> {
+        let Some(w) = self.w.as_mut() else { return Ok(()) };
+        let since = *self.chunk_since_ns.get_or_insert(now_ns);
+        if now_ns.saturating_sub(since) >= CHUNK_INTERVAL_NS {
+            w.flush().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
+            self.chunk_since_ns = Some(now_ns);
         }
         Ok(())
     }

@@ -189,18 +189,24 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, McapError> {
     let iname = input.display().to_string();
     let oname = output.display().to_string();
     let bytes = std::fs::read(input).map_err(|e| McapError { path: iname.clone(), message: e.to_string() })?;
-    let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.clone(), message: e.to_string() };
-    let file = File::create(output).map_err(|e| oerr(&e))?;
-    let w = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .profile("")
-        .create(BufWriter::new(file))
-        .map_err(|e| oerr(&e))?;
+    let file = File::create(output).map_err(|e| McapError { path: oname.clone(), message: e.to_string() })?;
+    recover_bytes(&iname, &bytes, &oname, BufWriter::new(file))
+}
+
+/// [`recover`] of a recording in memory into `out` (named `oname`).
+pub fn recover_bytes<W: std::io::Write + std::io::Seek>(
+    iname: &str,
+    bytes: &[u8],
+    oname: &str,
+    out: W,
+) -> Result<Recovered, McapError> {
+    let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.to_string(), message: e.to_string() };
+    let w = WriteOptions::new().compression(Some(Compression::Zstd)).profile("").create(out).map_err(|e| oerr(&e))?;
     let mut s = Salvage { w, schemas: HashMap::new(), channels: HashMap::new(), r: Recovered::default() };
     if !bytes.starts_with(MAGIC) {
         s.r.stopped_by = Some(format!("{iname}: not an MCAP file (no magic bytes at the start)"));
     } else {
-        walk(&bytes, &iname, &mut s).map_err(|e| McapError { path: oname.clone(), message: e.message })?;
+        walk(bytes, iname, &mut s).map_err(|e| McapError { path: oname.to_string(), message: e.message })?;
     }
     s.w.finish().map_err(|e| oerr(&e))?;
     Ok(s.r)

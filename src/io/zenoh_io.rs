@@ -7,10 +7,9 @@
 //! `cab/roll_accel`, `cab/floor/<1..4>/accel`, `status`; ingest on
 //! `measured/floor/<1..4>/accel`.
 //!
-//! Encodings: JSON (`application/json`, the default), `{"seq":N,"t_s":T,"value":V}`
-//! for a scalar and named fields for the status record; or binary
-//! (`application/octet-stream`), 24 bytes per scalar: `seq` u64, `t_s` f64,
-//! `value` f64, all little-endian.
+//! Encodings (`io::zenoh_wire`): JSON (`application/json`, the default) or
+//! binary (`application/octet-stream`, 24 bytes per scalar); named fields
+//! for the status record.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -27,6 +26,8 @@ use crate::analysis::channels::{MEASURED_TOPICS, TOPICS, values as scalars};
 use crate::config::launch::ZenohSettings;
 use crate::rig::controller::AckOut;
 use crate::rt::runloop::{StatusRecord, TickRecord};
+
+pub use super::zenoh_wire::{MeasuredSample, decode_scalar, encode_scalar_binary, parse_command};
 
 /// Zenoh failure.
 #[derive(Debug, thiserror::Error)]
@@ -55,56 +56,19 @@ pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
         ("transport/link/tls/root_ca_certificate", &s.tls_root_ca),
         ("transport/link/tls/listen_certificate", &s.tls_listen_certificate),
         ("transport/link/tls/listen_private_key", &s.tls_listen_private_key),
+        ("transport/link/tls/connect_certificate", &s.tls_connect_certificate),
+        ("transport/link/tls/connect_private_key", &s.tls_connect_private_key),
     ] {
         if let Some(f) = file {
             c.insert_json5(key, &serde_json::to_string(&f.display().to_string()).unwrap_or_default()).map_err(e)?;
         }
     }
-    zenoh::open(c).wait().map_err(e)
-}
-
-/// Decodes a scalar sample (JSON or binary) into `(seq, t_s, value)`.
-pub fn decode_scalar(bytes: &[u8]) -> Result<(u64, f64, f64), String> {
-    // JSON first: a 24-byte binary sample may well start with `{` (seq 123),
-    // but it never parses as a JSON document.
-    let v: serde_json::Value = match serde_json::from_slice(bytes) {
-        Ok(v) => v,
-        Err(_) if bytes.len() == 24 => {
-            let u = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().unwrap_or([0; 8]));
-            let (t, value) = (f64::from_bits(u(8)), f64::from_bits(u(16)));
-            if !t.is_finite() || !value.is_finite() {
-                return Err("non-finite value in a binary sample".into());
-            }
-            return Ok((u(0), t, value));
-        }
-        Err(e) => return Err(format!("neither JSON nor a 24-byte binary sample: {e}")),
-    };
-    let seq = v["seq"].as_u64().ok_or("missing integer `seq`")?;
-    let t = v["t_s"].as_f64().ok_or("missing number `t_s`")?;
-    let value = v["value"].as_f64().ok_or("missing number `value`")?;
-    if !value.is_finite() || !t.is_finite() {
-        return Err("non-finite value".into());
+    // zenoh presents a client certificate only with `enable_mtls` on, so a
+    // configured certificate turns it on rather than being ignored.
+    if s.tls_mtls || s.tls_connect_certificate.is_some() {
+        c.insert_json5("transport/link/tls/enable_mtls", "true").map_err(e)?;
     }
-    Ok((seq, t, value))
-}
-
-/// Encodes a scalar sample in binary.
-pub fn encode_scalar_binary(seq: u64, t_s: f64, v: f64) -> [u8; 24] {
-    let mut b = [0u8; 24];
-    b[..8].copy_from_slice(&seq.to_le_bytes());
-    b[8..16].copy_from_slice(&t_s.to_bits().to_le_bytes());
-    b[16..].copy_from_slice(&v.to_bits().to_le_bytes());
-    b
-}
-
-/// A measured floor acceleration that arrived over zenoh.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MeasuredSample {
-    /// Sensor 0..3.
-    pub sensor: usize,
-    pub seq: u64,
-    pub t_s: f64,
-    pub value_m_s2: f64,
+    zenoh::open(c).wait().map_err(e)
 }
 
 /// Counters of the zenoh side.
@@ -147,24 +111,6 @@ pub struct RigZenoh {
     pub acks: rtrb::Consumer<AckOut>,
     /// `(key suffix, JSON)` to publish under `roller/<rig-id>/`.
     pub docs: Arc<ArrayQueue<(&'static str, String)>>,
-}
-
-/// The command a query asks for: `?cmd=arm`, or a payload `arm` or
-/// `{"command":"arm"}`. Returns the wire code.
-pub fn parse_command(parameter: Option<&str>, payload: Option<&[u8]>) -> Result<u8, String> {
-    let name = match (parameter, payload) {
-        (Some(p), _) => p.trim().to_string(),
-        (None, Some(b)) => {
-            let text = String::from_utf8_lossy(b).trim().to_string();
-            match serde_json::from_str::<serde_json::Value>(&text) {
-                Ok(v) => v["command"].as_str().map(str::to_string).ok_or("JSON payload without a string `command`")?,
-                Err(_) => text,
-            }
-        }
-        (None, None) => return Err("no command: use ?cmd=arm|start|stop|reset or a payload".into()),
-    };
-    crate::rig::controller::command_named(&name)
-        .ok_or_else(|| format!("unknown command `{}`: expected arm, start, stop or reset", name.to_ascii_lowercase()))
 }
 
 /// How long a command query waits for the loop's answer.
@@ -446,22 +392,4 @@ pub fn run(
         }
     }
     session.close().wait().map_err(zerr)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn scalar_encodings_round_trip_and_bad_payloads_are_errors() {
-        let mut s = String::new();
-        scalar_json(&mut s, 42, 0.042, -1.25);
-        assert_eq!(s, r#"{"seq":42,"t_s":0.042,"value":-1.25}"#);
-        assert_eq!(decode_scalar(s.as_bytes()), Ok((42, 0.042, -1.25)));
-        assert_eq!(decode_scalar(&encode_scalar_binary(7, 1.5, 3.25)), Ok((7, 1.5, 3.25)));
-        // Regression: seq 123 makes the binary sample start with `{`.
-        assert_eq!(decode_scalar(&encode_scalar_binary(123, 0.123, -1.0)), Ok((123, 0.123, -1.0)));
-        assert!(decode_scalar(b"{\"seq\":1}").is_err());
-        assert!(decode_scalar(b"garbage").is_err());
-    }
 }
