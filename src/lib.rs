@@ -24,6 +24,8 @@
 //! - [`io`]: bus transports, zenoh, MCAP recording and recovery.
 //! - [`replay`]: recordings, candump logs and CSVs as time-ordered events.
 //! - [`report`]: JSON, plots and the validation report.
+//!
+//! [`fuzzing`] holds the fuzz targets' bodies (`fuzz/`); it is not an API.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod analysis;
@@ -31,6 +33,8 @@ pub mod batch;
 pub mod can;
 pub mod config;
 pub mod csvout;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod io;
 pub mod model;
 pub mod record;

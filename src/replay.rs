@@ -47,47 +47,53 @@ fn sorted(mut ev: Vec<Event>) -> Vec<Event> {
 /// (onto zenoh, under the topic's name), at their recorded times. A damaged
 /// file replays up to the damage, which is reported.
 pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>), ReplayError> {
-    let err = |message: String| ReplayError { file: file.into(), message };
-    let stream = mcap::MessageStream::new_with_options(bytes, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic))
-        .map_err(|e| err(e.to_string()))?;
+    use crate::io::mcap_read::{Stop, each_message};
     let mut ev = Vec::new();
-    let mut damage = None;
-    for (k, m) in stream.enumerate() {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                damage = Some(format!("{file}: message {k}: {e}; replaying the {k} messages before it"));
-                break;
-            }
-        };
+    let res = each_message(bytes, |k, m| {
         let t_s = m.log_time as f64 * 1e-9;
-        let topic = m.channel.topic.as_str();
-        if topic == "/can/tx" {
-            let v: serde_json::Value =
-                serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on /can/tx: {e}")))?;
-            let hex = v["data"].as_str().unwrap_or("");
-            let data: Option<Vec<u8>> =
-                (0..hex.len() / 2).map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()).collect();
-            let (Some(id), Some(data)) = (v["id"].as_u64(), data) else {
-                return Err(err(format!("message {k} on /can/tx: needs id and hex data")));
-            };
-            let f = Frame::new(
-                id as u32,
-                v["extended"].as_bool().unwrap_or(false),
-                v["fd"].as_bool().unwrap_or(false),
-                &data,
-            );
-            ev.push(Event { t_s, payload: Payload::Can(f) });
-        } else if (topic.starts_with("/seat/") || topic.starts_with("/cab/") || topic.starts_with("/measured/"))
-            && m.channel.message_encoding == "json"
+        if m.topic == "/can/tx" {
+            ev.push(Event {
+                t_s,
+                payload: Payload::Can(can_tx_frame(m.data).map_err(|e| format!("message {k} on /can/tx: {e}"))?),
+            });
+        } else if (m.topic.starts_with("/seat/") || m.topic.starts_with("/cab/") || m.topic.starts_with("/measured/"))
+            && m.message_encoding == "json"
         {
             ev.push(Event {
                 t_s,
-                payload: Payload::Zenoh { key: topic.trim_start_matches('/').to_string(), bytes: m.data.to_vec() },
+                payload: Payload::Zenoh { key: m.topic.trim_start_matches('/').to_string(), bytes: m.data.to_vec() },
             });
         }
-    }
+        Ok(())
+    });
+    let damage = match res {
+        Ok(_) => None,
+        // A damaged file replays up to the damage, which is reported.
+        Err(Stop::Damage(why)) => Some(format!("{file}: {why}; replaying the {} events before it", ev.len())),
+        Err(Stop::Callback(why)) => return Err(ReplayError { file: file.into(), message: why }),
+    };
     Ok((sorted(ev), damage))
+}
+
+/// A `/can/tx` message (`{"id":…,"data":"0A1B…","extended":…,"fd":…}`) as a frame.
+fn can_tx_frame(json: &[u8]) -> Result<Frame, String> {
+    let v: serde_json::Value = serde_json::from_slice(json).map_err(|e| e.to_string())?;
+    let hex = v["data"].as_str().unwrap_or("");
+    // Byte pairs, not char slices: a non-ASCII character must be an error, not a panic.
+    let data: Option<Vec<u8>> = (hex.len() % 2 == 0)
+        .then(|| {
+            hex.as_bytes()
+                .chunks(2)
+                .map(|p| std::str::from_utf8(p).ok().and_then(|s| u8::from_str_radix(s, 16).ok()))
+                .collect()
+        })
+        .flatten();
+    match (v["id"].as_u64().and_then(|id| u32::try_from(id).ok()), data) {
+        (Some(id), Some(data)) if data.len() <= crate::can::frame::MAX_DATA => {
+            Ok(Frame::new(id, v["extended"].as_bool().unwrap_or(false), v["fd"].as_bool().unwrap_or(false), &data))
+        }
+        _ => Err("needs an integer id and hex data of at most 64 bytes".into()),
+    }
 }
 
 /// Every frame of a `candump -L` log, at its logged time.

@@ -25,6 +25,8 @@ const RANKS: &[(&str, u8)] = &[
     ("io", 6),
     ("replay", 6),
     ("report", 6),
+    // The fuzz targets' bodies: any parser of the ranks below.
+    ("fuzzing", 7),
     // The session wires adapters (its lifecycle: open, start, run, stop).
     ("session", 7),
 ];

@@ -3,6 +3,7 @@
 #   tests/data/rig-session.mcap   a rig session (0.5 s running, 0.25 s fade-out), CAN over zenoh (bridge + rig emulator)
 #   tests/data/rig-session.log    the bridge's candump -L log of the same session
 #   tests/data/measured-floor.csv 2 s of cab-floor accelerations (t_s, floor1..4_accel_m_s2)
+#   tests/data/tiny-run.mcap      20 ticks without a rig (the fuzz targets' MCAP seed)
 # and their digests in tests/data/golden/fixtures.json. Run it only for a
 # deliberate change of format or model, and say so in the commit: the tests
 # exist so that last month's recordings keep reading.
@@ -30,6 +31,11 @@ sleep 1.5   # the rig is up and beating before the bridge starts
 "$bin" run -q "$tmp/launch.toml" --zenoh-connect "tcp/127.0.0.1:$port"
 kill -INT "$emu" 2>/dev/null || true
 wait "$emu" || true
+
+# A 20-tick recording without a rig: the fuzz targets' MCAP seed.
+printf '[session]\nscenario = "travel"\nmount = "rubber"\nseed = 1\nduration = 0.02\n[outputs]\nmcap = "%s/tiny-run.mcap"\n' "$tmp" > "$tmp/tiny.toml"
+"$bin" run -q "$tmp/tiny.toml"
+cp "$tmp/tiny-run.mcap" tests/data/
 
 "$bin" simulate --duration 2 --mount hydraulic --seed 3 --out "$tmp/sim.csv"
 python3 - "$tmp/sim.csv" tests/data/measured-floor.csv <<'PY'

@@ -98,7 +98,8 @@ pub fn parse_line(line: &str) -> Result<LogEntry, String> {
         let (h, l) = (hex_nibble(b[2 * k]), hex_nibble(b[2 * k + 1]));
         data[k] = match (h, l) {
             (Some(h), Some(l)) => (h << 4) | l,
-            _ => return Err(format!("bad data byte `{}`", &data_s[2 * k..2 * k + 2])),
+            // Bytes, not a str slice: a non-ASCII digit pair is not a char boundary.
+            _ => return Err(format!("bad data byte `{}`", String::from_utf8_lossy(&b[2 * k..2 * k + 2]))),
         };
     }
     Ok(LogEntry { ts_s, ts_us, iface, frame: Frame { id, extended, fd, len: n as u8, data }, fd_flags: flags })
@@ -171,5 +172,13 @@ mod tests {
             assert_eq!(e.line, 2, "{line}");
             assert!(e.to_string().starts_with("bad.log:2: ") && e.message.contains(want), "{line}: {e}");
         }
+    }
+
+    #[test]
+    fn a_non_ascii_data_digit_is_an_error_not_a_panic() {
+        // Regression (fuzz: candump_line): the message sliced the text
+        // inside a multi-byte character.
+        let e = parse_line("(1.000000) vcan0 110#0\u{e9}0").unwrap_err();
+        assert!(e.starts_with("bad data byte"), "{e}");
     }
 }

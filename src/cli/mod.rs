@@ -224,8 +224,23 @@ pub fn run() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("roller-hil: error: {e:#}");
+            eprintln!("roller-hil: error: {}", chain_once(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// An error and its causes, each said once: the library's errors put their
+/// source in their own message as well (`{file}: {source}`), which `{:#}`
+/// would print twice ("…: No such file or directory: No such file or directory").
+fn chain_once(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !out.contains(&c) {
+            out.push_str(": ");
+            out.push_str(&c);
+        }
+    }
+    out
 }

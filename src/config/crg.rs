@@ -392,7 +392,12 @@ fn text_rows(file: &str, data: &[u8], first_line: usize, nc: usize, f: Format) -
         let mut row = Vec::with_capacity(nc);
         for (k, (ln, l)) in chunk.iter().enumerate() {
             let fields = (nc - k * per_line).min(per_line);
-            if l.len() != fields * width || !l.is_char_boundary(l.len()) {
+            // Columns are byte positions: a Latin-1 letter (two bytes here)
+            // would shift them, and slicing inside it panicked (fuzz: crg).
+            if !l.is_ascii() {
+                return Err(at(file, *ln, "a data row holds a non-ASCII character"));
+            }
+            if l.len() != fields * width {
                 return Err(at(
                     file,
                     *ln,
@@ -633,5 +638,16 @@ mod tests {
         let mut b = bytes[..cut].to_vec();
         b.extend_from_slice(&bytes[line_end..]);
         assert_eq!(parse("x.crg", &b).unwrap().z_m.len(), 4);
+    }
+
+    #[test]
+    fn a_latin1_letter_in_a_data_row_is_an_error_not_a_panic() {
+        // Regression (fuzz: crg): `ÿ` decodes to two bytes, and the column
+        // slice fell inside it.
+        let mut bytes = lrfi().into_bytes();
+        let at = bytes.windows(10).position(|w| w == b" 0.0110000").unwrap() + 3;
+        bytes[at] = 0xFF;
+        let e = parse("r.crg", &bytes).unwrap_err().to_string();
+        assert!(e.contains("non-ASCII"), "{e}");
     }
 }

@@ -92,18 +92,20 @@ fn each_json(
     topics: &[&str],
     mut each: impl FnMut(&str, &serde_json::Value) -> Result<(), String>,
 ) -> Result<(), McapError> {
+    use super::mcap_read::{Stop, each_message};
     let err = |message: String| McapError { path: name.to_string(), message };
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| err(e.to_string()))?;
-    for (k, m) in stream.enumerate() {
-        let m = m.map_err(|e| err(format!("message {k}: {e}")))?;
-        let topic = m.channel.topic.as_str();
-        if topics.contains(&topic) {
-            let v: serde_json::Value =
-                serde_json::from_slice(&m.data).map_err(|e| err(format!("message {k} on {topic}: {e}")))?;
-            each(topic, &v).map_err(|why| err(format!("message {k} on {topic}: {why}")))?;
+    let res = each_message(bytes, |k, m| {
+        if !topics.contains(&m.topic) {
+            return Ok(());
         }
+        let v: serde_json::Value =
+            serde_json::from_slice(m.data).map_err(|e| format!("message {k} on {}: {e}", m.topic))?;
+        each(m.topic, &v).map_err(|why| format!("message {k} on {}: {why}", m.topic))
+    });
+    match res {
+        Ok(_) => Ok(()),
+        Err(Stop::Callback(why) | Stop::Damage(why)) => Err(err(why)),
     }
-    Ok(())
 }
 
 fn read_all(path: &Path) -> Result<(String, Vec<u8>), McapError> {

@@ -12,18 +12,11 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;
 
-use mcap::read::parse_record;
 use mcap::records::{Record, op};
 use mcap::{Attachment, Channel, Compression, Message, Schema, WriteOptions};
 
+use super::mcap_read::{MAGIC, chunk_records, decompress, parse as parse_record, record_at};
 use super::mcap_rec::McapError;
-
-const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-/// A chunk declaring more than this uncompressed is damaged: the recorder
-/// writes chunks of a few hundred KiB, and a garbage size must not become
-/// an allocation.
-const MAX_CHUNK_BYTES: u64 = 64 << 20;
 
 /// What `recover` salvaged, and what it could not.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -128,52 +121,6 @@ impl<W: std::io::Write + std::io::Seek> Salvage<W> {
             self.r.first_damage = Some(format!("chunk at byte {at}: {why}"));
         }
     }
-}
-
-/// A chunk's records, decompressed here rather than by the mcap reader:
-/// a damaged chunk can decompress to garbage whose record lengths the
-/// reader would allocate (seen: a 3.8e18-byte allocation abort). The
-/// output is bounded by the declared size (at most [`MAX_CHUNK_BYTES`]) and
-/// must match the chunk's CRC before any record of it is trusted.
-fn decompress(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
-    let size = header.uncompressed_size;
-    if size > MAX_CHUNK_BYTES {
-        return Err(format!("declares {size} uncompressed bytes"));
-    }
-    let raw = match header.compression.as_str() {
-        "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, size as usize).map_err(|e| format!("zstd: {e}"))?,
-        "lz4" => {
-            let mut out = Vec::new();
-            let d = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
-            std::io::Read::read_to_end(&mut std::io::Read::take(d, size + 1), &mut out)
-                .map_err(|e| format!("lz4: {e}"))?;
-            out
-        }
-        other => return Err(format!("compression `{other}` is not one recover knows")),
-    };
-    if raw.len() as u64 != size {
-        return Err(format!("decompressed to {} bytes, declared {size}", raw.len()));
-    }
-    if header.uncompressed_crc != 0 && crc32fast::hash(&raw) != header.uncompressed_crc {
-        return Err("CRC mismatch".into());
-    }
-    Ok(raw)
-}
-
-/// The records of a decompressed chunk, all or none; record lengths are
-/// bounded by the chunk itself.
-fn chunk_records(raw: &[u8]) -> Result<Vec<Record<'_>>, mcap::McapError> {
-    mcap::read::LinearReader::sans_magic(raw).collect()
-}
-
-/// The record at `pos`: its opcode, body and the offset after it, when its
-/// length fits the file.
-fn record_at(bytes: &[u8], pos: usize) -> Option<(u8, &[u8], usize)> {
-    let head = bytes.get(pos..pos.checked_add(9)?)?;
-    let len = usize::try_from(u64::from_le_bytes(head[1..9].try_into().ok()?)).ok()?;
-    let end = (pos + 9).checked_add(len)?;
-    Some((head[0], bytes.get(pos + 9..end)?, end))
 }
 
 /// Whether an intact chunk starts at `pos`: it frames, parses and every

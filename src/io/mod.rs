@@ -12,6 +12,7 @@ pub mod drive_files;
 pub mod foxglove;
 #[cfg(feature = "net")]
 pub mod lab_certs;
+pub mod mcap_read;
 pub mod mcap_rec;
 pub mod mcap_recover;
 #[cfg(feature = "socketcan")]

@@ -1,0 +1,6 @@
+//! Fuzz target: The terrain classes (`rig/terrain.toml`).
+//! The body is `roller_hil::fuzzing::toml_terrain`, which tests/fuzz_regressions.rs
+//! also runs on every kept input.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| roller_hil::fuzzing::toml_terrain(data));
