@@ -45,27 +45,27 @@ pub fn crg(data: &[u8]) {
 
 /// The named-column CSV record (`analyze`, `compare`, `replay FILE.csv`, drive targets).
 pub fn csv_record(data: &[u8]) {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(rec) = crate::record::Record::from_csv("fuzz.csv", text) {
-            let db = crate::can::dbc::Database::parse("roller_hil.dbc", crate::can::dbc::EMBEDDED_DBC)
-                .expect("embedded DBC");
-            let _ = crate::replay::from_measured_csv(&rec, &db);
-            let _ = rec.window(0.5, Some(1.0));
-        }
+    if let Ok(text) = std::str::from_utf8(data)
+        && let Ok(rec) = crate::record::Record::from_csv("fuzz.csv", text)
+    {
+        let db =
+            crate::can::dbc::Database::parse("roller_hil.dbc", crate::can::dbc::EMBEDDED_DBC).expect("embedded DBC");
+        let _ = crate::replay::from_measured_csv(&rec, &db);
+        let _ = rec.window(0.5, Some(1.0));
     }
 }
 
 /// The DBC loader: any text is a database or an error naming the line.
 pub fn dbc(data: &[u8]) {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(db) = crate::can::dbc::Database::parse("fuzz.dbc", text) {
-            // A loaded database encodes and decodes every message without a panic.
-            let mut out = [0.0; 64];
-            for m in &db.messages {
-                let values = vec![1.0; m.signals.len()];
-                let (f, _) = m.encode(&values, 3);
-                m.decode(&f.data[..usize::from(f.len)], &mut out[..m.signals.len().min(64)]);
-            }
+    if let Ok(text) = std::str::from_utf8(data)
+        && let Ok(db) = crate::can::dbc::Database::parse("fuzz.dbc", text)
+    {
+        // A loaded database encodes and decodes every message without a panic.
+        let mut out = [0.0; 64];
+        for m in &db.messages {
+            let values = vec![1.0; m.signals.len()];
+            let (f, _) = m.encode(&values, 3);
+            m.decode(&f.data[..usize::from(f.len)], &mut out[..m.signals.len().min(64)]);
         }
     }
 }
@@ -101,10 +101,10 @@ pub fn mcap_replay(data: &[u8]) {
 
 /// A measured road as CSV (`--terrain-file x.csv`).
 pub fn terrain_csv(data: &[u8]) {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(t) = crate::model::terrain::Terrain::from_csv("fuzz.csv", text) {
-            let _ = t.grid_span(0.0, 10.0);
-        }
+    if let Ok(text) = std::str::from_utf8(data)
+        && let Ok(t) = crate::model::terrain::Terrain::from_csv("fuzz.csv", text)
+    {
+        let _ = t.grid_span(0.0, 10.0);
     }
 }
 

@@ -80,7 +80,9 @@ fn can_tx_frame(json: &[u8]) -> Result<Frame, String> {
     let v: serde_json::Value = serde_json::from_slice(json).map_err(|e| e.to_string())?;
     let hex = v["data"].as_str().unwrap_or("");
     // Byte pairs, not char slices: a non-ASCII character must be an error, not a panic.
-    let data: Option<Vec<u8>> = (hex.len() % 2 == 0)
+    let data: Option<Vec<u8>> = hex
+        .len()
+        .is_multiple_of(2)
         .then(|| {
             hex.as_bytes()
                 .chunks(2)

@@ -244,7 +244,7 @@ pub fn iterate(
             }
         }
         drive_files::write_drive(&out.join(format!("drive_{k}.csv")), &d, target.t0_s - law::PAD_S)?;
-        let (resp, y, err) = match play_span(ctx, plan(&d), &launch, r, o.inverse.band_hz) {
+        let (resp, y, err) = match play_whole(ctx, || plan(&d), &launch, r, o.inverse.band_hz, k) {
             Ok(x) => x,
             Err(e) => return Ok(stopped(done, &format!("iteration {k}"), e)),
         };
@@ -281,6 +281,42 @@ pub fn iterate(
 /// A play's response, its floors on the target's span (pads cut off), and
 /// their RMS error per channel, %.
 type Played = (Response, Vec<Vec<f64>>, Vec<f64>);
+
+/// A play that lost more than this fraction of its measured floor samples
+/// (filled by interpolation) is played again before the drive is updated
+/// from it: the update would fit the gaps, not the rig. Seen on a loaded
+/// 2-core host: 600-2400 of 10 000 samples lost in one play, 40-350 in the next.
+const MAX_LOST_FRACTION: f64 = 0.02;
+/// Plays of one drive at most, when each loses too many samples.
+const MAX_PLAYS_PER_DRIVE: usize = 3;
+
+/// [`play_span`], played again (up to [`MAX_PLAYS_PER_DRIVE`] in all) while
+/// the response lost more than [`MAX_LOST_FRACTION`] of its floor samples;
+/// the last play stands, and its count is reported with it.
+fn play_whole(
+    ctx: &RigContext,
+    plan: impl Fn() -> DrivePlan,
+    launch: &Launch,
+    r: &[Vec<f64>],
+    band_hz: (f64, f64),
+    k: usize,
+) -> Result<Played, DriveError> {
+    let mut played = play_span(ctx, plan(), launch, r, band_hz)?;
+    for again in 1..MAX_PLAYS_PER_DRIVE {
+        let samples = played.0.floors_m_s2.first().map_or(0, Vec::len).max(1);
+        let lost = played.0.interpolated.iter().copied().max().unwrap_or(0);
+        if (lost as f64) <= MAX_LOST_FRACTION * samples as f64 {
+            break;
+        }
+        ctx.say(&format!(
+            "iteration {k}: the play lost {lost} of {samples} floor samples (more than {:.0} %): playing it again ({} of {MAX_PLAYS_PER_DRIVE})",
+            MAX_LOST_FRACTION * 100.0,
+            again + 1
+        ));
+        played = play_span(ctx, plan(), launch, r, band_hz)?;
+    }
+    Ok(played)
+}
 
 /// Plays `plan`: see [`Played`]; the error is against `r` in `band_hz`.
 fn play_span(
