@@ -23,12 +23,13 @@ const RANKS: &[(&str, u8)] = &[
     ("batch", 5),
     // Adapters: transports, recorders, file formats, rendering.
     ("io", 6),
-    ("replay", 6),
     ("report", 6),
+    // Recordings as timed events, read through io's bounded MCAP reader.
+    ("replay", 7),
     // The fuzz targets' bodies: any parser of the ranks below.
-    ("fuzzing", 7),
+    ("fuzzing", 8),
     // The session wires adapters (its lifecycle: open, start, run, stop).
-    ("session", 7),
+    ("session", 8),
 ];
 
 /// Upward imports still in the code: (file under src/, module it imports, why).
