@@ -77,7 +77,7 @@ set +e
 wait $run; run_rc=$?
 kill -INT $emu 2>/dev/null; wait $emu
 set -e
-cp "$work/samples.txt" "$work/status.json" "$out/" 2>/dev/null || true
+cp "$work/samples.txt" "$out/" 2>/dev/null || true   # the status document is inside soak.json
 
 python3 - "$work" "$out" "$minutes" "$run_rc" <<'PY'
 import json, sys
