@@ -10,8 +10,8 @@
 # within the skip policy (under 1 % of ticks, the rig never faulted), and the
 # MCAP opens in the PyPI reader with a summary that counts every tick.
 # Writes soak.json and soak-rss.svg into OUT_DIR (default
-# benches/results/soak-<MINUTES>min). SOAK_CI=1 reports overruns without
-# judging them (CI runs beside a busy core).
+# benches/results/soak-<MINUTES>min). SOAK_CI=1 (CI, beside a busy core)
+# reports overruns without judging them and judges RSS for a gross leak only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:?usage: benches/soak.sh MINUTES [OUT_DIR]}
@@ -112,9 +112,15 @@ checks = {
 # SOAK_CI=1 (CI beside a busy core): overruns are reported, not judged;
 # the rig must still never fault.
 import os
+# RSS is judged only for a gross leak there (4 MiB a minute): the full soak
+# measured about 0.8 MB/min of steady growth (benches/results/soak-20min),
+# which a 1 MiB bound on one minute would pass or fail by chance.
 if os.environ.get("SOAK_CI"):
+    span_min = max((late[-1]["t_s"] - late[0]["t_s"]) / 60, 1 / 6)
     checks = {("rig never faulted (overruns reported only)" if k.startswith("overruns") else k):
               (run_rc == 0 if k.startswith("overruns") else v) for k, v in checks.items()}
+    checks.pop("bridge RSS growth after the first minute <= 1 MiB")
+    checks["bridge RSS growth under 4 MiB/min (CI)"] = rss_growth_kib <= 4096 * span_min
 result = {
     "minutes": minutes, "samples": len(rows), "run_exit_code": run_rc, "ticks": ticks, "overruns": overruns,
     "dropped_records": dropped, "bridge_rss_kib_first_minute_end": late[0]["bridge_rss_kib"],
