@@ -46,6 +46,7 @@ one() {
   local t=$1
   seeds "$t"
   mkdir -p "corpus/$t" "artifacts/$t"
+  touch "logs/$t.start"   # crashes are the artifacts this run writes, not older ones
   cargo +nightly fuzz run -O "$t" "corpus/$t" "seeds/$t" -- \
     -max_total_time="$secs" -timeout=10 -rss_limit_mb=1024 -malloc_limit_mb=256 \
     -print_final_stats=1 -close_fd_mask=3 >"logs/$t.log" 2>&1
@@ -53,7 +54,7 @@ one() {
   local execs
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "logs/$t.log" | tail -n 1)
   local crashes
-  crashes=$(find "artifacts/$t" -type f | wc -l)
+  crashes=$(find "artifacts/$t" -type f -newer "logs/$t.start" | wc -l)
   printf '%-16s %12s executions  %s crash(es)%s\n' "$t" "${execs:-?}" "$crashes" "$([ $rc -ne 0 ] && echo "  (exit $rc: see fuzz/logs/$t.log)")"
   [ $rc -eq 0 ] && [ "$crashes" -eq 0 ]
 }
