@@ -52,12 +52,24 @@ fn errors(s: &serde_json::Value) -> Vec<f64> {
         .collect()
 }
 
-struct Emulator(Child);
+/// The emulator process and its log. Dropped, it is stopped with SIGTERM
+/// (it then prints its summary: setpoints received, frames sent, sets lost
+/// on the bus) and its log is shown with the test's output.
+struct Emulator(Child, PathBuf);
 
 impl Drop for Emulator {
     fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child's pid has no memory effects.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        for _ in 0..50 {
+            if matches!(self.0.try_wait(), Ok(Some(_))) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
         let _ = self.0.kill();
         let _ = self.0.wait();
+        eprintln!("--- rig-emulator:\n{}", std::fs::read_to_string(&self.1).unwrap_or_default());
     }
 }
 
@@ -66,14 +78,16 @@ fn identify_then_iterate_reproduces_compact_28_and_travel_floors_on_the_hydrauli
     let dir = common::tmpdir("drive-zenoh");
     let l = launch(&dir, 32_000 + (std::process::id() % 2_000) as u16);
     let emulator = |extra: &[&str]| {
+        let log = dir.join("emulator.log");
         Emulator(
             exe()
                 .args(["rig-emulator", "-q", l.to_str().unwrap(), "--duration", "600"])
                 .args(extra)
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(std::fs::File::create(&log).unwrap())
                 .spawn()
                 .unwrap(),
+            log,
         )
     };
     let emu = emulator(&[]);

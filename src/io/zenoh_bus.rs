@@ -85,7 +85,16 @@ impl ZenohBus {
                 Delivery::Lossless => CongestionControl::Block,
             })
             .priority(Priority::RealTime)
-            .express(true)
+            // Not express: zenoh gives every express message a batch of its
+            // own from a priority queue of two, and drops a droppable one at
+            // once when both are in flight. Behind a busy core zenoh's TX
+            // task is late by more than two ticks' sends often enough that
+            // a drive play lost 1000-2000 of its 12 000 setpoints (no floor
+            // frame echoed them). Batched, a late TX task finds the ticks'
+            // frames waiting in one batch; an idle one still sends each put
+            // as soon as it is written (zenoh's adaptive batching backs off
+            // only while bytes keep arriving).
+            .express(false)
             .wait()
             .map_err(e)?;
         let inbox = Arc::new(Inbox::default());

@@ -47,6 +47,11 @@ pub fn open(s: &ZenohSettings) -> Result<zenoh::Session, ZenohError> {
     c.insert_json5("scouting/multicast/enabled", "false").map_err(e)?;
     c.insert_json5("listen/endpoints", &serde_json::to_string(&s.listen).unwrap_or_default()).map_err(e)?;
     c.insert_json5("connect/endpoints", &serde_json::to_string(&s.connect).unwrap_or_default()).map_err(e)?;
+    // Sixteen batches (zenoh's most) for the real-time priority, not two:
+    // the CAN tunnel and the signals share it, and a TX task late by a few
+    // ticks behind a busy core must find room rather than drop the
+    // tunnel's droppable samples. Batches are allocated only when used.
+    c.insert_json5("transport/link/tx/queue/size/real_time", "16").map_err(e)?;
     if s.low_latency {
         // zenoh refuses the low-latency transport with QoS on.
         c.insert_json5("transport/unicast/lowlatency", "true").map_err(e)?;

@@ -172,13 +172,19 @@ pub struct RigTick {
     pub meas_seat_m_s2: f64,
     /// Feedback age by the echoed setpoint tick, ticks (`None` before any).
     pub feedback_age_ticks: Option<u64>,
-    /// The floor frames that arrived at this tick, each with the age of the
-    /// setpoint tick it echoes: a sample that arrived at tick `t` was
-    /// measured under the setpoint of tick `t − age`. Every frame of a
-    /// burst is here (the first [`MAX_FLOOR_SAMPLES`]), so a drive's
-    /// response can be paired sample by sample whatever the bus latency.
+    /// Floor frames handed on at this tick, oldest first, each with the
+    /// loop tick of the setpoint it echoes, so a drive's response can be
+    /// paired sample by sample whatever the bus latency. A burst larger
+    /// than [`MAX_FLOOR_SAMPLES`] waits in the controller's FIFO and goes
+    /// out over the next ticks: no frame of a burst is lost to this array.
     pub floor_samples: [FloorSample; MAX_FLOOR_SAMPLES],
     pub floor_sample_count: u8,
+    /// Floor frames lost because the FIFO was full ([`FLOOR_FIFO`]
+    /// frames waiting), since the start.
+    pub floor_samples_dropped: u64,
+    /// Most floor frames that arrived in one tick, since the start (a
+    /// burst after a stall of the bus or of this loop).
+    pub floor_burst_max: u32,
     /// Tick at which FAULT was entered.
     pub fault_tick: Option<u64>,
     /// At the fault: oldest feedback by arrival, and the echoed-tick age
@@ -195,12 +201,57 @@ pub struct RigTick {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FloorSample {
     pub frame: u8,
-    pub echo_age_ticks: u64,
+    /// Loop tick of the setpoint the rig was following when it measured
+    /// this sample (the frame's `EchoTick` resolved against its arrival).
+    pub echo_tick: u64,
     pub accel_m_s2: [f64; 2],
 }
 
-/// Floor frames kept per tick: a burst of four ticks' worth of both frames.
+/// Floor frames handed on per tick: four ticks' worth of both frames, so a
+/// backlog drains three ticks' worth a tick faster than frames arrive.
 pub const MAX_FLOOR_SAMPLES: usize = 8;
+
+/// Floor frames that may wait to be handed on: 256 ticks of both frames.
+/// The capture resolves echoed ticks over a longer window
+/// (`session::drive`), so a frame that waited here still pairs.
+pub const FLOOR_FIFO: usize = 512;
+
+/// Floor frames waiting to be handed on: a fixed ring, no allocation.
+#[derive(Debug, Clone)]
+struct FloorFifo {
+    ring: Box<[FloorSample; FLOOR_FIFO]>,
+    head: usize,
+    len: usize,
+    /// Frames that arrived in the current tick.
+    this_tick: u32,
+}
+
+impl FloorFifo {
+    fn new() -> Self {
+        Self { ring: Box::new([FloorSample::default(); FLOOR_FIFO]), head: 0, len: 0, this_tick: 0 }
+    }
+
+    /// Queues `s`; `false` when full (the newest frame is the one lost, so
+    /// what waits stays in order).
+    fn push(&mut self, s: FloorSample) -> bool {
+        self.this_tick += 1;
+        if self.len == FLOOR_FIFO {
+            return false;
+        }
+        self.ring[(self.head + self.len) % FLOOR_FIFO] = s;
+        self.len += 1;
+        true
+    }
+
+    fn pop(&mut self) -> Option<FloorSample> {
+        if self.len == 0 {
+            return None;
+        }
+        let s = self.ring[self.head];
+        (self.head, self.len) = ((self.head + 1) % FLOOR_FIFO, self.len - 1);
+        Some(s)
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct FaultRamp {
@@ -222,6 +273,7 @@ pub struct RigController {
     fb_last: [Option<u64>; 4],
     floor_last: [Option<u64>; 2],
     echo_age_at_arrival: [u64; 2],
+    floor_fifo: FloorFifo,
     invalid_streak: [u32; 7],
     range_streak: [u32; 7],
     ramp: Option<FaultRamp>,
@@ -251,6 +303,7 @@ impl RigController {
             fb_last: [None; 4],
             floor_last: [None; 2],
             echo_age_at_arrival: [0; 2],
+            floor_fifo: FloorFifo::new(),
             invalid_streak: [0; 7],
             range_streak: [0; 7],
             ramp: None,
@@ -281,7 +334,7 @@ impl RigController {
     pub fn begin_tick(&mut self, tick: u64) {
         self.tick = tick;
         self.out.acks = [None; 2];
-        self.out.floor_sample_count = 0;
+        self.floor_fifo.this_tick = 0;
     }
 
     /// A valid `RIG_HEARTBEAT` arrived (`rig_state`: the rig's own state code).
@@ -317,12 +370,27 @@ impl RigController {
         self.check_values(if k == 0 { Channel::FloorA } else { Channel::FloorB }, finite, true);
         self.floor_last[k] = Some(self.tick);
         self.echo_age_at_arrival[k] = u64::from((self.tick as u8).wrapping_sub(echo_tick));
-        let n = usize::from(self.out.floor_sample_count);
-        if n < MAX_FLOOR_SAMPLES {
-            self.out.floor_samples[n] =
-                FloorSample { frame: k as u8, echo_age_ticks: self.echo_age_at_arrival[k], accel_m_s2 };
-            self.out.floor_sample_count += 1;
+        let s = FloorSample {
+            frame: k as u8,
+            echo_tick: self.tick.saturating_sub(self.echo_age_at_arrival[k]),
+            accel_m_s2,
+        };
+        if !self.floor_fifo.push(s) {
+            self.out.floor_samples_dropped += 1;
         }
+    }
+
+    /// Hands on the oldest waiting floor frames, [`MAX_FLOOR_SAMPLES`] at most.
+    fn hand_on_floor_samples(&mut self) {
+        let mut n = 0;
+        while n < MAX_FLOOR_SAMPLES
+            && let Some(s) = self.floor_fifo.pop()
+        {
+            self.out.floor_samples[n] = s;
+            n += 1;
+        }
+        self.out.floor_sample_count = n as u8;
+        self.out.floor_burst_max = self.out.floor_burst_max.max(self.floor_fifo.this_tick);
     }
 
     /// A valid `RIG_SEAT_ACCEL` arrived.
@@ -503,6 +571,7 @@ impl RigController {
         self.out.fade = gain;
         self.out.at_neutral = neutral;
         self.out.feedback_age_ticks = self.feedback_age();
+        self.hand_on_floor_samples();
         if self.machine.state != RigState::Fault {
             self.out.fault_tick = None;
         }
@@ -779,8 +848,45 @@ mod tests {
         assert_eq!(c.command(9, 3, CommandSource::Can).result, AckResult::UnknownCommand);
     }
 
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+    /// CI lost 2000 of 12 000 floor samples per drive play: a burst of more
+    /// than [`MAX_FLOOR_SAMPLES`] frames in one tick (after a stall) was cut
+    /// to the array. Now a burst waits in the FIFO and goes out in order,
+    /// each frame with the loop tick it echoes.
+    #[test]
+    fn a_floor_burst_larger_than_one_ticks_array_loses_no_frame() {
+        let mut c = RigController::new(&rig(), DT, false);
+        let h = LoopHealth::default();
+        // 40 ticks of both frames arrive at tick 100, echoing ticks 60..100.
+        c.begin_tick(100);
+        for echo in 60..100u64 {
+            c.on_floor(0, [echo as f64, 0.0], echo as u8);
+            c.on_floor(1, [-(echo as f64), 0.0], echo as u8);
+        }
+        let mut got = Vec::new();
+        for tick in 100..120 {
+            if tick > 100 {
+                c.begin_tick(tick);
+            }
+            let g = *c.step(&[0.0; 4], &h);
+            got.extend(g.floor_samples[..usize::from(g.floor_sample_count)].iter().copied());
+        }
+        assert_eq!(got.len(), 80, "every frame handed on");
+        for (k, s) in got.iter().enumerate() {
+            let echo = 60 + (k / 2) as u64;
+            assert_eq!((s.frame as usize, s.echo_tick), (k % 2, echo), "frame {k} in order");
+            assert_eq!(s.accel_m_s2[0].abs(), echo as f64);
+        }
+        let last = c.last();
+        assert_eq!((last.floor_burst_max, last.floor_samples_dropped), (80, 0));
+        // A FIFO overflow loses the newest frames, counted.
+        c.begin_tick(200);
+        for k in 0..(FLOOR_FIFO + 5) {
+            c.on_floor(k % 2, [0.0, 0.0], 199);
+        }
+        assert_eq!(c.step(&[0.0; 4], &h).floor_samples_dropped, 5);
+    }
+
+    proptest! {        #![proptest_config(ProptestConfig::with_cases(64))]
         /// Whatever arrives, in whatever order, the setpoints respect every
         /// limit, and once in FAULT they reach neutral within fault_ramp_s.
         #[test]

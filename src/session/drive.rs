@@ -75,6 +75,11 @@ pub struct DrivePlayer {
 
 const NOT_STARTED: u64 = u64::MAX;
 
+/// Rig ticks over which an echoed setpoint tick still resolves to its
+/// drive sample: a frame may arrive late (bus) and then wait in the
+/// controller's floor FIFO (`rig::controller::FLOOR_FIFO`), 1 s in all.
+const ECHO_WINDOW: usize = 1024;
+
 /// A player and the capture that goes with it.
 pub fn player(plan: DrivePlan) -> (DrivePlayer, ResponseCapture) {
     let start = Arc::new(AtomicU64::new(NOT_STARTED));
@@ -83,7 +88,9 @@ pub fn player(plan: DrivePlan) -> (DrivePlayer, ResponseCapture) {
     let capture = ResponseCapture {
         start: Arc::clone(&start),
         n,
-        rig_to_source: [(u64::MAX, 0); 256],
+        rig_to_source: vec![(u64::MAX, 0); ECHO_WINDOW],
+        dropped: 0,
+        burst_max: 0,
         floors: vec![vec![f64::NAN; n]; 4],
         seat: vec![f64::NAN; n],
         not_full_gain: 0,
@@ -153,6 +160,10 @@ pub struct Response {
     pub interpolated: [usize; 2],
     /// Drive samples that went out below full gain or outside RUNNING.
     pub not_full_gain: u64,
+    /// Floor frames the controller's FIFO could not take, and the most
+    /// that arrived in one tick, over the whole session (bus health).
+    pub floor_samples_dropped: u64,
+    pub floor_burst_max: u32,
     /// The rig's state and cause when it left RUNNING during the play.
     pub fault: Option<String>,
 }
@@ -161,8 +172,12 @@ pub struct Response {
 pub struct ResponseCapture {
     start: Arc<AtomicU64>,
     n: usize,
-    /// Rig tick (the setpoint tick the rig echoes) → source tick, by its low byte.
-    rig_to_source: [(u64, u64); 256],
+    /// Rig tick (the setpoint tick the rig echoes) → source tick, by the
+    /// rig tick modulo [`ECHO_WINDOW`].
+    rig_to_source: Vec<(u64, u64)>,
+    /// The controller's counts as of the newest record.
+    dropped: u64,
+    burst_max: u32,
     floors: Vec<Vec<f64>>,
     seat: Vec<f64>,
     not_full_gain: u64,
@@ -173,7 +188,8 @@ impl ResponseCapture {
     /// Takes one tick record.
     pub fn push(&mut self, r: &TickRecord) {
         let Some(g) = r.rig else { return };
-        self.rig_to_source[(g.tick % 256) as usize] = (g.tick, r.outputs.tick);
+        self.rig_to_source[(g.tick % ECHO_WINDOW as u64) as usize] = (g.tick, r.outputs.tick);
+        (self.dropped, self.burst_max) = (g.floor_samples_dropped, g.floor_burst_max);
         let start = self.start.load(Ordering::Acquire);
         if start == NOT_STARTED {
             return;
@@ -186,8 +202,8 @@ impl ResponseCapture {
             }
         }
         for f in &g.floor_samples[..usize::from(g.floor_sample_count).min(g.floor_samples.len())] {
-            let echoed = g.tick.saturating_sub(f.echo_age_ticks);
-            let (rig_tick, src) = self.rig_to_source[(echoed % 256) as usize];
+            let echoed = f.echo_tick;
+            let (rig_tick, src) = self.rig_to_source[(echoed % ECHO_WINDOW as u64) as usize];
             if rig_tick != echoed || !in_play(src) {
                 continue;
             }
@@ -217,6 +233,8 @@ impl ResponseCapture {
             started,
             interpolated,
             not_full_gain: self.not_full_gain,
+            floor_samples_dropped: self.dropped,
+            floor_burst_max: self.burst_max,
             fault: self.fault,
         }
     }
@@ -283,8 +301,8 @@ mod tests {
             sent.push((slot, o.rf_mount_disp_m[0]));
             // The floor value is what the setpoint of slot − 7 asked for.
             if let Some(v) = sent.iter().rev().find(|(s, _)| *s == slot - 7).map(|x| x.1) {
-                g.floor_samples[0] = FloorSample { frame: 0, echo_age_ticks: 7, accel_m_s2: [v, v] };
-                g.floor_samples[1] = FloorSample { frame: 1, echo_age_ticks: 7, accel_m_s2: [-v, -v] };
+                g.floor_samples[0] = FloorSample { frame: 0, echo_tick: slot - 7, accel_m_s2: [v, v] };
+                g.floor_samples[1] = FloorSample { frame: 1, echo_tick: slot - 7, accel_m_s2: [-v, -v] };
                 g.floor_sample_count = 2;
             }
             let m = Measured::default();

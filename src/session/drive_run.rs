@@ -251,9 +251,11 @@ pub fn iterate(
         let seat = law::target_span(std::slice::from_ref(&resp.seat_m_s2), n, dt).remove(0);
         drive_files::write_response(&out.join(format!("response_{k}.csv")), target.t0_s, dt, &y, &seat)?;
         ctx.say(&format!(
-            "iteration {k}: RMS error {:?} %, clipped {clipped:?}, interpolated {:?}",
+            "iteration {k}: RMS error {:?} %, clipped {clipped:?}, interpolated {:?} (largest floor burst {} frames, {} lost)",
             rounded(Some(&err)),
-            resp.interpolated
+            resp.interpolated,
+            resp.floor_burst_max,
+            resp.floor_samples_dropped
         ));
         if k == 0 {
             done.first_response = Some(y.clone());
@@ -309,8 +311,10 @@ fn play_whole(
             break;
         }
         ctx.say(&format!(
-            "iteration {k}: the play lost {lost} of {samples} floor samples (more than {:.0} %): playing it again ({} of {MAX_PLAYS_PER_DRIVE})",
+            "iteration {k}: the play lost {lost} of {samples} floor samples (more than {:.0} %; largest floor burst {} frames, {} lost): playing it again ({} of {MAX_PLAYS_PER_DRIVE})",
             MAX_LOST_FRACTION * 100.0,
+            played.0.floor_burst_max,
+            played.0.floor_samples_dropped,
             again + 1
         ));
         played = play_span(ctx, plan(), launch, r, band_hz)?;

@@ -376,7 +376,7 @@ impl Emulator {
     /// One line: ticks, steps, setpoints, frames, timing.
     pub fn summary(&self) -> String {
         format!(
-            "{} ticks ({} plant steps), {} setpoints received ({} sets incomplete), {} frames sent, overruns {} (skipped {}), lateness p50 {:.0} p99 {:.0} max {:.0} µs, compute p99 {:.0} max {:.0} µs, rx rejected {}",
+            "{} ticks ({} plant steps), {} setpoints received ({} sets incomplete), {} frames sent, overruns {} (skipped {}), lateness p50 {:.0} p99 {:.0} max {:.0} µs, compute p99 {:.0} max {:.0} µs, rx rejected {}, rx lost {}",
             self.tick,
             self.steps,
             self.plant.setpoints_received,
@@ -389,7 +389,8 @@ impl Emulator {
             self.lateness.max_us(),
             self.compute.quantile_us(0.99),
             self.compute.max_us(),
-            self.decoder.rejected.total()
+            self.decoder.rejected.total(),
+            self.decoder.lost_frames()
         )
     }
 
@@ -419,6 +420,7 @@ impl Emulator {
             "bridge_states": self.seen.bridge_states,
             "acks": self.seen.acks,
             "rx_rejected": self.decoder.rejected.total(),
+            "rx_lost_frames": self.decoder.lost_frames(),
         })
     }
 }
