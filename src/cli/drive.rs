@@ -84,6 +84,11 @@ struct IterateArgs {
     /// Play drives the limiter would clip on more than 5 % of their samples.
     #[arg(long)]
     allow_clipping: bool,
+    /// Plays of a drive again, at most, when its play lost more than 2 % of
+    /// the floor samples (0: update from every play, gaps interpolated; for
+    /// a link known to lose that many).
+    #[arg(long, default_value_t = 2)]
+    replays: usize,
     /// Output directory: drive_k.csv, response_k.csv, report/.
     #[arg(long)]
     out: PathBuf,
@@ -173,6 +178,7 @@ fn run_iterate(a: IterateArgs) -> Result<ExitCode> {
         tolerance_pct: a.tolerance,
         inverse,
         allow_clipping: a.allow_clipping,
+        replays: a.replays,
     };
     let done = iterate(&ctx, &frf, &target, target.model_setpoints.clone(), &o, &a.out)?;
     let report_dir = a.out.join("report");

@@ -373,12 +373,24 @@ pub struct Recorder {
     pub messages: u64,
 }
 
-/// The longest a chunk stays open: at this interval of log time the
-/// recorder closes its chunk and writes it out to the file (not only to its
-/// buffer), so a SIGKILL or power cut of the process loses at most the last
-/// interval; `recover` keeps every complete chunk. Chunks also close at
-/// 256 KiB of messages (about 0.25 s of a rig session).
+/// What a SIGKILL or power cut of the process may lose at most: the last
+/// interval of log time before it. The recorder closes its chunk and
+/// writes it out to the file (not only to its buffer) every half interval
+/// ([`CHUNK_CLOSE_NS`]), which leaves the other half for the recorder's lag
+/// behind the loop and the chunk's compression; `recover` keeps every
+/// complete chunk.
 pub const CHUNK_INTERVAL_NS: u64 = 1_000_000_000;
+
+/// Log time after which the open chunk is closed. Chunks are closed by
+/// time, not size, because the MCAP writer holds an index entry (about
+/// 1 KB with 35 channels) per chunk until it writes the summary: 256 KiB
+/// chunks (about 17 a second in a rig session) grew the bridge by
+/// 0.8 MB a minute in the 20-minute soak.
+pub const CHUNK_CLOSE_NS: u64 = CHUNK_INTERVAL_NS / 2;
+
+/// Chunks close at this many bytes of messages before [`CHUNK_CLOSE_NS`]
+/// only at rates far above a rig session's (about 3 MB/s uncompressed).
+const CHUNK_MAX_BYTES: u64 = 32 << 20;
 
 fn mcap_file(
     path: &Path,
@@ -394,8 +406,7 @@ fn mcap_file(
         .compression(Some(Compression::Zstd))
         .profile("")
         .library(concat!("roller-hil ", env!("CARGO_PKG_VERSION")))
-        // Small chunks bound what a SIGKILL can lose (recover keeps every complete chunk).
-        .chunk_size(Some(256 * 1024))
+        .chunk_size(Some(CHUNK_MAX_BYTES))
         .create(BufWriter::with_capacity(64 << 10, file))
         .map_err(|e| err(&e))?;
     let meta = BTreeMap::new();
@@ -537,11 +548,11 @@ impl Recorder {
         self.close_chunk_if_due(now)
     }
 
-    /// Writes the open chunk out once it spans [`CHUNK_INTERVAL_NS`].
+    /// Writes the open chunk out once it spans [`CHUNK_CLOSE_NS`].
     fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<(), McapError> {
         let Some(w) = self.w.as_mut() else { return Ok(()) };
         let since = *self.chunk_since_ns.get_or_insert(now_ns);
-        if now_ns.saturating_sub(since) >= CHUNK_INTERVAL_NS {
+        if now_ns.saturating_sub(since) >= CHUNK_CLOSE_NS {
             w.flush().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
             self.chunk_since_ns = Some(now_ns);
         }

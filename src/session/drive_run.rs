@@ -166,6 +166,9 @@ pub struct IterateOptions {
     pub tolerance_pct: f64,
     pub inverse: InverseOptions,
     pub allow_clipping: bool,
+    /// Plays of a drive again at most when a play lost more than
+    /// [`MAX_LOST_FRACTION`] of its floor samples.
+    pub replays: usize,
 }
 
 /// One iteration's result.
@@ -244,7 +247,7 @@ pub fn iterate(
             }
         }
         drive_files::write_drive(&out.join(format!("drive_{k}.csv")), &d, target.t0_s - law::PAD_S)?;
-        let (resp, y, err) = match play_whole(ctx, || plan(&d), &launch, r, o.inverse.band_hz, k) {
+        let (resp, y, err) = match play_whole(ctx, || plan(&d), &launch, (r, o.inverse.band_hz), k, o.replays) {
             Ok(x) => x,
             Err(e) => return Ok(stopped(done, &format!("iteration {k}"), e)),
         };
@@ -289,33 +292,31 @@ type Played = (Response, Vec<Vec<f64>>, Vec<f64>);
 /// from it: the update would fit the gaps, not the rig. Seen on a loaded
 /// 2-core host: 600-2400 of 10 000 samples lost in one play, 40-350 in the next.
 const MAX_LOST_FRACTION: f64 = 0.02;
-/// Plays of one drive at most, when each loses too many samples.
-const MAX_PLAYS_PER_DRIVE: usize = 3;
-
-/// [`play_span`], played again (up to [`MAX_PLAYS_PER_DRIVE`] in all) while
-/// the response lost more than [`MAX_LOST_FRACTION`] of its floor samples;
-/// the last play stands, and its count is reported with it.
+/// [`play_span`], played again (up to `replays` times) while the response
+/// lost more than [`MAX_LOST_FRACTION`] of its floor samples; the last play
+/// stands, and its count is reported with it.
 fn play_whole(
     ctx: &RigContext,
     plan: impl Fn() -> DrivePlan,
     launch: &Launch,
-    r: &[Vec<f64>],
-    band_hz: (f64, f64),
+    (r, band_hz): (&[Vec<f64>], (f64, f64)),
     k: usize,
+    replays: usize,
 ) -> Result<Played, DriveError> {
     let mut played = play_span(ctx, plan(), launch, r, band_hz)?;
-    for again in 1..MAX_PLAYS_PER_DRIVE {
+    for again in 1..=replays {
         let samples = played.0.floors_m_s2.first().map_or(0, Vec::len).max(1);
         let lost = played.0.interpolated.iter().copied().max().unwrap_or(0);
         if (lost as f64) <= MAX_LOST_FRACTION * samples as f64 {
             break;
         }
         ctx.say(&format!(
-            "iteration {k}: the play lost {lost} of {samples} floor samples (more than {:.0} %; largest floor burst {} frames, {} lost): playing it again ({} of {MAX_PLAYS_PER_DRIVE})",
+            "iteration {k}: the play lost {lost} of {samples} floor samples (more than {:.0} %; largest floor burst {} frames, {} lost): playing it again ({} of {})",
             MAX_LOST_FRACTION * 100.0,
             played.0.floor_burst_max,
             played.0.floor_samples_dropped,
-            again + 1
+            again + 1,
+            replays + 1
         ));
         played = play_span(ctx, plan(), launch, r, band_hz)?;
     }

@@ -781,8 +781,25 @@ pub fn drive_iteration(link: Link, name: &str, fall: f64) {
     common::floors_only(std::path::Path::new(&sim), &target);
     let out = dir.join("iter").display().to_string();
     let t = target.display().to_string();
-    let args =
-        ["drive", "iterate", &l, "--frf", &frf, "--target", &t, "--iterations", "3", "--tolerance", "3", "--out", &out];
+    // No replays of lossy plays: here every play loses that many (the
+    // replays took the iteration past its time limit beside a busy core).
+    let args = [
+        "drive",
+        "iterate",
+        &l,
+        "--frf",
+        &frf,
+        "--target",
+        &t,
+        "--iterations",
+        "3",
+        "--tolerance",
+        "3",
+        "--replays",
+        "0",
+        "--out",
+        &out,
+    ];
     let o = run(&args, "iterate", 90.0);
     stop_peer(emu, "emulator");
     let s = json(&dir.join("iter/report/summary.json"));
