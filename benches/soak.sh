@@ -112,9 +112,10 @@ checks = {
 # SOAK_CI=1 (CI beside a busy core): overruns are reported, not judged;
 # the rig must still never fault.
 import os
-# RSS is judged only for a gross leak there (4 MiB a minute): the full soak
-# measured about 0.8 MB/min of steady growth (benches/results/soak-20min),
-# which a 1 MiB bound on one minute would pass or fail by chance.
+# RSS is judged only for a gross leak there (4 MiB a minute): the MCAP
+# writer's chunk index grows steadily (about 1 KB per chunk, 2 chunks a
+# second: 0.13 MB/min), which a 1 MiB bound on one minute would pass or
+# fail by chance.
 if os.environ.get("SOAK_CI"):
     span_min = max((late[-1]["t_s"] - late[0]["t_s"]) / 60, 1 / 6)
     checks = {("rig never faulted (overruns reported only)" if k.startswith("overruns") else k):
@@ -128,7 +129,12 @@ result = {
     "bridge_fds": sorted({r["bridge_fds"] for r in late}), "bridge_threads": sorted({r["bridge_threads"] for r in late}),
     "emulator_rss_kib_range": [min(r["emulator_rss_kib"] or 0 for r in late), max(r["emulator_rss_kib"] or 0 for r in late)],
     "mcap_bytes": rows[-1]["mcap_bytes"] if rows else 0, "mcap_messages": stats.message_count,
-    "mcap_seat_messages": topics.get("/seat/accel"), "status": status, "checks": checks, "pass": all(checks.values()),
+    "mcap_seat_messages": topics.get("/seat/accel"), "mcap_chunks": len(summary.chunk_indexes),
+    # What the growth would be per chunk written after the first minute, if
+    # the chunk index (kept by the writer until the summary) were all of it.
+    "bridge_rss_growth_per_chunk_b": round(rss_growth_kib * 1024 / max(1, len(summary.chunk_indexes)
+        * (late[-1]["t_s"] - late[0]["t_s"]) / max(1, rows[-1]["t_s"] if rows else 1))),
+    "status": status, "checks": checks, "pass": all(checks.values()),
     "series": rows,
 }
 json.dump(result, open(f"{out}/soak.json", "w"), indent=1)
@@ -151,6 +157,6 @@ svg = f"""<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-
 open(f"{out}/soak-rss.svg", "w").write(svg)
 for k, v in checks.items():
     print(("PASS " if v else "FAIL ") + k)
-print(json.dumps({k: result[k] for k in ["minutes", "ticks", "overruns", "dropped_records", "bridge_rss_growth_kib", "bridge_fds", "bridge_threads", "mcap_bytes", "mcap_messages"]}))
+print(json.dumps({k: result[k] for k in ["minutes", "ticks", "overruns", "dropped_records", "bridge_rss_growth_kib", "bridge_fds", "bridge_threads", "mcap_bytes", "mcap_messages", "mcap_chunks", "bridge_rss_growth_per_chunk_b"]}))
 sys.exit(0 if result["pass"] else 1)
 PY
