@@ -6,6 +6,7 @@
 //! returns the setpoints, the state and the acks. Time is the tick count,
 //! so every case is tested without a clock or a bus.
 
+use std::collections::VecDeque;
 use std::f64::consts::PI;
 
 use super::limiter::{Command, Limiter};
@@ -216,43 +217,6 @@ pub const MAX_FLOOR_SAMPLES: usize = 8;
 /// (`session::drive`), so a frame that waited here still pairs.
 pub const FLOOR_FIFO: usize = 512;
 
-/// Floor frames waiting to be handed on: a fixed ring, no allocation.
-#[derive(Debug, Clone)]
-struct FloorFifo {
-    ring: Box<[FloorSample; FLOOR_FIFO]>,
-    head: usize,
-    len: usize,
-    /// Frames that arrived in the current tick.
-    this_tick: u32,
-}
-
-impl FloorFifo {
-    fn new() -> Self {
-        Self { ring: Box::new([FloorSample::default(); FLOOR_FIFO]), head: 0, len: 0, this_tick: 0 }
-    }
-
-    /// Queues `s`; `false` when full (the newest frame is the one lost, so
-    /// what waits stays in order).
-    fn push(&mut self, s: FloorSample) -> bool {
-        self.this_tick += 1;
-        if self.len == FLOOR_FIFO {
-            return false;
-        }
-        self.ring[(self.head + self.len) % FLOOR_FIFO] = s;
-        self.len += 1;
-        true
-    }
-
-    fn pop(&mut self) -> Option<FloorSample> {
-        if self.len == 0 {
-            return None;
-        }
-        let s = self.ring[self.head];
-        (self.head, self.len) = ((self.head + 1) % FLOOR_FIFO, self.len - 1);
-        Some(s)
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct FaultRamp {
     start_tick: u64,
@@ -273,7 +237,11 @@ pub struct RigController {
     fb_last: [Option<u64>; 4],
     floor_last: [Option<u64>; 2],
     echo_age_at_arrival: [u64; 2],
-    floor_fifo: FloorFifo,
+    /// Floor frames waiting to be handed on, at most [`FLOOR_FIFO`]
+    /// (allocated once: pushes never grow it).
+    floor_fifo: VecDeque<FloorSample>,
+    /// Floor frames that arrived in the current tick.
+    floor_this_tick: u32,
     invalid_streak: [u32; 7],
     range_streak: [u32; 7],
     ramp: Option<FaultRamp>,
@@ -303,7 +271,8 @@ impl RigController {
             fb_last: [None; 4],
             floor_last: [None; 2],
             echo_age_at_arrival: [0; 2],
-            floor_fifo: FloorFifo::new(),
+            floor_fifo: VecDeque::with_capacity(FLOOR_FIFO),
+            floor_this_tick: 0,
             invalid_streak: [0; 7],
             range_streak: [0; 7],
             ramp: None,
@@ -334,7 +303,7 @@ impl RigController {
     pub fn begin_tick(&mut self, tick: u64) {
         self.tick = tick;
         self.out.acks = [None; 2];
-        self.floor_fifo.this_tick = 0;
+        self.floor_this_tick = 0;
     }
 
     /// A valid `RIG_HEARTBEAT` arrived (`rig_state`: the rig's own state code).
@@ -375,7 +344,11 @@ impl RigController {
             echo_tick: self.tick.saturating_sub(self.echo_age_at_arrival[k]),
             accel_m_s2,
         };
-        if !self.floor_fifo.push(s) {
+        self.floor_this_tick += 1;
+        // Full: the newest frame is the one lost, so what waits stays in order.
+        if self.floor_fifo.len() < FLOOR_FIFO {
+            self.floor_fifo.push_back(s);
+        } else {
             self.out.floor_samples_dropped += 1;
         }
     }
@@ -384,13 +357,13 @@ impl RigController {
     fn hand_on_floor_samples(&mut self) {
         let mut n = 0;
         while n < MAX_FLOOR_SAMPLES
-            && let Some(s) = self.floor_fifo.pop()
+            && let Some(s) = self.floor_fifo.pop_front()
         {
             self.out.floor_samples[n] = s;
             n += 1;
         }
         self.out.floor_sample_count = n as u8;
-        self.out.floor_burst_max = self.out.floor_burst_max.max(self.floor_fifo.this_tick);
+        self.out.floor_burst_max = self.out.floor_burst_max.max(self.floor_this_tick);
     }
 
     /// A valid `RIG_SEAT_ACCEL` arrived.
