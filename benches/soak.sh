@@ -11,7 +11,8 @@
 # MCAP opens in the PyPI reader with a summary that counts every tick.
 # Writes soak.json and soak-rss.svg into OUT_DIR (default
 # benches/results/soak-<MINUTES>min). SOAK_CI=1 (CI, beside a busy core)
-# reports overruns without judging them and judges RSS for a gross leak only.
+# reports overruns without judging them. The recording splits into parts
+# every 5 min (the launch default), which bounds the writer's chunk index.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:?usage: benches/soak.sh MINUTES [OUT_DIR]}
@@ -69,7 +70,7 @@ sample() { # pid -> rss_kib fds threads
 t0=$(date +%s)
 while kill -0 $run 2>/dev/null; do
   now=$(( $(date +%s) - t0 ))
-  size=$(stat -c %s "$work/soak.mcap" 2>/dev/null || echo 0)
+  size=$( (stat -c %s "$work"/soak*.mcap 2>/dev/null || true) | awk '{n += $1} END {print n + 0}')   # all parts
   echo "$now $(sample $run) $(sample $emu) $size" >> "$work/samples.txt"
   sleep 10
 done
@@ -92,10 +93,18 @@ for line in open(f"{work}/samples.txt"):
                  "emulator_rss_kib": None if f[4] == "-" else int(f[4]), "mcap_bytes": int(f[7])})
 late = [r for r in rows if r["t_s"] >= 60] or rows[-1:]
 status = json.load(open(f"{work}/status.json"))
-with open(f"{work}/soak.mcap", "rb") as fh:
-    summary = make_reader(fh).get_summary()
-stats = summary.statistics
-topics = {summary.channels[c].topic: n for c, n in stats.channel_message_counts.items()}
+# The recording's parts (soak.mcap, soak.001.mcap, ...), as the bridge
+# listed them; each must open alone with its own summary.
+parts = status.get("mcap_parts") or [f"{work}/soak.mcap"]
+topics, messages, chunks = {}, 0, 0
+for part in parts:
+    with open(part, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    for c, n in summary.statistics.channel_message_counts.items():
+        t = summary.channels[c].topic
+        topics[t] = topics.get(t, 0) + n
+    messages += summary.statistics.message_count
+    chunks += len(summary.chunk_indexes)
 ticks = status.get("ticks") or status.get("loop", {}).get("ticks")
 loop = status
 overruns = loop.get("overruns", 0)
@@ -107,33 +116,22 @@ checks = {
     "bridge threads flat after the first minute": len({r["bridge_threads"] for r in late}) == 1,
     "no dropped records": dropped == 0 and status.get("recorder", {}).get("dropped", 0) == 0,
     "overruns under 1 % of ticks, rig never faulted": run_rc == 0 and ticks and overruns < 0.01 * ticks,
-    "MCAP summary counts every tick": ticks and topics.get("/seat/accel") == ticks,
+    "MCAP parts' summaries count every tick": ticks and topics.get("/seat/accel") == ticks,
 }
 # SOAK_CI=1 (CI beside a busy core): overruns are reported, not judged;
 # the rig must still never fault.
 import os
-# RSS is judged only for a gross leak there (4 MiB a minute): the MCAP
-# writer's chunk index grows steadily (about 1 KB per chunk, 2 chunks a
-# second: 0.13 MB/min), which a 1 MiB bound on one minute would pass or
-# fail by chance.
 if os.environ.get("SOAK_CI"):
-    span_min = max((late[-1]["t_s"] - late[0]["t_s"]) / 60, 1 / 6)
     checks = {("rig never faulted (overruns reported only)" if k.startswith("overruns") else k):
               (run_rc == 0 if k.startswith("overruns") else v) for k, v in checks.items()}
-    checks.pop("bridge RSS growth after the first minute <= 1 MiB")
-    checks["bridge RSS growth under 4 MiB/min (CI)"] = rss_growth_kib <= 4096 * span_min
 result = {
     "minutes": minutes, "samples": len(rows), "run_exit_code": run_rc, "ticks": ticks, "overruns": overruns,
     "dropped_records": dropped, "bridge_rss_kib_first_minute_end": late[0]["bridge_rss_kib"],
     "bridge_rss_kib_end": late[-1]["bridge_rss_kib"], "bridge_rss_growth_kib": rss_growth_kib,
     "bridge_fds": sorted({r["bridge_fds"] for r in late}), "bridge_threads": sorted({r["bridge_threads"] for r in late}),
     "emulator_rss_kib_range": [min(r["emulator_rss_kib"] or 0 for r in late), max(r["emulator_rss_kib"] or 0 for r in late)],
-    "mcap_bytes": rows[-1]["mcap_bytes"] if rows else 0, "mcap_messages": stats.message_count,
-    "mcap_seat_messages": topics.get("/seat/accel"), "mcap_chunks": len(summary.chunk_indexes),
-    # What the growth would be per chunk written after the first minute, if
-    # the chunk index (kept by the writer until the summary) were all of it.
-    "bridge_rss_growth_per_chunk_b": round(rss_growth_kib * 1024 / max(1, len(summary.chunk_indexes)
-        * (late[-1]["t_s"] - late[0]["t_s"]) / max(1, rows[-1]["t_s"] if rows else 1))),
+    "mcap_bytes": rows[-1]["mcap_bytes"] if rows else 0, "mcap_messages": messages,
+    "mcap_seat_messages": topics.get("/seat/accel"), "mcap_chunks": chunks, "mcap_parts": len(parts),
     "status": status, "checks": checks, "pass": all(checks.values()),
     "series": rows,
 }
@@ -157,6 +155,6 @@ svg = f"""<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-
 open(f"{out}/soak-rss.svg", "w").write(svg)
 for k, v in checks.items():
     print(("PASS " if v else "FAIL ") + k)
-print(json.dumps({k: result[k] for k in ["minutes", "ticks", "overruns", "dropped_records", "bridge_rss_growth_kib", "bridge_fds", "bridge_threads", "mcap_bytes", "mcap_messages", "mcap_chunks", "bridge_rss_growth_per_chunk_b"]}))
+print(json.dumps({k: result[k] for k in ["minutes", "ticks", "overruns", "dropped_records", "bridge_rss_growth_kib", "bridge_fds", "bridge_threads", "mcap_bytes", "mcap_messages", "mcap_chunks", "mcap_parts"]}))
 sys.exit(0 if result["pass"] else 1)
 PY

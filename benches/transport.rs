@@ -135,7 +135,7 @@ fn recorder_throughput() -> serde_json::Value {
         r.outputs.seat_accel_m_s2 = (tick as f64 * 0.01).sin();
         rec.tick(&r).unwrap();
     }
-    let messages = rec.finish().unwrap();
+    let messages = rec.finish().unwrap().messages;
     let s = t0.elapsed().as_secs_f64();
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let _ = std::fs::remove_file(&path);

@@ -33,7 +33,8 @@ pub struct ReplayError {
     pub message: String,
 }
 
-fn sorted(mut ev: Vec<Event>) -> Vec<Event> {
+/// Events in time order, from 0 at the first.
+pub fn in_order(mut ev: Vec<Event>) -> Vec<Event> {
     ev.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     if let Some(t0) = ev.first().map(|e| e.t_s) {
         for e in &mut ev {
@@ -47,8 +48,16 @@ fn sorted(mut ev: Vec<Event>) -> Vec<Event> {
 /// (onto zenoh, under the topic's name), at their recorded times. A damaged
 /// file replays up to the damage, which is reported.
 pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>), ReplayError> {
-    use crate::io::mcap_read::{Stop, each_message};
     let mut ev = Vec::new();
+    let damage = mcap_events(file, bytes, &mut ev)?;
+    Ok((in_order(ev), damage))
+}
+
+/// The events of one MCAP file (one part of a recording), added to `ev`
+/// at their absolute log times; the damage, if the file has any.
+pub fn mcap_events(file: &str, bytes: &[u8], ev: &mut Vec<Event>) -> Result<Option<String>, ReplayError> {
+    use crate::io::mcap_read::{Stop, each_message};
+    let before = ev.len();
     let res = each_message(bytes, |k, m| {
         let t_s = m.log_time as f64 * 1e-9;
         if m.topic == "/can/tx" {
@@ -66,13 +75,14 @@ pub fn from_mcap(file: &str, bytes: &[u8]) -> Result<(Vec<Event>, Option<String>
         }
         Ok(())
     });
-    let damage = match res {
-        Ok(_) => None,
+    match res {
+        Ok(_) => Ok(None),
         // A damaged file replays up to the damage, which is reported.
-        Err(Stop::Damage(why)) => Some(format!("{file}: {why}; replaying the {} events before it", ev.len())),
-        Err(Stop::Callback(why)) => return Err(ReplayError { file: file.into(), message: why }),
-    };
-    Ok((sorted(ev), damage))
+        Err(Stop::Damage(why)) => {
+            Ok(Some(format!("{file}: {why}; replaying the {} events before it", ev.len() - before)))
+        }
+        Err(Stop::Callback(why)) => Err(ReplayError { file: file.into(), message: why }),
+    }
 }
 
 /// A `/can/tx` message (`{"id":…,"data":"0A1B…","extended":…,"fd":…}`) as a frame.
@@ -102,7 +112,7 @@ fn can_tx_frame(json: &[u8]) -> Result<Frame, String> {
 pub fn from_candump(file: &str, text: &str) -> Result<Vec<Event>, ReplayError> {
     let entries = candump::parse(file, text)
         .map_err(|e| ReplayError { file: file.into(), message: format!("line {}: {}", e.line, e.message) })?;
-    Ok(sorted(entries.into_iter().map(|e| Event { t_s: e.t_s(), payload: Payload::Can(e.frame) }).collect()))
+    Ok(in_order(entries.into_iter().map(|e| Event { t_s: e.t_s(), payload: Payload::Can(e.frame) }).collect()))
 }
 
 /// Measured floor accelerations of a CSV (`t_s`, `floor1..4_accel_m_s2`):
@@ -131,12 +141,12 @@ pub fn from_measured_csv(rec: &Record, db: &Database) -> Result<Vec<Event>, Repl
         ev.push(Event { t_s: t, payload: Payload::Can(ma.encode(&[0.0, 0.0, cols[0][k], cols[1][k]], c).0) });
         ev.push(Event { t_s: t, payload: Payload::Can(mb.encode(&[0.0, 0.0, cols[2][k], cols[3][k]], c).0) });
     }
-    Ok(sorted(ev))
+    Ok(in_order(ev))
 }
 
 /// Keeps the events with `from ≤ t < to`, re-based to start at zero.
 pub fn window(ev: Vec<Event>, from_s: f64, to_s: Option<f64>) -> Vec<Event> {
-    sorted(ev.into_iter().filter(|e| e.t_s >= from_s && to_s.is_none_or(|t| e.t_s < t)).collect())
+    in_order(ev.into_iter().filter(|e| e.t_s >= from_s && to_s.is_none_or(|t| e.t_s < t)).collect())
 }
 
 #[cfg(test)]

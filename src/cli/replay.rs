@@ -59,12 +59,17 @@ fn load(a: &ReplayArgs) -> Result<Vec<Event>> {
     let ext = a.file.extension().and_then(|e| e.to_str()).unwrap_or("");
     Ok(match ext {
         "mcap" => {
-            let bytes = std::fs::read(&a.file).with_context(|| format!("reading {name}"))?;
-            let (ev, damage) = replay::from_mcap(&name, &bytes)?;
-            if let Some(d) = damage {
-                eprintln!("replay: warning: {d}");
+            // A recording's parts replay as one; damage ends it there.
+            let mut ev = Vec::new();
+            for part in roller_hil::io::mcap_rec::recording_parts(&a.file) {
+                let name = part.display().to_string();
+                let bytes = std::fs::read(&part).with_context(|| format!("reading {name}"))?;
+                if let Some(d) = replay::mcap_events(&name, &bytes, &mut ev)? {
+                    eprintln!("replay: warning: {d}");
+                    break;
+                }
             }
-            ev
+            replay::in_order(ev)
         }
         "csv" => {
             let rec = Record::from_csv(&name, &read_file(&a.file)?)?;

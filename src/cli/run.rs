@@ -200,9 +200,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 /// timing, model fault, bus counters and saturated sensors.
 fn report(launch: &Launch, o: &Outcome) {
     let report = &o.report;
-    if let (Some(p), Some(n)) = (&launch.mcap, o.recorded.mcap_messages) {
+    if let (Some(p), Some(m)) = (&launch.mcap, o.recorded.mcap.as_ref()) {
         let drops = report.dropped_records + o.counters.log_dropped.load(Ordering::Relaxed);
-        eprintln!("recorded {n} messages to {} ({} dropped)", p.display(), drops);
+        let parts = match m.parts.len() {
+            0 | 1 => String::new(),
+            n => format!(" and {} parts after it, to {}", n - 1, m.parts[n - 1].display()),
+        };
+        eprintln!("recorded {} messages to {}{parts} ({drops} dropped)", m.messages, p.display());
     }
     if let Some(f) = &o.foxglove {
         eprintln!("foxglove: served {} messages on port {} ({} dropped at its queue)", f.sent, f.port, f.dropped);

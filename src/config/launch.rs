@@ -50,13 +50,15 @@
 //! csv = "out/run.csv"            # the per-tick record, as `simulate` writes it
 //! status = "out/status.json"     # loop and bus statistics at the end
 //! mcap = "out/run.mcap"          # everything, for Foxglove and friends
+//! mcap_part_s = 300              # s of log time per file (default 300; 0: one file):
+//!                                # then out/run.001.mcap, out/run.002.mcap, ...
 //! ```
 //!
 //! Relative paths are relative to the launch file's directory.
 
 use std::path::{Path, PathBuf};
 
-use super::doc::TomlDoc;
+use super::doc::{Check, TomlDoc};
 use super::error::ConfigError;
 use crate::model::MountKind;
 use crate::rt::pacing::OverrunPolicy;
@@ -151,7 +153,17 @@ pub struct Launch {
     pub csv: Option<PathBuf>,
     pub status: Option<PathBuf>,
     pub mcap: Option<PathBuf>,
+    /// Log time per MCAP file, ns; `None` records one file however long the
+    /// run (see [`DEFAULT_MCAP_PART_S`]).
+    pub mcap_part_ns: Option<u64>,
 }
+
+/// Log time per MCAP file of a run, s, unless `[outputs] mcap_part_s` says
+/// otherwise. An indexed MCAP file keeps its chunk index (about 1 KB per
+/// 0.5 s chunk) in memory until it is closed, so one file for a day-long run
+/// would grow the bridge by about 170 MB; 5-minute parts hold it under
+/// 1 MiB, as `ros2 bag` splits by duration.
+pub const DEFAULT_MCAP_PART_S: f64 = 300.0;
 
 /// Parses a launch file; `file` resolves relative paths.
 // Long by design: the file's keys in file order, each read, checked and
@@ -286,11 +298,15 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
     };
 
     let (mut csv, mut status, mut mcap) = (None, None, None);
+    let mut part_s = DEFAULT_MCAP_PART_S;
     if root.has("outputs") {
         let o = root.table("outputs")?;
         csv = o.opt_string("csv")?.map(path);
         status = o.opt_string("status")?.map(path);
         mcap = o.opt_string("mcap")?.map(path);
+        if o.has("mcap_part_s") {
+            part_s = o.checked("mcap_part_s", "s", Check::Within(0.0, 86_400.0))?;
+        }
         o.finish()?;
     }
     root.finish()?;
@@ -313,6 +329,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         csv,
         status,
         mcap,
+        mcap_part_ns: (part_s > 0.0).then_some((part_s * 1e9) as u64),
     })
 }
 

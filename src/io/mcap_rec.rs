@@ -114,10 +114,15 @@ fn read_all(path: &Path) -> Result<(String, Vec<u8>), McapError> {
     Ok((name, bytes))
 }
 
-/// Recorded ingest samples `(tick, sensor, value)` of a recording.
+/// Recorded ingest samples `(tick, sensor, value)` of a recording (all its
+/// parts).
 pub fn read_ingest(path: &Path) -> Result<Vec<(u64, usize, f64)>, McapError> {
-    let (name, bytes) = read_all(path)?;
-    read_ingest_bytes(&name, &bytes)
+    let mut out = Vec::new();
+    for p in recording_parts(path) {
+        let (name, bytes) = read_all(&p)?;
+        out.extend(read_ingest_bytes(&name, &bytes)?);
+    }
+    Ok(out)
 }
 
 /// [`read_ingest`] of a recording in memory.
@@ -149,6 +154,10 @@ fn field_u64(v: &serde_json::Value, key: &str) -> Result<u64, String> {
 fn field_f64(v: &serde_json::Value, key: &str) -> Result<f64, String> {
     if v[key].is_null() { Ok(f64::NAN) } else { v[key].as_f64().ok_or_else(|| format!("no {key}")) }
 }
+
+/// The most ticks a schedule may skip (records the recorder dropped at a
+/// stall): 1 s at 1 kHz.
+const MAX_SCHEDULE_GAP_TICKS: u64 = 1000;
 
 /// One `/loop/schedule` message: `(tick, slot, health)`.
 fn parse_schedule(v: &serde_json::Value) -> Result<(u64, u64, LoopHealth), String> {
@@ -197,9 +206,14 @@ fn parse_input(v: &serde_json::Value, db: &crate::can::dbc::Database) -> Result<
 /// The loop's input log and schedule of a recording, for an exact replay;
 /// `None` for a recording made before the log existed (replay its
 /// `/ingest` samples instead).
+/// Its parts are read one after the other, as one recording.
 pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option<InputReplay>, McapError> {
-    let (name, bytes) = read_all(path)?;
-    read_replay_bytes(&name, &bytes, db)
+    let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
+    for p in recording_parts(path) {
+        let (name, bytes) = read_all(&p)?;
+        replay_records(&name, &bytes, db, &mut inputs, &mut ticks)?;
+    }
+    Ok(input_replay(inputs, ticks))
 }
 
 /// [`read_replay`] of a recording in memory.
@@ -209,12 +223,42 @@ pub fn read_replay_bytes(
     db: &crate::can::dbc::Database,
 ) -> Result<Option<InputReplay>, McapError> {
     let (mut inputs, mut ticks) = (Vec::new(), Vec::new());
+    replay_records(name, bytes, db, &mut inputs, &mut ticks)?;
+    Ok(input_replay(inputs, ticks))
+}
+
+fn input_replay(mut inputs: Vec<LoggedInput>, ticks: Vec<(u64, LoopHealth)>) -> Option<InputReplay> {
+    if inputs.is_empty() && ticks.is_empty() {
+        return None;
+    }
+    // Stable: consumption order within a tick stays.
+    inputs.sort_by_key(|i| i.tick);
+    Some(InputReplay::new(inputs, ticks))
+}
+
+/// Adds one file's input log and schedule to those of the parts before it.
+fn replay_records(
+    name: &str,
+    bytes: &[u8],
+    db: &crate::can::dbc::Database,
+    inputs: &mut Vec<LoggedInput>,
+    ticks: &mut Vec<(u64, LoopHealth)>,
+) -> Result<(), McapError> {
     each_json(name, bytes, &[INPUTS_TOPIC, SCHEDULE_TOPIC], |topic, v| {
         if topic == INPUTS_TOPIC {
             inputs.push(parse_input(v, db)?);
             return Ok(());
         }
         let (tick, slot, h) = parse_schedule(v)?;
+        // A tick is a number in the file, not a length to allocate: the
+        // schedule is written every rig tick from tick 0, so a jump beyond
+        // this is damage or a later part read alone.
+        if tick > (ticks.len() as u64).saturating_add(MAX_SCHEDULE_GAP_TICKS) {
+            return Err(format!(
+                "schedule tick {tick} jumps past tick {} (an exact replay reads a recording from its first part)",
+                ticks.len()
+            ));
+        }
         let k = tick as usize;
         if ticks.len() <= k {
             // A tick without a schedule record keeps its own number as its slot.
@@ -222,13 +266,7 @@ pub fn read_replay_bytes(
         }
         ticks[k] = (slot, h);
         Ok(())
-    })?;
-    if inputs.is_empty() && ticks.is_empty() {
-        return Ok(None);
-    }
-    // Stable: consumption order within a tick stays.
-    inputs.sort_by_key(|i| i.tick);
-    Ok(Some(InputReplay::new(inputs, ticks)))
+    })
 }
 
 /// The scalar outputs, in [`SCALAR_TOPICS`] order.
@@ -356,11 +394,13 @@ pub trait Tap: Send {
     fn message(&mut self, channel: usize, log_time_ns: u64, payload: &[u8]);
 }
 
-/// An open recording: an MCAP file, a [`Tap`], or both.
+/// An open recording: an MCAP file (or a run of part files), a [`Tap`], or
+/// both.
 pub struct Recorder {
+    /// The open part's path, for errors.
     path: String,
     w: Option<Writer<BufWriter<File>>>,
-    /// MCAP channel id of each channel index.
+    /// MCAP channel id of each channel index (the same in every part).
     mcap_ids: Vec<u16>,
     tap: Option<Box<dyn Tap>>,
     last_rig: Option<(crate::rig::state::RigState, Option<crate::rig::state::FaultCause>)>,
@@ -369,8 +409,46 @@ pub struct Recorder {
     buf: String,
     /// Log time at which the open chunk's interval began.
     chunk_since_ns: Option<u64>,
+    /// The parts written so far (the first is the path asked for), their
+    /// log time each, and when the open one began.
+    parts: Vec<std::path::PathBuf>,
+    part_ns: Option<u64>,
+    part_since_ns: Option<u64>,
+    /// Written again at the start of every part, so each opens alone.
+    attachments: Vec<(String, Vec<u8>, String)>,
     /// Messages written to the file.
     pub messages: u64,
+}
+
+/// What a finished recording wrote.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Finished {
+    pub messages: u64,
+    /// The part files in order; one unless the run outlasted a part.
+    pub parts: Vec<std::path::PathBuf>,
+}
+
+/// Part `k` of the recording that starts at `first`: `first` itself for 0,
+/// else `run.001.mcap`, `run.002.mcap`, ... beside `run.mcap`.
+pub fn part_path(first: &Path, k: usize) -> std::path::PathBuf {
+    if k == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = match first.extension() {
+        Some(ext) => format!("{stem}.{k:03}.{}", ext.to_string_lossy()),
+        None => format!("{stem}.{k:03}"),
+    };
+    first.with_file_name(name)
+}
+
+/// The files of the recording that starts at `first`, in order: `first`
+/// and the parts after it that exist. Every reader of recordings
+/// (`run --inputs`, `replay`) reads them as one.
+pub fn recording_parts(first: &Path) -> Vec<std::path::PathBuf> {
+    let mut v = vec![first.to_path_buf()];
+    v.extend((1..).map(|k| part_path(first, k)).take_while(|p| p.exists()));
+    v
 }
 
 /// What a SIGKILL or power cut of the process may lose at most: the last
@@ -437,6 +515,16 @@ fn mcap_file(
     Ok((w, ids))
 }
 
+/// Removes the parts a previous, longer recording to the same `first` left
+/// behind: the readers would take them for this recording's.
+fn remove_stale_parts(first: &Path) -> Result<(), McapError> {
+    for p in recording_parts(first).into_iter().skip(1) {
+        std::fs::remove_file(&p)
+            .map_err(|e| McapError { path: p.display().to_string(), message: format!("removing a stale part: {e}") })?;
+    }
+    Ok(())
+}
+
 impl Recorder {
     /// Creates `path` and writes the attachments (name, bytes, media type).
     pub fn create(path: &Path, attachments: &[(&str, &[u8], &str)]) -> Result<Self, McapError> {
@@ -451,6 +539,7 @@ impl Recorder {
     ) -> Result<Self, McapError> {
         let (w, mcap_ids) = match path {
             Some(p) => {
+                remove_stale_parts(p)?;
                 let (w, ids) = mcap_file(p, attachments)?;
                 (Some(w), ids)
             }
@@ -466,8 +555,19 @@ impl Recorder {
             clock: WallClock::now(),
             buf: String::with_capacity(1024),
             chunk_since_ns: None,
+            parts: path.map(|p| vec![p.to_path_buf()]).unwrap_or_default(),
+            part_ns: None,
+            part_since_ns: None,
+            attachments: attachments.iter().map(|(n, b, m)| (n.to_string(), b.to_vec(), m.to_string())).collect(),
             messages: 0,
         })
+    }
+
+    /// Starts a new part file after every `part_ns` of log time (`None`:
+    /// one file however long the run).
+    pub fn with_parts(mut self, part_ns: Option<u64>) -> Self {
+        self.part_ns = part_ns.filter(|&n| n > 0);
+        self
     }
 
     fn put(&mut self, ch: usize, log_time: u64, publish_time: u64) -> Result<(), McapError> {
@@ -548,7 +648,8 @@ impl Recorder {
         self.close_chunk_if_due(now)
     }
 
-    /// Writes the open chunk out once it spans [`CHUNK_CLOSE_NS`].
+    /// Writes the open chunk out once it spans [`CHUNK_CLOSE_NS`], and
+    /// moves on to the next part once the open one spans its log time.
     fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<(), McapError> {
         let Some(w) = self.w.as_mut() else { return Ok(()) };
         let since = *self.chunk_since_ns.get_or_insert(now_ns);
@@ -556,6 +657,30 @@ impl Recorder {
             w.flush().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
             self.chunk_since_ns = Some(now_ns);
         }
+        let Some(part_ns) = self.part_ns else { return Ok(()) };
+        let since = *self.part_since_ns.get_or_insert(now_ns);
+        if now_ns.saturating_sub(since) >= part_ns {
+            self.next_part()?;
+            self.part_since_ns = Some(now_ns);
+        }
+        Ok(())
+    }
+
+    /// Finishes the open part (its summary frees the writer's chunk index)
+    /// and opens the next, with the same channels and attachments.
+    fn next_part(&mut self) -> Result<(), McapError> {
+        let Some(mut w) = self.w.take() else { return Ok(()) };
+        w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
+        drop(w);
+        let next = part_path(&self.parts[0], self.parts.len());
+        let att: Vec<(&str, &[u8], &str)> =
+            self.attachments.iter().map(|(n, b, m)| (n.as_str(), b.as_slice(), m.as_str())).collect();
+        let (w, ids) = mcap_file(&next, &att)?;
+        debug_assert_eq!(ids, self.mcap_ids, "every part registers the channels in one order");
+        self.path = next.display().to_string();
+        self.parts.push(next);
+        self.w = Some(w);
+        self.chunk_since_ns = None;
         Ok(())
     }
 
@@ -623,11 +748,11 @@ impl Recorder {
     }
 
     /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<u64, McapError> {
+    pub fn finish(mut self) -> Result<Finished, McapError> {
         if let Some(w) = self.w.as_mut() {
             w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
         }
-        Ok(self.messages)
+        Ok(Finished { messages: self.messages, parts: std::mem::take(&mut self.parts) })
     }
 
     /// Whether messages go to a file (not only to a tap).
@@ -686,5 +811,74 @@ mod tests {
         Recorder::create(&path, &[]).unwrap().finish().unwrap();
         assert_eq!(read_replay(&path, &db).unwrap(), None);
         let _ = std::fs::remove_file(&path);
+    }
+
+    fn tick_at(tick: u64, wake_ns: u64) -> TickRecord {
+        let mut outputs = crate::model::TickOutputs::default();
+        (outputs.tick, outputs.t_s) = (tick, tick as f64 * 1e-3);
+        let rig = crate::rig::controller::RigTick { tick, ..Default::default() };
+        TickRecord {
+            outputs,
+            measured: Default::default(),
+            wake_ns,
+            lateness_ns: 0,
+            compute_ns: 0,
+            state: Default::default(),
+            rig: Some(rig),
+        }
+    }
+
+    #[test]
+    fn a_long_recording_splits_into_parts_that_open_alone_and_read_as_one() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let dir = std::env::temp_dir().join(format!("roller-hil-parts-{}", std::process::id()));
+        let first = dir.join("run.mcap");
+        // A stale part of an earlier, longer recording to the same name.
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(part_path(&first, 9), b"stale").unwrap();
+        std::fs::write(part_path(&first, 1), b"stale").unwrap();
+        let mut rec = Recorder::open(Some(&first), &[("launch.toml", b"x = 1", "application/toml")], None)
+            .unwrap()
+            .with_parts(Some(1_000_000_000));
+        // 3.5 s of 1 ms ticks: parts of 1 s each, the last one half full.
+        for tick in 0..3500 {
+            rec.tick(&tick_at(tick, 1_000_000 * tick)).unwrap();
+        }
+        let done = rec.finish().unwrap();
+        assert_eq!(done.parts, (0..4).map(|k| part_path(&first, k)).collect::<Vec<_>>());
+        assert_eq!(recording_parts(&first), done.parts, "the stale part 9 is no longer reachable");
+        let mut seen = 0;
+        for p in &done.parts {
+            let bytes = std::fs::read(p).unwrap();
+            let summary = mcap::Summary::read(&bytes).unwrap().expect("each part has a summary");
+            assert!(summary.attachment_indexes.iter().any(|a| a.name == "launch.toml"), "{p:?}");
+            seen += mcap::MessageStream::new(&bytes).unwrap().count();
+        }
+        assert_eq!(seen as u64, done.messages);
+        // The parts' schedules join into one, tick by tick.
+        let r = read_replay(&first, &db).unwrap().expect("a schedule");
+        assert_eq!(r.ticks.len(), 3500);
+        assert!(r.ticks.iter().enumerate().all(|(k, (slot, _))| *slot == k as u64));
+        // A later part alone is not a replay: its schedule starts at tick 1000.
+        let alone = read_replay(&done.parts[1], &db).unwrap_err();
+        assert!(alone.message.contains("from its first part"), "{alone}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_schedule_tick_far_ahead_is_refused_not_allocated() {
+        // A tick read from the file used to size the schedule: tick 1e15
+        // asked for 24 PB.
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let path = std::env::temp_dir().join(format!("roller-hil-far-{}.mcap", std::process::id()));
+        let mut rec = Recorder::create(&path, &[]).unwrap();
+        rec.tick(&tick_at(0, 0)).unwrap();
+        let mut far = tick_at(1, 1_000_000);
+        far.outputs.tick = 1_000_000_000_000_000;
+        rec.tick(&far).unwrap();
+        rec.finish().unwrap();
+        let e = read_replay(&path, &db).unwrap_err();
+        let _ = std::fs::remove_file(&path);
+        assert!(e.message.contains("jumps past tick 1"), "{e}");
     }
 }

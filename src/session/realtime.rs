@@ -402,9 +402,7 @@ impl Session {
         let zenoh = self.zenoh.take().map(ZenohPart::join);
         let recorded = match self.recorder_thread.take() {
             Some(h) => h.join().map_err(|_| RunError::Panicked("recorder"))??,
-            None => {
-                Recorded { history: Vec::new(), candump_lines: 0, mcap_messages: None, monitor: None, response: None }
-            }
+            None => Recorded { history: Vec::new(), candump_lines: 0, mcap: None, monitor: None, response: None },
         };
         let (report, rt_notes, rig_last) =
             self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;
@@ -610,11 +608,14 @@ fn recorder_part(
                 ("rig.toml", rig_text.as_bytes(), "application/toml"),
                 ("roller_hil.dbc", EMBEDDED_DBC.as_bytes(), "text/plain"),
             ];
-            Some(Recorder::open(
-                p.as_deref(),
-                &attachments,
-                tap.map(|t| Box::new(t) as Box<dyn crate::io::mcap_rec::Tap>),
-            )?)
+            Some(
+                Recorder::open(
+                    p.as_deref(),
+                    &attachments,
+                    tap.map(|t| Box::new(t) as Box<dyn crate::io::mcap_rec::Tap>),
+                )?
+                .with_parts(launch.mcap_part_ns),
+            )
         }
     };
     Ok(RecorderPart {

@@ -48,8 +48,8 @@ pub struct Recorded {
     pub history: Vec<StatusRecord>,
     /// candump lines written.
     pub candump_lines: u64,
-    /// MCAP messages written, when recording.
-    pub mcap_messages: Option<u64>,
+    /// MCAP messages and part files written, when recording.
+    pub mcap: Option<crate::io::mcap_rec::Finished>,
     /// The live rig comparison, when a rig is driven.
     pub monitor: Option<RigMonitor>,
     /// The rig's response to a played drive.
@@ -188,11 +188,11 @@ impl RecorderPart {
             w.flush().map_err(|source| RunError::File { path: path.clone(), source })?;
         }
         self.progress.finish();
-        let mcap_messages = match self.mcap.take() {
+        let mcap = match self.mcap.take() {
             Some(m) => Some(m.finish()?),
             None => None,
         };
         let response = self.response.map(super::drive::ResponseCapture::finish);
-        Ok(Recorded { history, candump_lines, mcap_messages, monitor: self.monitor, response })
+        Ok(Recorded { history, candump_lines, mcap, monitor: self.monitor, response })
     }
 }
