@@ -12,7 +12,8 @@
 # Writes soak.json and soak-rss.svg into OUT_DIR (default
 # benches/results/soak-<MINUTES>min). SOAK_CI=1 (CI, beside a busy core)
 # reports overruns without judging them. The recording splits into parts
-# every 5 min (the launch default), which bounds the writer's chunk index.
+# every 5 min (the launch default), which bounds the writer's chunk index;
+# SOAK_PART_S=S sets the part length (CI uses short parts to check them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:?usage: benches/soak.sh MINUTES [OUT_DIR]}
@@ -53,6 +54,7 @@ auto_start = true
 [outputs]
 status = "$work/status.json"
 mcap = "$work/soak.mcap"
+mcap_part_s = ${SOAK_PART_S:-300}
 TOML
 
 # The terrain repeats after the scenario's track; the loop runs on regardless.

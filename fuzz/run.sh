@@ -2,13 +2,17 @@
 # fuzz/run.sh SECONDS [TARGET...]: runs every fuzz target (or the ones named)
 # for SECONDS each and prints executions and crashes per target. Needs the
 # nightly toolchain and cargo-fuzz (`cargo install cargo-fuzz`). JOBS=N runs
-# N targets at a time (default 1). Exit status 1 if any target crashed,
+# N targets at a time (default 1). RUNS=N stops a target after N executions
+# (SECONDS stays its cap): `RUNS=1000000 fuzz/run.sh 3600` is the campaign
+# the issue asks for. Exit status 1 if any target crashed,
 # hung, leaked or allocated past the limit; its input is kept under
 # fuzz/artifacts/<target>/ and should become a regression test.
 #
 # Limits: -malloc_limit_mb=256 makes one oversized allocation (an unchecked
 # length field) a failure, -rss_limit_mb=1024 and -timeout=10 catch growth
-# and hangs.
+# and hangs. -max_len bounds inputs where whole files made runs slow (a
+# 200 KB MCAP ran 50-300 times a second): mutations stay in the part of a
+# file where parsing happens, and 16 KB still holds several chunks.
 set -uo pipefail
 cd "$(dirname "$0")"
 secs=${1:?usage: fuzz/run.sh SECONDS [TARGET...]}
@@ -26,8 +30,9 @@ seeds() {
   case $1 in
     dbc) cp ../dbc/*.dbc "$d/" ;;
     candump_line) head -c 4000 ../tests/data/rig-session.log > "$d/short.log" ;;
-    mcap_*) cp ../tests/data/tiny-run.mcap "$d/"; head -c 30000 ../tests/data/tiny-run.mcap > "$d/cut.mcap"
-            head -c 200000 ../tests/data/rig-session.mcap > "$d/rig-cut.mcap" ;;
+    mcap_*) cp ../tests/data/tiny-run.mcap "$d/"; head -c 16000 ../tests/data/rig-session.mcap > "$d/rig-cut.mcap"
+            if python3 -c "import mcap" 2>/dev/null; then python3 small_mcap.py "$d"
+            else echo "fuzz/run.sh: no PyPI mcap, so no small MCAP seeds for $1" >&2; fi ;;
     csv_record) head -n 50 ../tests/data/measured-floor.csv > "$d/floor.csv" ;;
     terrain_csv) printf 'x_m,z_left_m,z_right_m\n0,0,0\n0.1,0.001,-0.002\n0.2,0.003,0.001\n' > "$d/road.csv" ;;
     crg) printf '$CT\nroad\n$\n$ROAD_CRG\nreference_line_start_u = 0\nreference_line_end_u = 1\nreference_line_increment = 0.5\nlong_section_v_right = -1\nlong_section_v_left = 1\nlong_section_v_increment = 1\n$\n$KD_Definition\n#:LRFI\nD:reference line u,m\nD:long section 1,m\nD:long section 2,m\nD:long section 3,m\n$\n0 0 0 0\n0.5 0.01 0.02 0.01\n1 0 0 0\n' > "$d/road.crg" ;;
@@ -42,13 +47,23 @@ seeds() {
   esac
 }
 
+# Inputs at most this long, per target (libFuzzer's default is the largest seed).
+max_len() {
+  case $1 in
+    mcap_*) echo 16384 ;;
+    dbc|toml_*|crg|csv_record|terrain_csv) echo 8192 ;;
+    *) echo 4096 ;;
+  esac
+}
+
 one() {
   local t=$1
   seeds "$t"
   mkdir -p "corpus/$t" "artifacts/$t"
   touch "logs/$t.start"   # crashes are the artifacts this run writes, not older ones
   cargo +nightly fuzz run -O "$t" "corpus/$t" "seeds/$t" -- \
-    -max_total_time="$secs" -timeout=10 -rss_limit_mb=1024 -malloc_limit_mb=256 \
+    -max_total_time="$secs" ${RUNS:+-runs="$RUNS"} -max_len="$(max_len "$t")" \
+    -timeout=10 -rss_limit_mb=1024 -malloc_limit_mb=256 \
     -print_final_stats=1 -close_fd_mask=3 >"logs/$t.log" 2>&1
   local rc=$?
   local execs

@@ -515,6 +515,17 @@ fn mcap_file(
     Ok((w, ids))
 }
 
+/// Hands the pages malloc holds free back to the OS. The next part's index
+/// grows into freed memory only in part: in the 60-min soak each part
+/// without this left the bridge 30-190 KB larger (the index's Vec doubles
+/// into fresh pages when the freed ones are fragmented).
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim walks glibc's own free lists under its arena
+    // locks; it takes no pointer from us.
+    let _released = unsafe { libc::malloc_trim(0) };
+}
+
 /// Removes the parts a previous, longer recording to the same `first` left
 /// behind: the readers would take them for this recording's.
 fn remove_stale_parts(first: &Path) -> Result<(), McapError> {
@@ -672,6 +683,7 @@ impl Recorder {
         let Some(mut w) = self.w.take() else { return Ok(()) };
         w.finish().map_err(|e| McapError { path: self.path.clone(), message: e.to_string() })?;
         drop(w);
+        release_freed_memory();
         let next = part_path(&self.parts[0], self.parts.len());
         let att: Vec<(&str, &[u8], &str)> =
             self.attachments.iter().map(|(n, b, m)| (n.as_str(), b.as_slice(), m.as_str())).collect();

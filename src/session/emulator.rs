@@ -22,7 +22,9 @@ use crate::io::bus::{Bus, BusError, RxItem};
 use crate::model::{MountKind, Params};
 use crate::rig::controller::command_of;
 use crate::rig::description::ShakerRig;
-use crate::rig::emulator::{Active, FaultAt, Measurement, RigPlant, ServoClock, Setpoint, SetpointAssembler};
+use crate::rig::emulator::{
+    Active, FaultAt, MAX_STEPS_PER_TICK, Measurement, RigPlant, ServoClock, Setpoint, SetpointAssembler,
+};
 use crate::rt::clock;
 use crate::rt::pacing::{OverrunPolicy, Pacer};
 use crate::rt::stats::Histogram;
@@ -311,10 +313,17 @@ impl Emulator {
     }
 
     /// Steps the plant as the servo clock says and queues its frames
-    /// (delayed ones until their release tick).
+    /// (delayed ones until their release tick): the measurement of every
+    /// step, each echoing its own set, as a rig sends one per servo cycle.
+    /// Sending only the newest after a catch-up (up to
+    /// [`MAX_STEPS_PER_TICK`] sets in one tick, after a stall or a zenoh
+    /// batch) lost the others' echoes: the drive capture then interpolated
+    /// 1000-3000 of a play's 12 000 floor samples.
     fn step(&mut self, active: &Active) {
         let (plant, last_m, steps) = (&mut self.plant, &mut self.last_m, &mut self.steps);
-        let stepped = self.servo.tick(self.tick, &mut self.assembler, |set| {
+        let mut measured = [Measurement::default(); MAX_STEPS_PER_TICK];
+        let mut n = 0;
+        self.servo.tick(self.tick, &mut self.assembler, |set| {
             if let Some(set) = set {
                 for (i, s) in set.into_iter().enumerate() {
                     plant.on_setpoint(i, s);
@@ -322,11 +331,15 @@ impl Emulator {
             }
             *last_m = plant.step();
             *steps += 1;
+            if let Some(slot) = measured.get_mut(n) {
+                *slot = *last_m;
+                n += 1;
+            }
         });
         let tick = self.tick;
-        if stepped {
+        for m in &measured[..n] {
             let (bus, io, outbox, delayed) = (&self.bus, &mut self.io, &mut self.outbox, &mut self.delayed);
-            self.rtx.frames(tick, &self.last_m, active, self.dt_s, |o| {
+            self.rtx.frames(tick, m, active, self.dt_s, |o| {
                 if o.bus_off {
                     if bus.send_bus_off().is_err() {
                         io.bus_off_errors += 1;
@@ -443,4 +456,89 @@ fn setpoint_slots(db: &Database, n: usize) -> Result<SetpointSlots, EmulatorErro
         accel: s(&format!("RigAccel{n}"))?,
         tick: s("SetpointTick")?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Mutex;
+
+    use super::*;
+    use crate::can::dbc::EMBEDDED_DBC;
+    use crate::config::rig::{EMBEDDED_RIG, parse_rig};
+    use crate::config::shaker::{EMBEDDED_SHAKER, parse_shaker};
+
+    /// A bus in memory: what the test queued comes in, what is sent stays.
+    #[derive(Default)]
+    struct MemoryBus {
+        rx: Mutex<VecDeque<Frame>>,
+        tx: Mutex<Vec<Frame>>,
+    }
+
+    impl Bus for MemoryBus {
+        fn send(&self, f: &Frame) -> Result<(), BusError> {
+            self.tx.lock().unwrap().push(*f);
+            Ok(())
+        }
+        fn recv(&self, _: Duration) -> Result<Option<RxItem>, BusError> {
+            Ok(self.rx.lock().unwrap().pop_front().map(RxItem::Frame))
+        }
+        /// Everything queued, as the real transports' batches.
+        fn recv_batch(&self, _: Duration, out: &mut [RxItem]) -> Result<usize, BusError> {
+            let mut rx = self.rx.lock().unwrap();
+            let n = out.len().min(rx.len());
+            for (slot, f) in out.iter_mut().zip(rx.drain(..n)) {
+                *slot = RxItem::Frame(f);
+            }
+            Ok(n)
+        }
+        fn name(&self) -> &str {
+            "memory"
+        }
+    }
+
+    #[test]
+    fn a_catch_up_of_several_sets_in_one_tick_sends_a_measurement_per_set() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let rig = parse_shaker("s", EMBEDDED_SHAKER).unwrap();
+        let params = parse_rig("p", EMBEDDED_RIG).unwrap();
+        let bus = Arc::new(MemoryBus::default());
+        let plan = EmulatorPlan { quiet: true, ..EmulatorPlan::default() };
+        let mut emu = Emulator::new(&db, &rig, &params, MountKind::Rubber, 1000.0, bus.clone(), plan).unwrap();
+        let queue_set = |tick8: u8| {
+            for n in 1..=4 {
+                let m = db.message(&format!("RIG_SETPOINT_{n}")).unwrap();
+                let mut values = vec![0.0; m.signals.len()];
+                values[m.signal_index("SetpointTick").unwrap()] = f64::from(tick8);
+                bus.rx.lock().unwrap().push_back(m.encode(&values, tick8 & 0x0F).0);
+            }
+        };
+        // Five sets a tick apart, then five at once, as after a 5 ms stall
+        // or in one zenoh batch.
+        for tick8 in 0..5 {
+            queue_set(tick8);
+            emu.one_tick(f64::from(tick8) * 1e-3);
+        }
+        bus.tx.lock().unwrap().clear();
+        (5..10).for_each(queue_set);
+        emu.one_tick(5e-3);
+        let floor_a = db.message("RIG_FLOOR_ACCEL_A").unwrap();
+        let echo = floor_a.signal_index("RigEchoTick").unwrap();
+        let echoes: Vec<u8> = bus
+            .tx
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|f| f.id == floor_a.id)
+            .map(|f| {
+                let mut v = vec![0.0; floor_a.signals.len()];
+                floor_a.decode(f.payload(), &mut v);
+                v[echo] as u8
+            })
+            .collect();
+        // One measurement per set, each echoing its own (the plant's
+        // transport delay shifts them all alike); sending only the newest
+        // lost four of the five.
+        assert_eq!(echoes.len(), 5, "{echoes:?}");
+        assert!(echoes.windows(2).all(|w| w[1] == w[0] + 1), "{echoes:?}");
+    }
 }
