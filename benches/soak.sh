@@ -72,7 +72,7 @@ sample() { # pid -> rss_kib fds threads
 t0=$(date +%s)
 while kill -0 $run 2>/dev/null; do
   now=$(( $(date +%s) - t0 ))
-  size=$( (stat -c %s "$work"/soak*.mcap 2>/dev/null || true) | awk '{n += $1} END {print n + 0}')   # all parts
+  size=$( (stat -c %s "$work"/soak*.mcap 2>/dev/null || true) | awk '{n += $1} END {printf "%d\n", n}')   # all parts
   echo "$now $(sample $run) $(sample $emu) $size" >> "$work/samples.txt"
   sleep 10
 done
@@ -92,12 +92,13 @@ for line in open(f"{work}/samples.txt"):
     if "-" in f[1:4]:
         continue
     rows.append({"t_s": int(f[0]), "bridge_rss_kib": int(f[1]), "bridge_fds": int(f[2]), "bridge_threads": int(f[3]),
-                 "emulator_rss_kib": None if f[4] == "-" else int(f[4]), "mcap_bytes": int(f[7])})
+                 "emulator_rss_kib": None if f[4] == "-" else int(f[4]), "mcap_bytes": int(float(f[7]))})
 late = [r for r in rows if r["t_s"] >= 60] or rows[-1:]
 status = json.load(open(f"{work}/status.json"))
 # The recording's parts (soak.mcap, soak.001.mcap, ...), as the bridge
 # listed them; each must open alone with its own summary.
-parts = status.get("mcap_parts") or [f"{work}/soak.mcap"]
+import os
+parts = [os.path.join(work, os.path.basename(p)) for p in status.get("mcap_parts") or ["soak.mcap"]]
 topics, messages, chunks = {}, 0, 0
 for part in parts:
     with open(part, "rb") as fh:

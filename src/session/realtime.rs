@@ -402,7 +402,9 @@ impl Session {
         let zenoh = self.zenoh.take().map(ZenohPart::join);
         let recorded = match self.recorder_thread.take() {
             Some(h) => h.join().map_err(|_| RunError::Panicked("recorder"))??,
-            None => Recorded { history: Vec::new(), candump_lines: 0, mcap: None, monitor: None, response: None },
+            None => {
+                Recorded { history: Default::default(), candump_lines: 0, mcap: None, monitor: None, response: None }
+            }
         };
         let (report, rt_notes, rig_last) =
             self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;

@@ -6,6 +6,7 @@
 //! It never blocks the loop: the rings are wait-free and, when full, the
 //! loop drops and counts (see `rt::runloop`).
 
+use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -42,10 +43,40 @@ pub fn create(path: &Path) -> Result<BufWriter<File>, RunError> {
     Ok(BufWriter::with_capacity(64 << 10, File::create(path).map_err(io)?))
 }
 
+/// Status records `status.json` keeps: the last 10 minutes at the default
+/// 1 s period. The recording's `/loop/stats` has all of them; a day-long
+/// run kept every one in memory (about 100 B a second, the larger part of
+/// the bridge's residual growth in the 60-min soak).
+pub const STATUS_HISTORY_MAX: usize = 600;
+
+/// The newest [`STATUS_HISTORY_MAX`] status records, and how many older
+/// ones were let go. Allocated once.
+#[derive(Debug, Clone)]
+pub struct StatusHistory {
+    pub records: VecDeque<StatusRecord>,
+    pub dropped: u64,
+}
+
+impl Default for StatusHistory {
+    fn default() -> Self {
+        Self { records: VecDeque::with_capacity(STATUS_HISTORY_MAX), dropped: 0 }
+    }
+}
+
+impl StatusHistory {
+    pub fn push(&mut self, s: StatusRecord) {
+        if self.records.len() == STATUS_HISTORY_MAX {
+            self.records.pop_front();
+            self.dropped += 1;
+        }
+        self.records.push_back(s);
+    }
+}
+
 /// What the recorder hands back at the end.
 pub struct Recorded {
-    /// Every status record, in order.
-    pub history: Vec<StatusRecord>,
+    /// The newest status records, in order.
+    pub history: StatusHistory,
     /// candump lines written.
     pub candump_lines: u64,
     /// MCAP messages and part files written, when recording.
@@ -82,7 +113,7 @@ impl RecorderPart {
     /// The thread body: drains until stopped and empty, then finishes the files.
     pub fn run(mut self) -> Result<Recorded, RunError> {
         let mut buf = String::with_capacity(512);
-        let mut history = Vec::new();
+        let mut history = StatusHistory::default();
         let mut lines = 0u64;
         loop {
             let any = self.drain_ticks(&mut buf)?
@@ -163,7 +194,7 @@ impl RecorderPart {
         Ok(any)
     }
 
-    fn drain_statuses(&mut self, history: &mut Vec<StatusRecord>) -> Result<bool, RunError> {
+    fn drain_statuses(&mut self, history: &mut StatusHistory) -> Result<bool, RunError> {
         let mut any = false;
         while let Ok(s) = self.statuses.pop() {
             any = true;
@@ -180,7 +211,7 @@ impl RecorderPart {
         Ok(any)
     }
 
-    fn finish(mut self, history: Vec<StatusRecord>, candump_lines: u64) -> Result<Recorded, RunError> {
+    fn finish(mut self, history: StatusHistory, candump_lines: u64) -> Result<Recorded, RunError> {
         if let Some((w, path)) = self.csv.as_mut() {
             w.flush().map_err(|source| RunError::File { path: path.clone(), source })?;
         }
@@ -194,5 +225,38 @@ impl RecorderPart {
         };
         let response = self.response.map(super::drive::ResponseCapture::finish);
         Ok(Recorded { history, candump_lines, mcap, monitor: self.monitor, response })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_history_keeps_the_newest_records_in_its_first_allocation() {
+        let record = |ticks: u64| StatusRecord {
+            t_s: ticks as f64 * 1e-3,
+            ticks,
+            state: Default::default(),
+            overruns: 0,
+            skipped_ticks: 0,
+            lateness_p50_us: 0.0,
+            lateness_p99_us: 0.0,
+            lateness_max_us: 0.0,
+            compute_p99_us: 0.0,
+            rx_rejected: 0,
+            io_errors: 0,
+            dropped_records: 0,
+        };
+        let mut h = StatusHistory::default();
+        let capacity = h.records.capacity();
+        // An hour of 1 s statuses: every one used to stay in memory.
+        for s in 1..=3600 {
+            h.push(record(s * 1000));
+        }
+        assert_eq!((h.records.len(), h.dropped), (STATUS_HISTORY_MAX, 3600 - STATUS_HISTORY_MAX as u64));
+        assert_eq!(h.records.front().map(|r| r.ticks), Some((3601 - STATUS_HISTORY_MAX as u64) * 1000));
+        assert_eq!(h.records.back().map(|r| r.ticks), Some(3_600_000));
+        assert_eq!(h.records.capacity(), capacity, "no allocation after the first");
     }
 }

@@ -35,7 +35,8 @@ pub fn document(launch: &Launch, o: &Outcome) -> Value {
         "candump_lines": launch.can.as_ref().and_then(|c| c.candump_log.as_ref()).map(|_| o.recorded.candump_lines),
         "rig": rig(o),
         "rt_setup": o.rt_notes.iter().map(|(ok, n)| json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
-        "status_history": o.recorded.history.iter().map(status).collect::<Vec<_>>(),
+        "status_history": o.recorded.history.records.iter().map(status).collect::<Vec<_>>(),
+        "status_history_dropped": o.recorded.history.dropped,
     })
 }
 
