@@ -51,7 +51,10 @@ fn layout(op: u8) -> &'static [Field] {
         op::CHANNEL => &[Skip(4), Str, Str, StrMap],
         op::CHUNK => &[Skip(28), Str],
         op::CHUNK_INDEX => &[Skip(32), Sized, Skip(8), Str],
-        op::ATTACHMENT => &[Skip(16), Str, Str],
+        // Then the data length (u64) and, after the data, a CRC (u32): mcap
+        // 0.26 slices `body[..len - 4]` after the header and panicked on a
+        // record too short for it (fuzz: mcap_replay, mcap_inputs).
+        op::ATTACHMENT => &[Skip(16), Str, Str, Skip(12)],
         op::ATTACHMENT_INDEX => &[Skip(40), Str, Str],
         op::METADATA => &[Str, StrMap],
         op::METADATA_INDEX => &[Skip(16), Str],
@@ -261,6 +264,25 @@ mod tests {
         ch.push(b'k');
         ch.extend_from_slice(&100u32.to_le_bytes());
         assert!(strings_fit(op::CHANNEL, &ch).is_err());
+    }
+
+    #[test]
+    fn an_attachment_too_short_for_its_crc_is_damage_not_a_panic() {
+        // Regression (fuzz: mcap_replay, mcap_inputs): mcap 0.26 sliced
+        // `body[header..len - 4]` and panicked when the record ended within
+        // its data length field.
+        let mut body = vec![0u8; 16];
+        for s in ["a.toml", "text/plain"] {
+            body.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            body.extend_from_slice(s.as_bytes());
+        }
+        body.extend_from_slice(&0u64.to_le_bytes());
+        assert!(strings_fit(op::ATTACHMENT, &body).is_err(), "no room for the CRC");
+        let mut file = MAGIC.to_vec();
+        file.extend(record(op::ATTACHMENT, &body));
+        assert!(matches!(each_message(&file, |_, _| Ok(())), Err(Stop::Damage(d)) if d.contains("byte 8")));
+        body.extend_from_slice(&0u32.to_le_bytes());
+        assert!(parse(op::ATTACHMENT, &body).is_ok(), "an empty attachment with its CRC is fine");
     }
 
     #[test]

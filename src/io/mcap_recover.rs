@@ -6,14 +6,12 @@
 //! messages: the walk skips it, and after broken framing it resynchronises
 //! on the next intact chunk. Nothing beyond the damage is given up.
 
+use mcap::records::{Record, op};
+use mcap::{Attachment, Compression, WriteOptions};
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
-use std::sync::Arc;
-
-use mcap::records::{Record, op};
-use mcap::{Attachment, Channel, Compression, Message, Schema, WriteOptions};
 
 use super::mcap_read::{MAGIC, chunk_records, decompress, parse as parse_record, record_at};
 use super::mcap_rec::McapError;
@@ -35,11 +33,18 @@ pub struct Recovered {
     pub first_damage: Option<String>,
 }
 
-/// The output and the schemas and channels seen so far.
+/// The output and the schemas and channels seen so far: input id → the
+/// output's id.
+///
+/// The writer assigns the output's ids itself (`add_schema`,
+/// `add_channel`): handing it the input's ids made it panic when a damaged
+/// file defined one schema id twice with different content (fuzz:
+/// mcap_recover; an `expect` in mcap 0.26's `Writer::write`). The first
+/// definition of an id wins, as a reader that met it first would read it.
 struct Salvage<W: std::io::Write + std::io::Seek> {
     w: mcap::Writer<W>,
-    schemas: HashMap<u16, Arc<Schema<'static>>>,
-    channels: HashMap<u16, Arc<Channel<'static>>>,
+    schemas: HashMap<u16, u16>,
+    channels: HashMap<u16, u16>,
     r: Recovered,
 }
 
@@ -47,35 +52,20 @@ impl<W: std::io::Write + std::io::Seek> Salvage<W> {
     /// Keeps a schema, channel, message or attachment; other records are index data.
     fn record(&mut self, rec: Record<'_>) -> Result<(), mcap::McapError> {
         match rec {
-            Record::Schema { header, data } => {
-                let s = Schema {
-                    id: header.id,
-                    name: header.name,
-                    encoding: header.encoding,
-                    data: data.into_owned().into(),
-                };
-                self.schemas.insert(s.id, Arc::new(s));
+            Record::Schema { header, data } if !self.schemas.contains_key(&header.id) => {
+                let out = self.w.add_schema(&header.name, &header.encoding, &data)?;
+                self.schemas.insert(header.id, out);
             }
-            Record::Channel(c) => {
-                let schema = self.schemas.get(&c.schema_id).cloned();
-                let ch = Channel {
-                    id: c.id,
-                    topic: c.topic,
-                    schema,
-                    message_encoding: c.message_encoding,
-                    metadata: c.metadata,
-                };
-                self.channels.insert(ch.id, Arc::new(ch));
+            Record::Channel(c) if !self.channels.contains_key(&c.id) => {
+                // A channel whose schema was lost keeps its messages, schemaless.
+                let schema = self.schemas.get(&c.schema_id).copied().unwrap_or(0);
+                let out = self.w.add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)?;
+                self.channels.insert(c.id, out);
             }
             Record::Message { header, data } => match self.channels.get(&header.channel_id) {
-                Some(channel) => {
-                    self.w.write(&Message {
-                        channel: Arc::clone(channel),
-                        sequence: header.sequence,
-                        log_time: header.log_time,
-                        publish_time: header.publish_time,
-                        data,
-                    })?;
+                Some(&channel_id) => {
+                    let h = mcap::records::MessageHeader { channel_id, ..header };
+                    self.w.write_to_known_channel(&h, &data)?;
                     self.r.messages += 1;
                 }
                 None => self.r.orphaned_messages += 1,
@@ -194,7 +184,53 @@ fn walk<W: std::io::Write + std::io::Seek>(bytes: &[u8], iname: &str, s: &mut Sa
 
 #[cfg(test)]
 mod tests {
+    use std::sync::Arc;
+
+    use mcap::{Channel, Message, Schema};
+
     use super::*;
+
+    fn record(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut v = vec![op];
+        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        v.extend_from_slice(body);
+        v
+    }
+
+    fn string(v: &mut Vec<u8>, s: &[u8]) {
+        v.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        v.extend_from_slice(s);
+    }
+
+    #[test]
+    fn a_schema_id_defined_twice_with_different_content_keeps_the_first() {
+        // Regression (fuzz: mcap_recover): the mcap writer, handed the
+        // input's ids, panicked on an `expect` for the second definition.
+        let mut file = MAGIC.to_vec();
+        let mut header = Vec::new();
+        string(&mut header, b"");
+        string(&mut header, b"test");
+        file.extend(record(op::HEADER, &header));
+        for content in [&b"{}"[..], b"{\"type\":\"object\"}"] {
+            let mut schema = 1u16.to_le_bytes().to_vec();
+            string(&mut schema, b"s");
+            string(&mut schema, b"jsonschema");
+            string(&mut schema, content);
+            file.extend(record(op::SCHEMA, &schema));
+        }
+        let mut channel = [1u16.to_le_bytes(), 1u16.to_le_bytes()].concat();
+        string(&mut channel, b"/t");
+        string(&mut channel, b"json");
+        channel.extend_from_slice(&0u32.to_le_bytes());
+        file.extend(record(op::CHANNEL, &channel));
+        let mut message =
+            [&1u16.to_le_bytes()[..], &7u32.to_le_bytes(), &5u64.to_le_bytes(), &5u64.to_le_bytes()].concat();
+        message.extend_from_slice(b"{\"seq\":1}");
+        file.extend(record(op::MESSAGE, &message));
+        file.extend(record(op::DATA_END, &0u32.to_le_bytes()));
+        let r = recover_bytes("schema-twice", &file);
+        assert_eq!((r.messages, r.orphaned_messages, r.stopped_by), (1, 0, None));
+    }
 
     /// An MCAP of `n` messages on one channel in small chunks, and the
     /// byte offsets of its top-level chunks.
