@@ -123,7 +123,6 @@ checks = {
 }
 # SOAK_CI=1 (CI beside a busy core): overruns are reported, not judged;
 # the rig must still never fault.
-import os
 # RSS is judged there for a gross leak only (4 MiB a minute): CI's 30 s
 # parts each free and make a writer and its zstd context, which moves RSS
 # by about 1 MB between two samples (+1156 KiB in one CI run), so two

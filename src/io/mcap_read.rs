@@ -232,16 +232,19 @@ pub fn each_message(
     Err(Stop::Damage(format!("no data end: the file stops after {n} messages")))
 }
 
+/// One framed record (opcode, length, body), for tests that build files by hand.
+#[cfg(test)]
+pub(crate) fn test_record(op: u8, body: &[u8]) -> Vec<u8> {
+    let mut v = vec![op];
+    v.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    v.extend_from_slice(body);
+    v
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_record as record;
     use super::*;
-
-    fn record(op: u8, body: &[u8]) -> Vec<u8> {
-        let mut v = vec![op];
-        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        v.extend_from_slice(body);
-        v
-    }
 
     #[test]
     fn a_string_longer_than_its_record_is_refused_before_any_allocation() {

@@ -189,13 +189,7 @@ mod tests {
     use mcap::{Channel, Message, Schema};
 
     use super::*;
-
-    fn record(op: u8, body: &[u8]) -> Vec<u8> {
-        let mut v = vec![op];
-        v.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        v.extend_from_slice(body);
-        v
-    }
+    use crate::io::mcap_read::test_record as record;
 
     fn string(v: &mut Vec<u8>, s: &[u8]) {
         v.extend_from_slice(&(s.len() as u32).to_le_bytes());
