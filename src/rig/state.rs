@@ -46,6 +46,15 @@ pub enum FaultCause {
 }
 
 impl FaultCause {
+    /// Causes of the link or the host's timing, which a fresh start may not
+    /// meet again; the others are the rig's, the model's or the interface's.
+    pub fn is_transient(self) -> bool {
+        matches!(
+            self,
+            FaultCause::HeartbeatLost | FaultCause::RigFrameErrors | FaultCause::StaleFeedback | FaultCause::Overruns
+        )
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             FaultCause::HeartbeatLost => "HEARTBEAT_LOST",

@@ -9,9 +9,12 @@
 //! floor sample with its drive sample by the setpoint tick the rig echoes
 //! (`RigEchoTick`), not by arrival, so bus latency and jitter do not
 //! smear the response; every frame of a burst counts (`RigTick` carries
-//! them all). Drive samples no frame answered (the rig emulator sent only
-//! its newest measurement after a stall) are filled by linear
-//! interpolation, and counted.
+//! them all). Drive samples no frame answered (frames lost on the bus or
+//! dropped by a full FIFO) are filled by linear interpolation, and counted.
+//!
+//! A controller that faults before drive sample 0 (during the wait, the
+//! fade-in or the settling) ends the play at once with its cause: the
+//! controller leaves FAULT only by a reset, so waiting longer is futile.
 //!
 //! Real-time side: the player allocates nothing per tick (the drive is
 //! shared, read-only). The capture runs on the recorder thread.
@@ -22,7 +25,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::model::{Fault, TickOutputs};
 use crate::rig::controller::RigTick;
 use crate::rig::drive::Drive;
-use crate::rig::state::RigState;
+use crate::rig::state::{FaultCause, RigState};
 use crate::rt::runloop::{TickRecord, TickSource};
 
 /// What to play.
@@ -95,6 +98,7 @@ pub fn player(plan: DrivePlan) -> (DrivePlayer, ResponseCapture) {
         seat: vec![f64::NAN; n],
         not_full_gain: 0,
         fault: None,
+        start_fault: None,
     };
     let p = DrivePlayer { plan, dt_s, tick: 0, k: 0, phase: Phase::Waiting { ticks: 0 }, start };
     (p, capture)
@@ -129,7 +133,9 @@ impl TickSource for DrivePlayer {
 
     fn observe(&mut self, rig: Option<&RigTick>) {
         let full = rig.is_some_and(|g| g.state == RigState::Running && g.fade >= 1.0 - 1e-12);
+        let faulted = rig.is_some_and(|g| g.state == RigState::Fault);
         self.phase = match self.phase {
+            Phase::Waiting { .. } | Phase::Settling { .. } if faulted => Phase::Done,
             Phase::Waiting { .. } if full => Phase::Settling { left: (self.plan.settle_s / self.dt_s).round() as u64 },
             Phase::Waiting { ticks } if (ticks as f64) * self.dt_s > self.plan.wait_limit_s => Phase::Done,
             Phase::Waiting { ticks } => Phase::Waiting { ticks: ticks + 1 },
@@ -166,6 +172,9 @@ pub struct Response {
     pub floor_burst_max: u32,
     /// The rig's state and cause when it left RUNNING during the play.
     pub fault: Option<String>,
+    /// The controller's fault cause when it faulted before drive sample 0
+    /// (`None` in the cause: the state machine faulted without one).
+    pub start_fault: Option<Option<FaultCause>>,
 }
 
 /// The recorder side.
@@ -182,6 +191,7 @@ pub struct ResponseCapture {
     seat: Vec<f64>,
     not_full_gain: u64,
     fault: Option<String>,
+    start_fault: Option<Option<FaultCause>>,
 }
 
 impl ResponseCapture {
@@ -192,6 +202,9 @@ impl ResponseCapture {
         (self.dropped, self.burst_max) = (g.floor_samples_dropped, g.floor_burst_max);
         let start = self.start.load(Ordering::Acquire);
         if start == NOT_STARTED {
+            if g.state == RigState::Fault && self.start_fault.is_none() {
+                self.start_fault = Some(g.cause);
+            }
             return;
         }
         let in_play = |src: u64| src >= start && ((src - start) as usize) < self.n;
@@ -236,6 +249,7 @@ impl ResponseCapture {
             floor_samples_dropped: self.dropped,
             floor_burst_max: self.burst_max,
             fault: self.fault,
+            start_fault: self.start_fault,
         }
     }
 }
@@ -332,5 +346,38 @@ mod tests {
         }
         // Samples answered by a skipped slot's neighbour only were filled.
         assert!(r.interpolated[0] < n / 5, "{:?}", r.interpolated);
+    }
+
+    /// A controller fault during the fade-in ends the play at once with
+    /// its cause: it used to wait out the whole 30 s limit and report only
+    /// that the rig never reached full gain.
+    #[test]
+    fn a_fault_during_the_fade_in_ends_the_wait_with_its_cause() {
+        let drive = Drive { dt_s: 1e-3, disp_m: std::array::from_fn(|_| vec![0.0; 10]) };
+        let (mut p, mut c) = player(DrivePlan::new(drive));
+        let mut ticks = 0;
+        while !p.finished() && ticks < 100_000 {
+            let o = p.step_tick().unwrap();
+            let mut g = rig(ticks, RigState::Running, 0.3);
+            if ticks >= 40 {
+                (g.state, g.cause) = (RigState::Fault, Some(FaultCause::StaleFeedback));
+            }
+            let rec = TickRecord {
+                outputs: o,
+                measured: Measured::default(),
+                wake_ns: 0,
+                lateness_ns: 0,
+                compute_ns: 0,
+                state: Default::default(),
+                rig: Some(g),
+            };
+            c.push(&rec);
+            p.observe(Some(&g));
+            ticks += 1;
+        }
+        assert_eq!(ticks, 41, "the wait ends on the fault's tick");
+        let r = c.finish();
+        assert!(!r.started);
+        assert_eq!(r.start_fault, Some(Some(FaultCause::StaleFeedback)));
     }
 }

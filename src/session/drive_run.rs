@@ -18,6 +18,7 @@ use crate::io::drive_files::{self, DriveFileError, FrfFile, Target};
 use crate::model::{Params, Scenario};
 use crate::rig::description::ShakerRig;
 use crate::rig::drive::{self as law, Drive, InverseOptions};
+use crate::rig::state::FaultCause;
 
 /// Why a drive workflow stopped.
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +37,11 @@ pub enum DriveError {
         "the rig never reached full gain within {0} s: is the rig (or `roller-hil rig-emulator`) running and connected?"
     )]
     NeverStarted(f64),
+    #[error(
+        "the rig controller faulted ({}) before the drive began, {attempts} time(s); no drive sample was played",
+        cause.map_or("no cause", FaultCause::name)
+    )]
+    StartFaulted { cause: Option<FaultCause>, attempts: usize },
     #[error("the rig left RUNNING during the play: {0}; it was ramped to neutral by the controller")]
     Fault(String),
     #[error(
@@ -74,8 +80,32 @@ impl RigContext {
         }
     }
 
-    /// Plays `plan` once; the rig's response on the drive's time base.
+    /// Plays `plan`; the rig's response on the drive's time base. A start
+    /// that faulted on a link or timing cause before drive sample 0 is
+    /// tried again in a fresh session, up to [`START_ATTEMPTS`] in all:
+    /// no drive sample reached the rig, and the controller ramped it to
+    /// neutral. A fault during the play is never retried.
     pub fn play(&self, plan: DrivePlan, launch: &Launch) -> Result<(Response, Outcome), DriveError> {
+        let mut attempt = 1;
+        loop {
+            let (r, o) = self.play_once(plan.clone(), launch)?;
+            match r.start_fault {
+                None if !r.started => return Err(DriveError::NeverStarted(plan.wait_limit_s)),
+                None => return Ok((r, o)),
+                Some(cause) if attempt < START_ATTEMPTS && cause.is_some_and(FaultCause::is_transient) => {
+                    self.say(&format!(
+                        "the rig controller faulted ({}) before the drive began: starting again ({} of {START_ATTEMPTS})",
+                        cause.map_or("no cause", FaultCause::name),
+                        attempt + 1
+                    ));
+                    attempt += 1;
+                }
+                Some(cause) => return Err(DriveError::StartFaulted { cause, attempts: attempt }),
+            }
+        }
+    }
+
+    fn play_once(&self, plan: DrivePlan, launch: &Launch) -> Result<(Response, Outcome), DriveError> {
         let wait = plan.wait_limit_s;
         let opts = RunOptions { auto_start: true, drive: Some(plan), ..RunOptions::default() };
         let mut s = Session::open(launch.clone(), &self.launch_text, &self.params, &self.scenario, &opts)?;
@@ -83,9 +113,6 @@ impl RigContext {
         s.run()?;
         let o = s.stop()?;
         let r = o.recorded.response.clone().ok_or(DriveError::NeverStarted(wait))?;
-        if !r.started {
-            return Err(DriveError::NeverStarted(wait));
-        }
         if let Some(f) = &r.fault {
             return Err(DriveError::Fault(f.clone()));
         }
@@ -107,6 +134,12 @@ impl RigContext {
         self.rig.actuators.map(|a| a.limits)
     }
 }
+
+/// Starts of one play at most when the controller faulted on a transient
+/// cause before the drive began: the single-vCPU vcan guest beside a busy
+/// host stalls for up to 400 ms (floor bursts of 406 frames), longer than
+/// a 50 ms feedback timeout, now and then during a 2 s fade-in.
+pub const START_ATTEMPTS: usize = 3;
 
 /// `drive identify` settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
