@@ -470,6 +470,16 @@ pub const CHUNK_CLOSE_NS: u64 = CHUNK_INTERVAL_NS / 2;
 /// only at rates far above a rig session's (about 3 MB/s uncompressed).
 const CHUNK_MAX_BYTES: u64 = 32 << 20;
 
+/// The options every MCAP this tool writes shares: zstd chunks, and
+/// compression on the writing thread. mcap 0.26 defaults to zstd worker
+/// threads, one per physical core, which on a rig host would compete with
+/// the real-time loop's core (the recorder compresses about 3 MB/s, far
+/// below one thread's zstd rate) and, in `recover`, were spawned anew for
+/// every file (the fuzz target spent most of its time creating them).
+pub fn write_options() -> WriteOptions {
+    WriteOptions::new().compression(Some(Compression::Zstd)).compression_threads(0).profile("")
+}
+
 fn mcap_file(
     path: &Path,
     attachments: &[(&str, &[u8], &str)],
@@ -480,9 +490,7 @@ fn mcap_file(
         std::fs::create_dir_all(d).map_err(|e| err(&e))?;
     }
     let file = File::create(path).map_err(|e| err(&e))?;
-    let mut w = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .profile("")
+    let mut w = write_options()
         .library(concat!("roller-hil ", env!("CARGO_PKG_VERSION")))
         .chunk_size(Some(CHUNK_MAX_BYTES))
         .create(BufWriter::with_capacity(64 << 10, file))

@@ -6,15 +6,15 @@
 //! messages: the walk skips it, and after broken framing it resynchronises
 //! on the next intact chunk. Nothing beyond the damage is given up.
 
+use mcap::Attachment;
 use mcap::records::{Record, op};
-use mcap::{Attachment, Compression, WriteOptions};
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
 
 use super::mcap_read::{MAGIC, chunk_records, decompress, parse as parse_record, record_at};
-use super::mcap_rec::McapError;
+use super::mcap_rec::{McapError, write_options};
 
 /// What `recover` salvaged, and what it could not.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -138,7 +138,7 @@ pub fn recover_bytes<W: std::io::Write + std::io::Seek>(
     out: W,
 ) -> Result<Recovered, McapError> {
     let oerr = |e: &dyn std::fmt::Display| McapError { path: oname.to_string(), message: e.to_string() };
-    let w = WriteOptions::new().compression(Some(Compression::Zstd)).profile("").create(out).map_err(|e| oerr(&e))?;
+    let w = write_options().create(out).map_err(|e| oerr(&e))?;
     let mut s = Salvage { w, schemas: HashMap::new(), channels: HashMap::new(), r: Recovered::default() };
     if !bytes.starts_with(MAGIC) {
         s.r.stopped_by = Some(format!("{iname}: not an MCAP file (no magic bytes at the start)"));
@@ -186,7 +186,7 @@ fn walk<W: std::io::Write + std::io::Seek>(bytes: &[u8], iname: &str, s: &mut Sa
 mod tests {
     use std::sync::Arc;
 
-    use mcap::{Channel, Message, Schema};
+    use mcap::{Channel, Compression, Message, Schema, WriteOptions};
 
     use super::*;
     use crate::io::mcap_read::test_record as record;
