@@ -38,8 +38,12 @@ enum Field {
     Str,
     /// u32 byte length of string → string entries.
     StrMap,
-    /// u32 byte length of fixed-size entries.
-    Sized,
+    /// u32 byte length of entries of this many bytes. mcap 0.26 reads
+    /// whole entries while the bytes read are fewer than the length, so a
+    /// length that is no multiple of the entry size reads past it, and the
+    /// string after it was taken from the wrong bytes (fuzz: a 4 GB
+    /// compression-name length in a CHUNK_INDEX, mcap_replay and mcap_inputs).
+    Sized(usize),
 }
 
 /// The fields before a record's tail, up to its last string.
@@ -50,7 +54,8 @@ fn layout(op: u8) -> &'static [Field] {
         op::SCHEMA => &[Skip(2), Str, Str],
         op::CHANNEL => &[Skip(4), Str, Str, StrMap],
         op::CHUNK => &[Skip(28), Str],
-        op::CHUNK_INDEX => &[Skip(32), Sized, Skip(8), Str],
+        // The message index offsets map: u16 channel id → u64 offset.
+        op::CHUNK_INDEX => &[Skip(32), Sized(10), Skip(8), Str],
         // Then the data length (u64) and, after the data, a CRC (u32): mcap
         // 0.26 slices `body[..len - 4]` after the header and panicked on a
         // record too short for it (fuzz: mcap_replay, mcap_inputs).
@@ -85,8 +90,11 @@ pub fn strings_fit(op: u8, body: &[u8]) -> Result<(), String> {
         at = match *f {
             Field::Skip(n) => at.checked_add(n).filter(|&e| e <= body.len()).ok_or("record too short")?,
             Field::Str => string_end(body, at, body.len())?,
-            Field::Sized => {
+            Field::Sized(entry) => {
                 let n = u32_at(body, at)?;
+                if n % entry != 0 {
+                    return Err(format!("a map of {n} bytes holds no whole number of {entry}-byte entries"));
+                }
                 (at + 4).checked_add(n).filter(|&e| e <= body.len()).ok_or("a map overruns the record")?
             }
             Field::StrMap => {
@@ -286,6 +294,26 @@ mod tests {
         assert!(matches!(each_message(&file, |_, _| Ok(())), Err(Stop::Damage(d)) if d.contains("byte 8")));
         body.extend_from_slice(&0u32.to_le_bytes());
         assert!(parse(op::ATTACHMENT, &body).is_ok(), "an empty attachment with its CRC is fine");
+    }
+
+    #[test]
+    fn a_chunk_index_map_of_no_whole_entries_is_damage_not_a_4_gb_allocation() {
+        // Regression (fuzz: mcap_replay, mcap_inputs): a 5-byte offsets map
+        // passed the bound, mcap 0.26 read one 10-byte entry past it, and
+        // the compression name's length came from the wrong bytes.
+        let mut body = vec![0u8; 32];
+        body.extend_from_slice(&5u32.to_le_bytes());
+        body.extend_from_slice(&[1, 0, 0, 0, 0]);
+        // As the map's bound reads on: index length, an empty name, 1 byte.
+        body.extend_from_slice(&[0; 8 + 4 + 1]);
+        // As mcap read on, one entry later: a name of 0xfc000000 bytes.
+        body.extend_from_slice(&0xfc00_0000u32.to_le_bytes());
+        body.extend_from_slice(&[0; 16]);
+        let e = strings_fit(op::CHUNK_INDEX, &body).unwrap_err();
+        assert!(e.contains("no whole number"), "{e}");
+        let mut file = MAGIC.to_vec();
+        file.extend(record(op::CHUNK_INDEX, &body));
+        assert!(matches!(each_message(&file, |_, _| Ok(())), Err(Stop::Damage(d)) if d.contains("byte 8")));
     }
 
     #[test]
