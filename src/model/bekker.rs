@@ -1,11 +1,16 @@
 //! Bekker–Wong soft-soil contact forces for the rear tyres (MODEL.md §4.6)
 //! and the drum halves (§4.7). Pure functions of depth and terrain.
 //!
-//! Real-time safe: no allocation, fixed 12-point quadrature. The 12 nodes
-//! of an integral are evaluated as one batch (terrain, then `fastmath`'s
-//! `ln`, `exp` and `asin` as vector lanes), and each integrand is built for
-//! baseline x86-64 and for AVX2; both give the bits the scalar libm code
-//! gave. Nothing here reads the terrain table itself: a [`Surface`] does.
+//! Real-time safe: no allocation, fixed 12-point quadrature. The contact
+//! parts of one evaluation are one batch ([`Contacts`]): terrain at every
+//! node, then `fastmath`'s `ln`, `exp` and `asin` as vector lanes over all
+//! parts, stage by stage. Everything here is inlined into the model's soil
+//! kernel, which `dynamics` builds for baseline x86-64 and for AVX2; both
+//! give the bits the scalar libm code gave. Use `f64::sqrt` here, not
+//! `libm::sqrt`: libm's is a legacy-SSE `sqrtsd` in inline assembly, and
+//! inside the AVX2 build it cost a third of the tick (the same bits, both
+//! being IEEE's correctly rounded root). Nothing here reads the terrain
+//! table itself: a [`Surface`] does.
 
 use super::fastmath;
 use super::params::{BekkerSoil, Roll};
@@ -26,6 +31,13 @@ impl Gl12 {
         #[cfg(not(target_arch = "x86_64"))]
         let avx2 = false;
         Self { rule: GaussLegendre::new(), avx2 }
+    }
+}
+
+impl Gl12 {
+    /// Whether this CPU runs the AVX2 build of the soil kernel.
+    pub fn avx2(&self) -> bool {
+        self.avx2
     }
 }
 
@@ -76,52 +88,6 @@ fn pressure(soil: &BekkerSoil, kk: f64, z: f64) -> f64 {
     if z > 0.0 { kk * libm::exp(soil.n * libm::log(z)) } else { 0.0 }
 }
 
-/// Builds a kernel twice, for baseline x86-64 and for AVX2, and picks one
-/// per call by `Gl12`'s CPU test: the same code with four lanes instead of two, the
-/// same IEEE operations (no FMA) and so the same bits. A kernel is a
-/// function of its own, not inlined into the model's right-hand side:
-/// there the compiler scattered the batches into lane shuffles.
-macro_rules! kernel {
-    ($(#[$doc:meta])* fn $name:ident / $avx:ident / $body:ident ($($arg:ident: $ty:ty),*) -> f64; avx2 if $avx2:expr) => {
-        $(#[$doc])*
-        #[inline(never)]
-        fn $name($($arg: $ty),*) -> f64 {
-            #[cfg(target_arch = "x86_64")]
-            if $avx2 {
-                // SAFETY: `Gl12::new` found AVX2 on this CPU.
-                return unsafe { $avx($($arg),*) };
-            }
-            $body($($arg),*)
-        }
-
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
-        fn $avx($($arg: $ty),*) -> f64 {
-            $body($($arg),*)
-        }
-    };
-}
-
-/// [`pressure`] at every node at once, so that `ln` and `exp` run as
-/// vector lanes (`fastmath`, bit-identical to the scalar form).
-#[inline(always)]
-fn pressures(soil: &BekkerSoil, kk: f64, z: &[f64; N], p: &mut [f64; N]) {
-    let mut t = [0.0; N];
-    let mut u = [0.0; N];
-    for k in 0..N {
-        // ln 1 = 0 stands in for nodes out of the soil; they are masked below.
-        t[k] = if z[k] > 0.0 { z[k] } else { 1.0 };
-    }
-    fastmath::ln(&t, &mut u);
-    for k in 0..N {
-        t[k] = soil.n * u[k];
-    }
-    fastmath::exp(&t, &mut u);
-    for k in 0..N {
-        p[k] = if z[k] > 0.0 { kk * u[k] } else { 0.0 };
-    }
-}
-
 /// Shear displacement `j = r·s·max(0, asin(x_e/r) − asin(x/r))` at `x` on
 /// an arc whose contact ends at `asin_edge = asin(x_e/r)` (MODEL.md §4.6,
 /// §4.7). Beyond the edge (the 1.15 widening, or terrain rising above the
@@ -151,74 +117,239 @@ fn weighted_sum(gl: &Gl12, v: &[f64; N], h: f64) -> f64 {
     acc * h
 }
 
-/// A contact arc of a roll of radius `r`: where it ends (`asin_edge`) and
-/// its slip radius `r·s`, for the shear term.
-struct Arc {
+/// One contact part's pressure integral `scale·∫ kk·z^n dx`: its nodes'
+/// penetrations `z` (≤ 0: out of the soil, no force), half-width `h`, the
+/// soil's exponent `n` and the force per unit integral (the width).
+#[derive(Debug, Clone, Copy, Default)]
+struct PressurePart {
+    z: [f64; N],
+    h: f64,
+    kk: f64,
+    n: f64,
+    scale: f64,
+}
+
+/// The shear term `∫ τ·x/√(r²−x²) dx` of a contact arc of a roll of
+/// radius `r`: its nodes `x`, `root = √(r²−x²)`, where the contact ends
+/// (`asin_edge = asin(x_e/r)`), the slip radius `r·s` and the soil's shear
+/// constants.
+#[derive(Debug, Clone, Copy)]
+struct ArcPart {
+    x: [f64; N],
+    root: [f64; N],
     r: f64,
     asin_edge: f64,
     slip_r: f64,
     tan_phi: f64,
+    cohesion_pa: f64,
+    shear_modulus_m: f64,
 }
 
-/// An arc's Gauss nodes `x` (half-width `h`), the penetration `z` at each
-/// (≤ 0: out of the soil, no force) and `root = √(r²−x²)`.
-struct ArcNodes {
-    x: [f64; N],
-    h: f64,
-    z: [f64; N],
-    root: [f64; N],
-}
-
-kernel! {
-    /// `∫ (p + τ·x/√(r²−x²)) dx` over an arc's nodes.
-    fn arc_integral / arc_integral_avx2 / arc_integrand_sum
-        (gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64; avx2 if gl.avx2
-}
-
-kernel! {
-    /// `∫ kk·z^n dx` over nodes with penetrations `z` and half-width `h`.
-    fn pressure_integral / pressure_integral_avx2 / pressure_sum
-        (gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64; avx2 if gl.avx2
-}
-
-#[inline(always)]
-fn pressure_sum(gl: &Gl12, soil: &BekkerSoil, kk: f64, z: &[f64; N], h: f64) -> f64 {
-    let mut p = [0.0; N];
-    pressures(soil, kk, z, &mut p);
-    weighted_sum(gl, &p, h)
-}
-
-#[inline(always)]
-fn arc_integrand_sum(gl: &Gl12, soil: &BekkerSoil, kk: f64, arc: &Arc, nodes: &ArcNodes) -> f64 {
-    let ArcNodes { x, h, z, root } = nodes;
-    let mut p = [0.0; N];
-    pressures(soil, kk, z, &mut p);
-    let mut t = [0.0; N];
-    let mut a = [0.0; N];
-    for k in 0..N {
-        t[k] = x[k] / arc.r;
+impl Default for ArcPart {
+    fn default() -> Self {
+        // An absent arc: finite nodes, all masked by their `z = 0`.
+        Self {
+            x: [0.0; N],
+            root: [1.0; N],
+            r: 1.0,
+            asin_edge: 0.0,
+            slip_r: 0.0,
+            tan_phi: 0.0,
+            cohesion_pa: 0.0,
+            shear_modulus_m: 1.0,
+        }
     }
-    fastmath::asin(&t, &mut a);
-    for k in 0..N {
-        // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
-        t[k] = -(arc.slip_r * (arc.asin_edge - a[k]).max(0.0)) / soil.shear_modulus_m;
-    }
-    let mut e = [0.0; N];
-    fastmath::exp(&t, &mut e);
-    for k in 0..N {
-        // τ = (c + p·tanφ)(1 − e^(−j/K)).
-        let tau = (soil.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[k]);
-        t[k] = if z[k] > 0.0 { p[k] + tau * x[k] / root[k] } else { 0.0 };
-    }
-    weighted_sum(gl, &t, *h)
 }
 
-/// Soil force under one tyre, N (positive = supporting).
+/// `P` contact parts integrated as one batch, so that the `ln`, `exp` and
+/// `asin` of all their nodes are in flight together rather than one
+/// 12-node integral after another. The last `A` parts are arcs (pressure
+/// and shear); the first `P − A` are flat (pressure only). An unset part
+/// integrates to exactly 0.
 ///
-/// `z_g`: contact-node depth (positive down), `delta`: tyre deflection
-/// `z_h − z_g`, `q`: terrain elevation (positive up, ramp applied) as a
-/// function of the distance ahead of the contact centre; `tan_phi`:
-/// `tan` of the soil's friction angle.
+/// Each node goes through the same IEEE operations as a lone integral
+/// would, so the batch changes no bit; it only changes what overlaps.
+#[derive(Debug, Clone, Copy)]
+pub struct Contacts<const P: usize, const A: usize> {
+    pressure: [PressurePart; P],
+    arc: [ArcPart; A],
+}
+
+impl<const P: usize, const A: usize> Default for Contacts<P, A> {
+    fn default() -> Self {
+        Self { pressure: [PressurePart::default(); P], arc: [ArcPart::default(); A] }
+    }
+}
+
+impl<const P: usize, const A: usize> Contacts<P, A> {
+    const FLAT: usize = P - A;
+
+    /// Sets the parts of one tyre (MODEL.md §4.6): flat part `flat`, arc `arc`.
+    ///
+    /// `z_g`: contact-node depth (positive down), `delta`: tyre deflection
+    /// `z_h − z_g`, `q`: terrain elevation (positive up, ramp applied) as a
+    /// function of the distance ahead of the contact centre; `tan_phi`:
+    /// `tan` of the soil's friction angle.
+    #[allow(clippy::too_many_arguments)] // the §4.6 inputs, each a quantity
+    #[inline(always)]
+    pub fn set_tyre(
+        &mut self,
+        (flat, arc): (usize, usize),
+        gl: &Gl12,
+        (soil, tan_phi): (&BekkerSoil, f64),
+        tyre: &Roll,
+        z_g: f64,
+        delta: f64,
+        mut q: impl Surface,
+    ) {
+        let r = tyre.radius_m;
+        let d = delta.clamp(0.0, 0.5 * r);
+        let a = (2.0 * r * d - d * d).sqrt();
+
+        // Flat part: both halves of the flattened patch, 2·B·(k_c/b + k_φ)∫₀^a z^n.
+        self.pressure[flat] = PressurePart::default();
+        if a > MIN_LENGTH_M {
+            let b = tyre.width_m.min(2.0 * a);
+            let (x, h) = nodes(gl, 0.0, a);
+            let mut z = [0.0; N];
+            q.at_nodes(&x, &mut z);
+            let z = z.map(|q| z_g + q);
+            let kk = soil.k_c / b + soil.k_phi;
+            self.pressure[flat] = PressurePart { z, h, kk, n: soil.n, scale: 2.0 * tyre.width_m };
+        }
+
+        // Front arc from the patch edge to where the tyre leaves the soil.
+        let s_e = (z_g + q.at(a)).max(0.0);
+        let h = (r - d - s_e).clamp(0.0, r);
+        let x_e = (r * r - h * h).sqrt().max(a);
+        let l2 = x_e - a;
+        let span = (1.15 * l2).min(0.999 * r - a);
+        let p = Self::FLAT + arc;
+        self.pressure[p] = PressurePart::default();
+        self.arc[arc] = ArcPart::default();
+        if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
+            let b = tyre.width_m.min(l2);
+            let (x, h) = nodes(gl, a, a + span);
+            let root = x.map(|x| (r * r - x * x).sqrt());
+            let mut z = [0.0; N];
+            q.at_nodes(&x, &mut z);
+            for k in 0..N {
+                z[k] = z_g + z[k] - ((r - d) - root[k]).max(0.0);
+            }
+            let kk = soil.k_c / b + soil.k_phi;
+            self.pressure[p] = PressurePart { z, h, kk, n: soil.n, scale: tyre.width_m };
+            self.arc[arc] = ArcPart::of(soil, tan_phi, r, fastmath::asin1(x_e / r), r * tyre.slip, x, root);
+        }
+    }
+
+    /// Sets arc `arc` to one drum half of width `B_d/2` (MODEL.md §4.7).
+    ///
+    /// `depth`: drum-half bottom depth `Z_j` (positive down); `q`: that
+    /// half's terrain elevation as a function of the distance ahead of the
+    /// contact; `tan_phi`: `tan` of the soil's friction angle.
+    #[inline(always)]
+    pub fn set_drum_half(
+        &mut self,
+        arc: usize,
+        gl: &Gl12,
+        (soil, tan_phi): (&BekkerSoil, f64),
+        drum: &Roll,
+        depth: f64,
+        mut q: impl Surface,
+    ) {
+        let p = Self::FLAT + arc;
+        self.pressure[p] = PressurePart::default();
+        self.arc[arc] = ArcPart::default();
+        let r = drum.radius_m;
+        let half_w = 0.5 * drum.width_m;
+        let sink0 = (depth + q.at(0.0)).clamp(0.0, r);
+        let l0 = (r * r - (r - sink0) * (r - sink0)).sqrt();
+        if l0 <= MIN_LENGTH_M {
+            return;
+        }
+        let end = (1.15 * l0).min(0.999 * r);
+        let b = half_w.min(l0);
+        let (x, h) = nodes(gl, 0.0, end);
+        let root = x.map(|x| (r * r - x * x).sqrt());
+        let mut z = [0.0; N];
+        q.at_nodes(&x, &mut z);
+        for k in 0..N {
+            z[k] = depth + z[k] - (r - root[k]);
+        }
+        let kk = soil.k_c / b + soil.k_phi;
+        self.pressure[p] = PressurePart { z, h, kk, n: soil.n, scale: half_w };
+        self.arc[arc] = ArcPart::of(soil, tan_phi, r, fastmath::asin1(l0 / r), r * drum.slip, x, root);
+    }
+
+    /// The force of every part, N: `scale·∫ (p + τ·x/√(r²−x²)) dx`, the
+    /// shear term on arcs only. Stage by stage over all parts: `ln`, `exp`
+    /// for `z^n = exp(n·ln z)`, then `asin` and `exp` for the shear.
+    #[inline(always)]
+    pub fn integrate(&self, gl: &Gl12) -> [f64; P] {
+        let mut v = [[0.0; N]; P];
+        let mut u = [[0.0; N]; P];
+        for (i, part) in self.pressure.iter().enumerate() {
+            // ln 1 = 0 stands in for nodes out of the soil; they are masked below.
+            u[i] = part.z.map(|z| if z > 0.0 { z } else { 1.0 });
+        }
+        for i in 0..P {
+            fastmath::ln(&u[i], &mut v[i]);
+        }
+        for (i, part) in self.pressure.iter().enumerate() {
+            u[i] = v[i].map(|l| part.n * l);
+        }
+        for i in 0..P {
+            fastmath::exp(&u[i], &mut v[i]);
+        }
+        for (i, part) in self.pressure.iter().enumerate() {
+            for k in 0..N {
+                // Bekker pressure kk·z^n for z > 0, else 0.
+                v[i][k] = if part.z[k] > 0.0 { part.kk * v[i][k] } else { 0.0 };
+            }
+        }
+        self.add_shear(&mut v);
+        std::array::from_fn(|i| self.pressure[i].scale * weighted_sum(gl, &v[i], self.pressure[i].h))
+    }
+
+    /// Turns the arcs' pressures `v` into `p + τ·x/√(r²−x²)`.
+    #[inline(always)]
+    fn add_shear(&self, v: &mut [[f64; N]; P]) {
+        let mut t = [[0.0; N]; A];
+        let mut e = [[0.0; N]; A];
+        for (a, arc) in self.arc.iter().enumerate() {
+            t[a] = arc.x.map(|x| x / arc.r);
+        }
+        for a in 0..A {
+            fastmath::asin(&t[a], &mut e[a]);
+        }
+        for (a, arc) in self.arc.iter().enumerate() {
+            // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
+            t[a] = e[a].map(|s| -(arc.slip_r * (arc.asin_edge - s).max(0.0)) / arc.shear_modulus_m);
+        }
+        for a in 0..A {
+            fastmath::exp(&t[a], &mut e[a]);
+        }
+        for (a, arc) in self.arc.iter().enumerate() {
+            let (p, z) = (&mut v[Self::FLAT + a], &self.pressure[Self::FLAT + a].z);
+            for k in 0..N {
+                // τ = (c + p·tanφ)(1 − e^(−j/K)).
+                let tau = (arc.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[a][k]);
+                p[k] = if z[k] > 0.0 { p[k] + tau * arc.x[k] / arc.root[k] } else { 0.0 };
+            }
+        }
+    }
+}
+
+impl ArcPart {
+    #[inline(always)]
+    fn of(soil: &BekkerSoil, tan_phi: f64, r: f64, asin_edge: f64, slip_r: f64, x: [f64; N], root: [f64; N]) -> Self {
+        let (cohesion_pa, shear_modulus_m) = (soil.cohesion_pa, soil.shear_modulus_m);
+        Self { x, root, r, asin_edge, slip_r, tan_phi, cohesion_pa, shear_modulus_m }
+    }
+}
+
+/// Soil force under one tyre, N (positive = supporting): [`Contacts::set_tyre`]
+/// alone.
 #[inline(always)]
 pub fn tyre_force(
     gl: &Gl12,
@@ -227,80 +358,20 @@ pub fn tyre_force(
     tyre: &Roll,
     z_g: f64,
     delta: f64,
-    mut q: impl Surface,
+    q: impl Surface,
 ) -> f64 {
-    let r = tyre.radius_m;
-    let d = delta.clamp(0.0, 0.5 * r);
-    let a = libm::sqrt(2.0 * r * d - d * d);
-
-    // Flat part: both halves of the flattened patch, 2·B·(k_c/b + k_φ)∫₀^a z^n.
-    let mut f_flat = 0.0;
-    if a > MIN_LENGTH_M {
-        let b = tyre.width_m.min(2.0 * a);
-        let kk = soil.k_c / b + soil.k_phi;
-        let (x, h) = nodes(gl, 0.0, a);
-        let mut z = [0.0; N];
-        q.at_nodes(&x, &mut z);
-        let z = z.map(|q| z_g + q);
-        f_flat = 2.0 * tyre.width_m * pressure_integral(gl, soil, kk, &z, h);
-    }
-
-    // Front arc from the patch edge to where the tyre leaves the soil.
-    let s_e = (z_g + q.at(a)).max(0.0);
-    let h = (r - d - s_e).clamp(0.0, r);
-    let x_e = libm::sqrt(r * r - h * h).max(a);
-    let l2 = x_e - a;
-    let span = (1.15 * l2).min(0.999 * r - a);
-    let mut f_arc = 0.0;
-    if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
-        let b = tyre.width_m.min(l2);
-        let kk = soil.k_c / b + soil.k_phi;
-        let arc = Arc { r, asin_edge: fastmath::asin1(x_e / r), slip_r: r * tyre.slip, tan_phi };
-        let (x, h) = nodes(gl, a, a + span);
-        let root = x.map(|x| libm::sqrt(r * r - x * x));
-        let mut z = [0.0; N];
-        q.at_nodes(&x, &mut z);
-        for k in 0..N {
-            z[k] = z_g + z[k] - ((r - d) - root[k]).max(0.0);
-        }
-        f_arc = tyre.width_m * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root });
-    }
-    f_flat + f_arc
+    let mut c = Contacts::<2, 1>::default();
+    c.set_tyre((0, 0), gl, (soil, tan_phi), tyre, z_g, delta, q);
+    let [flat, arc] = c.integrate(gl);
+    flat + arc
 }
 
-/// Soil force under one drum half of width `B_d/2`, N.
-///
-/// `depth`: drum-half bottom depth `Z_j` (positive down); `q`: that half's
-/// terrain elevation as a function of the distance ahead of the contact;
-/// `tan_phi`: `tan` of the soil's friction angle.
+/// Soil force under one drum half of width `B_d/2`, N: [`Contacts::set_drum_half`] alone.
 #[inline(always)]
-pub fn drum_half_force(
-    gl: &Gl12,
-    soil: &BekkerSoil,
-    tan_phi: f64,
-    drum: &Roll,
-    depth: f64,
-    mut q: impl Surface,
-) -> f64 {
-    let r = drum.radius_m;
-    let half_w = 0.5 * drum.width_m;
-    let sink0 = (depth + q.at(0.0)).clamp(0.0, r);
-    let l0 = libm::sqrt(r * r - (r - sink0) * (r - sink0));
-    if l0 <= MIN_LENGTH_M {
-        return 0.0;
-    }
-    let end = (1.15 * l0).min(0.999 * r);
-    let b = half_w.min(l0);
-    let kk = soil.k_c / b + soil.k_phi;
-    let arc = Arc { r, asin_edge: fastmath::asin1(l0 / r), slip_r: r * drum.slip, tan_phi };
-    let (x, h) = nodes(gl, 0.0, end);
-    let root = x.map(|x| libm::sqrt(r * r - x * x));
-    let mut z = [0.0; N];
-    q.at_nodes(&x, &mut z);
-    for k in 0..N {
-        z[k] = depth + z[k] - (r - root[k]);
-    }
-    half_w * arc_integral(gl, soil, kk, &arc, &ArcNodes { x, h, z, root })
+pub fn drum_half_force(gl: &Gl12, soil: &BekkerSoil, tan_phi: f64, drum: &Roll, depth: f64, q: impl Surface) -> f64 {
+    let mut c = Contacts::<1, 1>::default();
+    c.set_drum_half(0, gl, (soil, tan_phi), drum, depth, q);
+    c.integrate(gl)[0]
 }
 
 #[cfg(test)]

@@ -258,23 +258,88 @@ impl Model {
         (at(slot::Q), at(slot::QD))
     }
 
-    /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.
+    /// The terrain under rear tyre `j` at `t_s` (track `j`, ramp applied).
     #[inline(always)]
-    pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
+    fn tyre_surface(&self, t_s: f64, j: usize) -> TerrainSurface<'_> {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s) - self.params.wheelbase_m();
-        let surface = TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: None, track: j };
-        bekker::tyre_force(&self.gl, &self.tyre_soil, self.tan_phi.tyre, &self.params.tyre, z_g, delta, surface)
+        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: None, track: j }
     }
 
-    /// Bekker soil force under drum half `j` at depth `depth` (travel).
+    /// The terrain under drum half `j` at `t_s` (both tracks blended).
     #[inline(always)]
-    fn drum_bekker_force(&self, soil: &BekkerSoil, t_s: f64, j: usize, depth: f64) -> f64 {
+    fn drum_surface(&self, t_s: f64, j: usize) -> TerrainSurface<'_> {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s);
         let w2 = self.half_track2_weight[j];
-        let surface = TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: Some(w2), track: 0 };
-        bekker::drum_half_force(&self.gl, soil, self.tan_phi.drum, &self.params.drum, depth, surface)
+        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: Some(w2), track: 0 }
+    }
+
+    /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.
+    pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
+        let (soil, tyre) = (&self.tyre_soil, &self.params.tyre);
+        bekker::tyre_force(&self.gl, soil, self.tan_phi.tyre, tyre, z_g, delta, self.tyre_surface(t_s, j))
+    }
+
+    /// The Bekker soil forces of §4.6 and §4.7: the two rear tyres and,
+    /// in travel, the two drum halves (zero on Adam–Kopf ground), N.
+    ///
+    /// One kernel for all of them, built for baseline x86-64 and for AVX2
+    /// and picked by `Gl12`'s CPU test (asked once, at construction): the
+    /// same IEEE operations (no FMA) on two or four lanes, so the same bits.
+    /// Terrain lookups, node placement and the integrands all run in the
+    /// wider build, and the contact parts' nodes are one batch
+    /// ([`bekker::Contacts`]). The kernel is not inlined into `eval`,
+    /// where the compiler scattered the node batches into lane shuffles.
+    #[inline(never)]
+    fn bekker_forces(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.gl.avx2() {
+            // SAFETY: `Gl12::new` found AVX2 on this CPU.
+            return unsafe { self.bekker_forces_avx2(t_s, x) };
+        }
+        self.bekker_forces_body(t_s, x)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn bekker_forces_avx2(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
+        self.bekker_forces_body(t_s, x)
+    }
+
+    #[inline(always)]
+    fn bekker_forces_body(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
+        match &self.ground {
+            // Two tyres (flat + arc each) and two drum-half arcs.
+            Ground::Bekker(soil) => {
+                let mut c = bekker::Contacts::<6, 4>::default();
+                self.set_tyres(&mut c, t_s, x);
+                let drum = (soil, self.tan_phi.drum);
+                for j in 0..2 {
+                    let depth = x[slot::Q + Z_D] + self.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
+                    c.set_drum_half(2 + j, &self.gl, drum, &self.params.drum, depth, self.drum_surface(t_s, j));
+                }
+                let f = c.integrate(&self.gl);
+                ([f[0] + f[2], f[1] + f[3]], [f[4], f[5]])
+            }
+            Ground::AdamKopf(_) => {
+                let mut c = bekker::Contacts::<4, 2>::default();
+                self.set_tyres(&mut c, t_s, x);
+                let f = c.integrate(&self.gl);
+                ([f[0] + f[2], f[1] + f[3]], [0.0; 2])
+            }
+        }
+    }
+
+    /// Sets both tyres' parts: flat parts 0 and 1, arcs 0 and 1.
+    #[inline(always)]
+    fn set_tyres<const P: usize, const A: usize>(&self, c: &mut bekker::Contacts<P, A>, t_s: f64, x: &State) {
+        for j in 0..2 {
+            let (zh, _) = self.hub(x, j);
+            let zg = x[slot::ZG + j];
+            let soil = (&self.tyre_soil, self.tan_phi.tyre);
+            c.set_tyre((j, j), &self.gl, soil, &self.params.tyre, zg, zh - zg, self.tyre_surface(t_s, j));
+        }
     }
 
     /// Adam–Kopf inputs of drum half `j`: penetration `Z_j + q_j`, its rate,
@@ -345,24 +410,21 @@ impl Model {
             f.drum_mount_n[j] = p.drum_mount.k_n_m * dm(qo) + p.drum_mount.c_n_s_m * dm(vo);
         }
 
-        // Rear tyres through massless contact nodes on Bekker soil (4.6).
+        // Rear tyres through massless contact nodes on Bekker soil (4.6),
+        // and the drum halves on Bekker soil (4.7): one kernel.
+        let (tyre_n, drum_bekker_n) = self.bekker_forces(t_s, x);
         for j in 0..2 {
             let (zh, zhd) = self.hub(x, j);
-            let zg = x[slot::ZG + j];
-            let delta = zh - zg;
-            let fg = self.tyre_soil_force(t_s, j, zg, delta);
-            f.tyre_n[j] = fg;
-            dx[slot::ZG + j] = zhd - (fg - p.tyre_spring.k_n_m * delta) / p.tyre_spring.c_n_s_m;
+            let delta = zh - x[slot::ZG + j];
+            f.tyre_n[j] = tyre_n[j];
+            dx[slot::ZG + j] = zhd - (tyre_n[j] - p.tyre_spring.k_n_m * delta) / p.tyre_spring.c_n_s_m;
         }
 
         // Drum halves (4.7 / 4.8).
-        for j in 0..2 {
-            match &self.ground {
-                Ground::Bekker(soil) => {
-                    let depth = x[qo + Z_D] + g.drum_half_y_m[j] * x[qo + THETA_D];
-                    f.drum_soil_n[j] = self.drum_bekker_force(soil, t_s, j, depth);
-                }
-                Ground::AdamKopf(k) => {
+        match &self.ground {
+            Ground::Bekker(_) => f.drum_soil_n = drum_bekker_n,
+            Ground::AdamKopf(k) => {
+                for j in 0..2 {
                     let hs = self.drum_half_state(t_s, x, j);
                     let r = adam_kopf::rates(k, phase[j], &hs);
                     f.drum_soil_n[j] = r.force_n;
@@ -406,5 +468,76 @@ impl Model {
             dx[slot::QD + k] = (q[k] + grav) / self.mass[k];
         }
         f
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::rig;
+    use crate::model::Simulator;
+
+    /// States along a run of `scenario` (past the ramp, and during it).
+    fn states(scenario: &str) -> (Model, Vec<(f64, State)>) {
+        let (p, _, sc) = rig::embedded(scenario).unwrap();
+        let terrain = Terrain::synthetic(&sc.terrain, 3).unwrap();
+        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
+        let mut sim = Simulator::new(model.clone(), sc.dt_tick_s, sc.substeps).unwrap();
+        let mut out = Vec::new();
+        for n in 0..3000 {
+            if n % 7 == 0 {
+                out.push((sim.t_s(), *sim.state()));
+            }
+            sim.step_tick().unwrap();
+        }
+        (model, out)
+    }
+
+    #[test]
+    fn the_batched_soil_kernel_gives_the_lone_integrals_bits() {
+        for scenario in ["travel", "compact-28"] {
+            let (m, states) = states(scenario);
+            for (t, x) in &states {
+                let (tyre, drum) = m.bekker_forces(*t, x);
+                for j in 0..2 {
+                    let (zh, _) = m.hub(x, j);
+                    let zg = x[slot::ZG + j];
+                    assert_eq!(
+                        tyre[j].to_bits(),
+                        m.tyre_soil_force(*t, j, zg, zh - zg).to_bits(),
+                        "{scenario} t = {t}"
+                    );
+                    if let Ground::Bekker(soil) = &m.ground {
+                        let depth = x[slot::Q + Z_D] + m.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
+                        let q = m.drum_surface(*t, j);
+                        let lone = bekker::drum_half_force(&m.gl, soil, m.tan_phi.drum, &m.params.drum, depth, q);
+                        assert_eq!(drum[j].to_bits(), lone.to_bits(), "{scenario} t = {t}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The AVX2 build and the baseline build of the soil kernel agree bit
+    /// for bit (no FMA, lane-independent operations): what lets a run
+    /// reproduce on any x86-64.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_and_baseline_soil_kernels_agree_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: only the baseline build runs here");
+            return;
+        }
+        for scenario in ["travel", "compact-35"] {
+            let (m, states) = states(scenario);
+            assert!(states.len() > 400);
+            for (t, x) in &states {
+                let base = m.bekker_forces_body(*t, x);
+                // SAFETY: AVX2 was detected above.
+                let avx2 = unsafe { m.bekker_forces_avx2(*t, x) };
+                let bits = |f: ([f64; 2], [f64; 2])| [f.0[0], f.0[1], f.1[0], f.1[1]].map(f64::to_bits);
+                assert_eq!(bits(base), bits(avx2), "{scenario} t = {t}");
+            }
+        }
     }
 }

@@ -101,8 +101,14 @@ fn batch<const N: usize>(
     fast: impl Fn(f64) -> bool,
     slow: fn(f64) -> f64,
 ) {
+    let mut all_fast = true;
     for i in 0..N {
         out[i] = lane(x[i]);
+        // `&` not `&&`: one vector compare per lane group, no branch.
+        all_fast &= fast(x[i]);
+    }
+    if all_fast {
+        return;
     }
     for i in 0..N {
         if !fast(x[i]) {

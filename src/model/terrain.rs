@@ -89,6 +89,11 @@ pub struct Terrain {
     ds_m: f64,
     periodic: bool,
     points: Vec<Point>,
+    /// Per grid cell `i`: both tracks' elevations at point `i` and their
+    /// rise to the next point (`i + 1`, wrapping when periodic), so that an
+    /// elevation lookup reads one 32-byte entry and does no subtraction;
+    /// the rise is the difference the interpolation took, so the same bits.
+    cells: Vec<[f64; 4]>,
     /// Where the profile came from, for messages.
     pub origin: String,
 }
@@ -110,9 +115,29 @@ impl Terrain {
     }
 
     /// Makes lookups wrap (period = number of rows × grid).
-    pub fn into_periodic(mut self) -> Self {
-        self.periodic = true;
-        self
+    pub fn into_periodic(self) -> Self {
+        Terrain::new(self.s0_m, self.ds_m, true, self.points, self.origin)
+    }
+
+    fn new(s0_m: f64, ds_m: f64, periodic: bool, points: Vec<Point>, origin: String) -> Self {
+        let n = points.len();
+        let cells = (0..n)
+            .map(|i| {
+                let (a, b) = (
+                    points[i].q_m,
+                    points[if i + 1 < n {
+                        i + 1
+                    } else if periodic {
+                        0
+                    } else {
+                        i
+                    }]
+                    .q_m,
+                );
+                [a[0], a[1], b[0] - a[0], b[1] - a[1]]
+            })
+            .collect();
+        Self { s0_m, ds_m, periodic, points, cells, origin }
     }
 
     /// Refuses a non-periodic profile that does not cover `[from, to]`.
@@ -149,8 +174,10 @@ impl Terrain {
     /// read them at every Gauss node and need no slope). Real-time safe.
     #[inline(always)]
     pub fn elevation(&self, s_m: f64) -> [f64; 2] {
-        let (a, b, frac) = self.cell(s_m);
-        [a.q_m[0] + (b.q_m[0] - a.q_m[0]) * frac, a.q_m[1] + (b.q_m[1] - a.q_m[1]) * frac]
+        let u = (s_m - self.s0_m) / self.ds_m;
+        let (i, frac) = self.cell_index(u, floor(u));
+        let c = &self.cells[i];
+        [c[0] + c[2] * frac, c[1] + c[3] * frac]
     }
 
     /// [`Terrain::elevation`] at `N` distances at once (the Gauss nodes of
@@ -163,17 +190,36 @@ impl Terrain {
         for k in 0..N {
             u[k] = (s_m[k] - self.s0_m) / self.ds_m;
         }
+        let mut in_lane_range = true;
+        let mut in_first_period = self.periodic;
+        let n = self.points.len() as f64;
         for k in 0..N {
             fl[k] = floor_lane(u[k]);
+            // `&`, not `&&`: vector compares, no branch per node.
+            in_lane_range &= u[k].abs() < FLOOR_LANE_MAX;
+            in_first_period &= (0.0 <= fl[k]) & (fl[k] < n);
         }
-        for k in 0..N {
-            if !(u[k].abs() < FLOOR_LANE_MAX) {
-                fl[k] = floor(u[k]);
+        if !in_lane_range {
+            for k in 0..N {
+                if !(u[k].abs() < FLOOR_LANE_MAX) {
+                    fl[k] = floor(u[k]);
+                }
             }
         }
+        if in_first_period {
+            // The common case on a periodic profile, as `cell_index` would
+            // find it: every node in the first period, cell `fl`.
+            for k in 0..N {
+                let c = &self.cells[fl[k] as usize];
+                let frac = u[k] - fl[k];
+                out[k] = [c[0] + c[2] * frac, c[1] + c[3] * frac];
+            }
+            return;
+        }
         for k in 0..N {
-            let (a, b, frac) = self.cell_at(u[k], fl[k]);
-            out[k] = [a.q_m[0] + (b.q_m[0] - a.q_m[0]) * frac, a.q_m[1] + (b.q_m[1] - a.q_m[1]) * frac];
+            let (i, frac) = self.cell_index(u[k], fl[k]);
+            let c = &self.cells[i];
+            out[k] = [c[0] + c[2] * frac, c[1] + c[3] * frac];
         }
     }
 
@@ -187,23 +233,29 @@ impl Terrain {
     /// [`Terrain::cell`] from the grid position `u` and its floor `fl`.
     #[inline(always)]
     fn cell_at(&self, u: f64, fl: f64) -> (&Point, &Point, f64) {
+        let (i, frac) = self.cell_index(u, fl);
+        let next = if i + 1 == self.points.len() { 0 } else { i + 1 };
+        (&self.points[i], &self.points[next], frac)
+    }
+
+    /// The cell `i` (between points `i` and `i + 1`) holding grid position
+    /// `u` with floor `fl`, and the fraction into it; off an open profile's
+    /// ends the first or last cell at fraction 0 or 1.
+    #[inline(always)]
+    fn cell_index(&self, u: f64, fl: f64) -> (usize, f64) {
         let n = self.points.len();
-        let mut frac = u - fl;
-        let (i0, i1) = if self.periodic {
+        if self.periodic {
             // The remainder (an integer division) only when the point
             // really lies outside the first period.
             let i = if (0.0..n as f64).contains(&fl) { fl as usize } else { (fl as i64).rem_euclid(n as i64) as usize };
-            (i, if i + 1 == n { 0 } else { i + 1 })
+            (i, u - fl)
         } else if fl < 0.0 {
-            frac = 0.0;
-            (0, 1)
+            (0, 0.0)
         } else if fl as usize >= n - 1 {
-            frac = 1.0;
-            (n - 2, n - 1)
+            (n - 2, 1.0)
         } else {
-            (fl as usize, fl as usize + 1)
-        };
-        (&self.points[i0], &self.points[i1], frac)
+            (fl as usize, u - fl)
+        }
     }
 
     /// Grid indices `(k0, k1)` from at or before `from_m` to at or after
@@ -278,7 +330,7 @@ impl Terrain {
         // The grid spacing is re-derived from the whole span so rounding in
         // the s column does not accumulate.
         let ds = (s[s.len() - 1].1 - s[0].1) / (s.len() - 1) as f64;
-        let mut t = Terrain { s0_m: s[0].1, ds_m: ds, periodic: false, points: pts, origin: file.to_string() };
+        let mut t = Terrain::new(s[0].1, ds, false, pts, file.to_string());
         t.finite_difference_slopes(false);
         Ok(t)
     }
@@ -302,7 +354,7 @@ impl Terrain {
         }
         let points =
             right_m[..n].iter().zip(&left_m[..n]).map(|(r, l)| Point { q_m: [*r, *l], dq_ds: [0.0; 2] }).collect();
-        let mut t = Terrain { s0_m, ds_m, periodic: false, points, origin: origin.to_string() };
+        let mut t = Terrain::new(s0_m, ds_m, false, points, origin.to_string());
         t.finite_difference_slopes(false);
         Ok(t)
     }
@@ -328,10 +380,10 @@ impl Terrain {
     }
 
     /// Makes a measured profile periodic, recomputing the end slopes across the seam.
-    pub fn wrap_measured(mut self) -> Self {
-        self.periodic = true;
-        self.finite_difference_slopes(true);
-        self
+    pub fn wrap_measured(self) -> Self {
+        let mut t = self.into_periodic();
+        t.finite_difference_slopes(true);
+        t
     }
 
     /// The synthetic two-track profile of MODEL.md §6, seeded.
@@ -385,7 +437,7 @@ impl Terrain {
             cols.push(out);
         }
         let points = (0..m).map(|k| Point { q_m: [cols[0][k], cols[1][k]], dq_ds: [cols[2][k], cols[3][k]] }).collect();
-        Ok(Terrain { s0_m: 0.0, ds_m: spec.grid_m, periodic: true, points, origin: format!("synthetic (seed {seed})") })
+        Ok(Terrain::new(0.0, spec.grid_m, true, points, format!("synthetic (seed {seed})")))
     }
 }
 
