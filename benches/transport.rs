@@ -168,6 +168,13 @@ fn replay_timing(seconds: u64) -> serde_json::Value {
 }
 
 fn main() {
+    // zenoh's runtimes as the binary sets them (`zenoh_io::RUNTIME`) unless
+    // `ZENOH_RUNTIME` is given; read once, so set before any session.
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("ZENOH_RUNTIME", roller_hil::io::zenoh_io::RUNTIME) };
+    }
+    let runtime = std::env::var("ZENOH_RUNTIME").unwrap_or_default();
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let rec = recorder_throughput();
     let z = zenoh_latency(seconds.min(20));
@@ -180,10 +187,14 @@ fn main() {
     println!("low-latency transport (QoS off):");
     let zl = zenoh_latency(seconds.min(20));
     let czl = can_over_zenoh_latency(seconds.min(20));
+    let ratio_l = czl["p50_us"].as_f64().unwrap_or(f64::NAN) / zl["p50_us"].as_f64().unwrap_or(f64::NAN);
+    println!("CAN over zenoh p50 / raw zenoh p50, low-latency transport, same run: {ratio_l:.2}");
     let rp = replay_timing(seconds);
-    let doc = serde_json::json!({"bench": "transport", "zenoh_latency": z, "can_over_zenoh_latency": cz,
+    let doc = serde_json::json!({"bench": "transport", "zenoh_runtime": runtime,
+        "zenoh_latency": z, "can_over_zenoh_latency": cz,
         "can_over_zenoh_vs_raw_p50_ratio": ratio,
-        "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl},
+        "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl,
+            "can_over_zenoh_vs_raw_p50_ratio": ratio_l},
         "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

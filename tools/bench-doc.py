@@ -291,11 +291,18 @@ def transport_section():
     r = d.get("can_over_zenoh_vs_raw_p50_ratio")
     if r is not None:
         s.append(f"- CAN over zenoh at p50: {r:.2f} × raw zenoh, same run.")
+    rl = ll.get("can_over_zenoh_vs_raw_p50_ratio")
+    if rl is not None:
+        s.append(f"- CAN over zenoh at p50, low-latency transport: {rl:.2f} × raw zenoh, same run.")
     if ll:
         s.append("- The low-latency rows are `[zenoh] low_latency = true` (zenoh's low-latency unicast "
                  "transport, QoS off) in the same run: the sending thread writes the sample to the link "
-                 "instead of handing it to zenoh's TX task. The rest is the receiving side's wake-up of "
-                 "zenoh's RX runtime thread.")
+                 "instead of handing it to zenoh's TX task.")
+    rt = d.get("zenoh_runtime")
+    if rt:
+        s.append(f"- zenoh's runtimes: `ZENOH_RUNTIME='{rt}'`, as the binary sets them unless the user "
+                 "does (`io::zenoh_io::RUNTIME`): every runtime handed over to one worker thread, so "
+                 "that a sample crosses no thread inside zenoh on either side.")
     rec = d.get("recorder")
     if rec:
         s.append(
