@@ -46,54 +46,51 @@ fn push_exp(buf: &mut String, digits: &mut ryu::Buffer, v: f64) {
         return;
     }
     let text = digits.format_finite(v);
-    let text = match text.strip_prefix('-') {
-        Some(t) => {
-            buf.push('-');
-            t
-        }
-        None => text,
-    };
     let bytes = text.as_bytes();
-    let mut dot = bytes.len();
-    for (i, &c) in bytes.iter().enumerate() {
-        match c {
-            // ryu's scientific form is already std's: `d[.ddd]e<exp>`.
-            b'e' => return buf.push_str(text),
-            b'.' => dot = i,
-            _ => {}
-        }
+    let (sign, unsigned) = match bytes.split_first() {
+        Some((b'-', rest)) => (1, rest),
+        _ => (0, bytes),
+    };
+    // ryu's scientific form is already std's: `d[.ddd]e<exp>`.
+    if unsigned.contains(&b'e') {
+        return buf.push_str(text);
     }
     // A plain decimal `iii.fff` (at most 17 significant digits and 5
-    // leading zeros): its significant digits and their exponent.
+    // leading zeros): its significant digits and their exponent, built in
+    // one stack buffer and appended at once.
     let mut d = [0u8; 32];
-    let mut n = 0;
-    for &c in bytes.iter().filter(|&&c| c != b'.') {
-        d[n] = c;
-        n += 1;
+    let (mut n, mut dot) = (0, unsigned.len());
+    for (i, &c) in unsigned.iter().enumerate() {
+        if c == b'.' {
+            dot = i;
+        } else {
+            d[n] = c;
+            n += 1;
+        }
     }
     let lead = d[..n].iter().take_while(|&&c| c == b'0').count();
     let end = n - d[..n].iter().rev().take_while(|&&c| c == b'0').count();
-    buf.push(char::from(d[lead]));
+    let mut out = [0u8; 64];
+    out[0] = b'-';
+    let mut m = sign;
+    out[m] = d[lead];
+    m += 1;
     if end > lead + 1 {
-        buf.push('.');
-        d[lead + 1..end].iter().for_each(|&c| buf.push(char::from(c)));
+        out[m] = b'.';
+        m += 1;
+        out[m..m + end - lead - 1].copy_from_slice(&d[lead + 1..end]);
+        m += end - lead - 1;
     }
-    buf.push('e');
-    push_int(buf, dot as i64 - 1 - lead as i64);
+    out[m] = b'e';
+    m += 1;
+    m += write_int(&mut out[m..], dot as i64 - 1 - lead as i64);
+    // Every byte is an ASCII digit, sign, dot or `e`.
+    buf.push_str(std::str::from_utf8(&out[..m]).unwrap_or_default());
 }
 
-/// Appends formatted text; writing to a `String` cannot fail.
-fn push_fmt(buf: &mut String, args: std::fmt::Arguments) {
-    if buf.write_fmt(args).is_err() {
-        unreachable!("fmt::Write for String is infallible");
-    }
-}
-
-/// Appends a decimal integer.
-fn push_int(buf: &mut String, v: i64) {
-    if v < 0 {
-        buf.push('-');
-    }
+/// Writes `v` in decimal at the start of `out` (room for 20 digits and a
+/// sign); returns the length.
+fn write_int(out: &mut [u8], v: i64) -> usize {
     let mut digits = [0u8; 20];
     let mut n = v.unsigned_abs();
     let mut at = digits.len();
@@ -105,7 +102,24 @@ fn push_int(buf: &mut String, v: i64) {
             break;
         }
     }
-    digits[at..].iter().for_each(|&d| buf.push(char::from(d)));
+    let sign = usize::from(v < 0);
+    out[0] = b'-';
+    out[sign..sign + digits.len() - at].copy_from_slice(&digits[at..]);
+    sign + digits.len() - at
+}
+
+/// Appends formatted text; writing to a `String` cannot fail.
+fn push_fmt(buf: &mut String, args: std::fmt::Arguments) {
+    if buf.write_fmt(args).is_err() {
+        unreachable!("fmt::Write for String is infallible");
+    }
+}
+
+/// Appends a decimal integer.
+fn push_int(buf: &mut String, v: i64) {
+    let mut out = [0u8; 21];
+    let n = write_int(&mut out, v);
+    buf.push_str(std::str::from_utf8(&out[..n]).unwrap_or_default());
 }
 
 /// Appends one record (with newline) to `buf`.
