@@ -170,10 +170,8 @@ fn replay_timing(seconds: u64) -> serde_json::Value {
 fn main() {
     // zenoh's runtimes as the binary sets them (`zenoh_io::RUNTIME`) unless
     // `ZENOH_RUNTIME` is given; read once, so set before any session.
-    if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        // SAFETY: no other thread exists yet.
-        unsafe { std::env::set_var("ZENOH_RUNTIME", roller_hil::io::zenoh_io::RUNTIME) };
-    }
+    // SAFETY: no other thread exists yet.
+    unsafe { roller_hil::io::zenoh_io::use_default_runtime() };
     let runtime = std::env::var("ZENOH_RUNTIME").unwrap_or_default();
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let rec = recorder_throughput();

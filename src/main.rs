@@ -7,9 +7,7 @@ mod cli;
 fn main() -> std::process::ExitCode {
     // zenoh reads its runtime layout once, from the environment; a user's
     // own `ZENOH_RUNTIME` wins. Set before any thread exists.
-    if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        // SAFETY: the process is still single-threaded here.
-        unsafe { std::env::set_var("ZENOH_RUNTIME", roller_hil::io::zenoh_io::RUNTIME) };
-    }
+    // SAFETY: the process is still single-threaded here.
+    unsafe { roller_hil::io::zenoh_io::use_default_runtime() };
     cli::run()
 }

@@ -128,6 +128,18 @@ pub struct RigZenoh {
 pub const RUNTIME: &str =
     "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 1))";
 
+/// Sets `ZENOH_RUNTIME` to [`RUNTIME`] unless the user set it.
+///
+/// # Safety
+/// The process must still be single-threaded (`std::env::set_var`), and
+/// no zenoh session opened yet (zenoh reads the variable once).
+pub unsafe fn use_default_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        // SAFETY: single-threaded, as the caller promises.
+        unsafe { std::env::set_var("ZENOH_RUNTIME", RUNTIME) };
+    }
+}
+
 /// How long a command query waits for the loop's answer.
 const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 
@@ -317,10 +329,11 @@ fn answer_commands(
     acks: rtrb::Consumer<AckOut>,
     c: &ZenohCounters,
 ) {
-    // The answers, and those taken for other queries, which wait here for their own.
-    let mailbox: Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)> = Mutex::new((acks, Vec::new()));
+    let mut acks = acks;
+    // Acks taken while waiting for another's, kept for their own queries.
+    let mut early = Vec::new();
     for PendingCommand { query: q, seq } in pending {
-        let res = match await_ack(&mailbox, seq) {
+        let res = match await_ack(&mut acks, &mut early, seq) {
             Some(a) => q.reply(q.key_expr().clone(), ack_json(&a, 0)).encoding(Encoding::APPLICATION_JSON).wait(),
             None => q.reply_err(r#"{"error":"the loop did not answer within 1 s"}"#).wait(),
         };
@@ -330,17 +343,14 @@ fn answer_commands(
 
 /// Waits up to [`COMMAND_TIMEOUT`] for the ack of `seq` (on the
 /// `rig-command-acks` thread, never the loop's or zenoh's).
-fn await_ack(mailbox: &Mutex<(rtrb::Consumer<AckOut>, Vec<AckOut>)>, seq: u8) -> Option<AckOut> {
+fn await_ack(acks: &mut rtrb::Consumer<AckOut>, early: &mut Vec<AckOut>, seq: u8) -> Option<AckOut> {
     let deadline = std::time::Instant::now() + COMMAND_TIMEOUT;
     loop {
-        if let Ok(mut g) = mailbox.lock() {
-            let (acks, m) = &mut *g;
-            while let Ok(a) = acks.pop() {
-                m.push(a);
-            }
-            if let Some(k) = m.iter().position(|a| a.seq == seq) {
-                return Some(m.swap_remove(k));
-            }
+        while let Ok(a) = acks.pop() {
+            early.push(a);
+        }
+        if let Some(k) = early.iter().position(|a| a.seq == seq) {
+            return Some(early.swap_remove(k));
         }
         if std::time::Instant::now() > deadline {
             return None;

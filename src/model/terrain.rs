@@ -123,17 +123,14 @@ impl Terrain {
         let n = points.len();
         let cells = (0..n)
             .map(|i| {
-                let (a, b) = (
-                    points[i].q_m,
-                    points[if i + 1 < n {
-                        i + 1
-                    } else if periodic {
-                        0
-                    } else {
-                        i
-                    }]
-                    .q_m,
-                );
+                let next = if i + 1 < n {
+                    i + 1
+                } else if periodic {
+                    0
+                } else {
+                    i
+                };
+                let (a, b) = (points[i].q_m, points[next].q_m);
                 [a[0], a[1], b[0] - a[0], b[1] - a[1]]
             })
             .collect();
