@@ -1,7 +1,9 @@
 //! Transport benchmark: zenoh publish-to-receive latency on loopback at
 //! 1 kHz (p50/p99), the same for CAN over zenoh (a tick's four setpoint
 //! frames as one batch, sent and received through `ZenohBus` as the TX and
-//! RX threads do), MCAP recorder throughput, and replay timing error over a
+//! RX threads do), the bridge's own path (a tick's wake-up, the ring to
+//! the publisher thread, `zenoh_io::run`, to a subscriber), MCAP recorder
+//! throughput, and replay timing error over a
 //! long log. Writes `benches/results/transport.json`.
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
@@ -115,6 +117,79 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
     r
 }
 
+/// The bridge's own path: a 1 kHz producer standing in for the loop pushes
+/// tick records into the zenoh ring and notifies, as `runloop::run` does;
+/// `zenoh_io::run` (the bridge's publisher thread) publishes them; a
+/// subscriber in a second session times each tick's seat sample against
+/// the tick's wake-up. Also reports the publisher's own publish lag
+/// (wake-up to the last put of a tick, without the network).
+fn bridge_path_latency(seconds: u64) -> serde_json::Value {
+    use roller_hil::config::launch::ZenohSettings;
+    use roller_hil::io::zenoh_io;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let port = 27_451 + 10 * u16::from(LOW_LATENCY.load(Ordering::Relaxed));
+    let mut s = ZenohSettings::peer(vec![format!("tcp/127.0.0.1:{port}")], vec![], "bench");
+    s.low_latency = LOW_LATENCY.load(Ordering::Relaxed);
+    let session = zenoh_io::open(&s).unwrap();
+    let n = (seconds * 1000) as usize;
+    let received = Arc::new(Mutex::new(vec![0u64; n]));
+    let r2 = Arc::clone(&received);
+    let sub_session = self::session(None, Some(port));
+    let _sub = sub_session
+        .declare_subscriber("roller/bench/seat/accel")
+        .callback(move |sample| {
+            let at = clock::now_ns();
+            if let Ok((seq, _, _)) = zenoh_io::decode_scalar(&sample.payload().to_bytes())
+                && let Ok(mut r) = r2.lock()
+                && let Some(slot) = r.get_mut(seq as usize)
+            {
+                *slot = at;
+            }
+        })
+        .wait()
+        .unwrap();
+    let (mut ticks, ticks_rx) = roller_hil::rt::ring::ring(16_384);
+    let (ingest, _ingest_rx) = rtrb::RingBuffer::new(8);
+    let (stop, counters) = (Arc::new(AtomicBool::new(false)), Arc::new(zenoh_io::ZenohCounters::default()));
+    let ends = zenoh_io::ZenohEnds { ticks: ticks_rx, ingest, rig: None };
+    let (st, c, sp) = (Arc::new(crossbeam::queue::ArrayQueue::new(8)), Arc::clone(&counters), Arc::clone(&stop));
+    let publisher = std::thread::spawn(move || zenoh_io::run(session, s, ends, st, c, sp));
+    std::thread::sleep(Duration::from_millis(500));
+    let mut woke = vec![0u64; n];
+    let start = clock::now_ns() + 10_000_000;
+    for (k, w) in woke.iter_mut().enumerate() {
+        clock::sleep_until(start + k as u64 * 1_000_000);
+        *w = clock::now_ns();
+        let mut r = TickRecord {
+            outputs: Default::default(),
+            measured: Default::default(),
+            wake_ns: *w,
+            lateness_ns: 0,
+            compute_ns: 0,
+            state: Default::default(),
+            rig: None,
+        };
+        (r.outputs.tick, r.outputs.t_s) = (k as u64, k as f64 * 1e-3);
+        ticks.push(r).unwrap();
+        ticks.notify();
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    stop.store(true, Ordering::Relaxed);
+    ticks.notify();
+    publisher.join().unwrap().unwrap();
+    let mut h = Histogram::new(20_000);
+    for (w, r) in woke.iter().zip(received.lock().unwrap().iter()) {
+        if *r > 0 {
+            h.record(r.saturating_sub(*w));
+        }
+    }
+    let lag = counters.to_json()["publish_lag_us"].clone();
+    let r = serde_json::json!({"samples": h.count(), "sent": n, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99),
+        "max_us": h.max_us(), "publish_lag_us": lag});
+    println!("bridge path, tick wake-up to subscriber at 1 kHz (JSON seat sample): {r}");
+    r
+}
+
 fn recorder_throughput() -> serde_json::Value {
     let path = std::env::temp_dir().join("roller-hil-bench.mcap");
     let mut rec = Recorder::create(&path, &[("launch.toml", b"x", "text/plain")]).unwrap();
@@ -179,6 +254,7 @@ fn main() {
     let cz = can_over_zenoh_latency(seconds.min(20));
     let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, same run: {ratio:.2}");
+    let bp = bridge_path_latency(seconds.min(20));
     // The same two on zenoh's low-latency transport: the difference is the
     // hand-off from the sending thread to zenoh's TX task.
     LOW_LATENCY.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -187,12 +263,13 @@ fn main() {
     let czl = can_over_zenoh_latency(seconds.min(20));
     let ratio_l = czl["p50_us"].as_f64().unwrap_or(f64::NAN) / zl["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, low-latency transport, same run: {ratio_l:.2}");
+    let bpl = bridge_path_latency(seconds.min(20));
     let rp = replay_timing(seconds);
     let doc = serde_json::json!({"bench": "transport", "zenoh_runtime": runtime,
         "zenoh_latency": z, "can_over_zenoh_latency": cz,
-        "can_over_zenoh_vs_raw_p50_ratio": ratio,
+        "can_over_zenoh_vs_raw_p50_ratio": ratio, "bridge_path": bp,
         "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl,
-            "can_over_zenoh_vs_raw_p50_ratio": ratio_l},
+            "can_over_zenoh_vs_raw_p50_ratio": ratio_l, "bridge_path": bpl},
         "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

@@ -122,7 +122,21 @@ mod loop_thread {
                 }
             }));
         }
-        let (records, _records_rx) = rtrb::RingBuffer::new(16);
+        let (records, mut records_rx) = roller_hil::rt::ring::ring(16);
+        // A consumer asleep on the records ring, as zenoh's publisher is:
+        // each tick's notify is a real wake-up, and it must not allocate.
+        let waiting = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let waiting2 = Arc::clone(&waiting);
+        let waiter = std::thread::spawn(move || {
+            let mut woken = 0u64;
+            while waiting2.load(std::sync::atomic::Ordering::Relaxed) {
+                while records_rx.pop().is_some() {
+                    woken += 1;
+                }
+                records_rx.wait(std::time::Duration::from_millis(50));
+            }
+            woken
+        });
         let (mut statuses, _statuses_rx) = rtrb::RingBuffer::new(4);
         let mut sim = super::common::sim("travel", roller_hil::model::MountKind::Rubber, 1, 10.0);
         let cfg = LoopConfig {
@@ -150,6 +164,8 @@ mod loop_thread {
         if let Some(f) = feeder {
             f.join().unwrap();
         }
+        waiting.store(false, std::sync::atomic::Ordering::Relaxed);
+        assert!(waiter.join().unwrap() > 0, "the waiting consumer saw no record");
         n
     }
 

@@ -288,7 +288,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         let p = port(offset);
         let s = ZenohSettings { binary, ..ZenohSettings::peer(vec![format!("tcp/127.0.0.1:{p}")], vec![], "ip") };
         let session = zenoh_io::open(&s).unwrap();
-        let (mut ticks, ticks_rx) = rtrb::RingBuffer::new(2048);
+        let (mut ticks, ticks_rx) = roller_hil::rt::ring::ring(2048);
         let statuses = Arc::new(ArrayQueue::new(8));
         let (ingest, _ingest_rx) = rtrb::RingBuffer::new(8);
         let stop = Arc::new(AtomicBool::new(false));
@@ -317,6 +317,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
             r.outputs.t_s = tick as f64 * 1e-3;
             r.outputs.floor_accel_m_s2[2] = tick as f64 * 0.25 - 3.0;
             ticks.push(r).unwrap();
+            ticks.notify();
             if tick % 100 == 0 {
                 std::thread::sleep(Duration::from_millis(10));
             }

@@ -265,7 +265,11 @@ def transport_section():
         "`cargo bench --bench transport` measures zenoh publish-to-receive latency "
         "on loopback at 1 kHz (p50, p99), the same for CAN over zenoh (a tick's "
         "four setpoint frames as one batch, sent and received through `ZenohBus` "
-        "as the TX and RX threads do), MCAP recorder throughput, and replay "
+        "as the TX and RX threads do), the bridge's own path (a 1 kHz producer "
+        "pushes tick records into the zenoh ring and notifies, as the loop does; "
+        "the bridge's publisher thread, `zenoh_io::run`, publishes them; a "
+        "subscriber times each tick's seat sample against the tick's wake-up), "
+        "MCAP recorder throughput, and replay "
         "timing error over a long log (a 1 kHz candump log replayed at 1× with "
         "`--sched-fifo 80` onto the null bus). `ROLLER_BENCH_SECONDS` (default 60) "
         "sets the zenoh and replay durations. Results: `benches/results/transport.json`."
@@ -275,8 +279,15 @@ def transport_section():
         return "\n".join(s) + "\n" + not_measured("transport.json", "cargo bench --bench transport")
     rows = []
     ll = d.get("low_latency_transport", {})
-    for label, z, c in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {})),
-                        (" (low-latency transport)", ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}))]:
+    for label, z, c, b in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {}), d.get("bridge_path", {})),
+                           (" (low-latency transport)", ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}),
+                            ll.get("bridge_path", {}))]:
+        if b:
+            lag = b.get("publish_lag_us", {})
+            rows.append([f"bridge path, tick wake-up to subscriber{label}", us(b.get("p50_us")), us(b.get("p99_us")),
+                         us(b.get("max_us")), f"{group(b.get('samples', 0))} of {group(b.get('sent', 0))} ticks"])
+            rows.append([f"of which wake-up to the tick's last put{label}", us(lag.get("p50")), us(lag.get("p99")),
+                         us(lag.get("max")), "(publisher thread)"])
         if z:
             rows.append([f"zenoh, one sample per tick{label}", us(z.get("p50_us")), us(z.get("p99_us")),
                          us(z.get("max_us")), f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])

@@ -165,43 +165,14 @@ impl BusCounters {
 /// a tick's frames: the TX thread sleeps until then instead of polling,
 /// which costs a system call per tick instead of five (it matters in the
 /// UML guest, where every system call is trapped).
-pub struct TxSender {
-    ring: rtrb::Producer<Frame>,
-    consumer: Arc<std::sync::OnceLock<std::thread::Thread>>,
-}
+pub type TxSender = crate::rt::ring::Sender<Frame>;
 
 /// The TX thread's end of the ring.
-pub struct TxReceiver {
-    ring: rtrb::Consumer<Frame>,
-    consumer: Arc<std::sync::OnceLock<std::thread::Thread>>,
-}
+pub type TxReceiver = crate::rt::ring::Receiver<Frame>;
 
 /// A TX ring of `capacity` frames.
 pub fn tx_ring(capacity: usize) -> (TxSender, TxReceiver) {
-    let (p, c) = rtrb::RingBuffer::new(capacity);
-    let consumer = Arc::new(std::sync::OnceLock::new());
-    (TxSender { ring: p, consumer: Arc::clone(&consumer) }, TxReceiver { ring: c, consumer })
-}
-
-impl TxSender {
-    /// Queues a frame; a full ring hands it back. Wait-free.
-    pub fn push(&mut self, f: Frame) -> Result<(), Frame> {
-        self.ring.push(f).map_err(|rtrb::PushError::Full(f)| f)
-    }
-
-    /// Wakes the TX thread (a futex wake only if it is asleep). Real-time safe.
-    pub fn notify(&self) {
-        if let Some(t) = self.consumer.get() {
-            t.unpark();
-        }
-    }
-}
-
-impl TxReceiver {
-    /// The oldest queued frame.
-    pub fn pop(&mut self) -> Option<Frame> {
-        self.ring.pop().ok()
-    }
+    crate::rt::ring::ring(capacity)
 }
 
 /// A frame to log, with its wall-clock time and direction.
@@ -231,7 +202,7 @@ pub fn tx_thread(
     let mut batch = [Frame::new(0, false, false, &[]); TX_BATCH];
     let mut n = 0;
     let mut started = std::time::Instant::now();
-    let _ = queue.consumer.set(std::thread::current());
+    queue.register();
     loop {
         while n < TX_BATCH {
             match queue.pop() {
@@ -250,7 +221,7 @@ pub fn tx_thread(
                 return;
             }
             // Producers notify; the timeout only bounds a missed wake-up.
-            std::thread::park_timeout(Duration::from_millis(5));
+            queue.wait(Duration::from_millis(5));
             continue;
         }
         let (sent, result) = bus.send_batch(&batch[..n]);

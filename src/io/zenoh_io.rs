@@ -25,7 +25,9 @@ use super::mcap_rec::{ack_json, rig_json, scalar_json};
 use crate::analysis::channels::{MEASURED_TOPICS, TOPICS, values as scalars};
 use crate::config::launch::ZenohSettings;
 use crate::rig::controller::AckOut;
+use crate::rt::clock;
 use crate::rt::runloop::{StatusRecord, TickRecord};
+use crate::rt::stats::Histogram;
 
 pub use super::zenoh_wire::{MeasuredSample, decode_scalar, encode_scalar_binary, parse_command};
 
@@ -88,14 +90,33 @@ pub struct ZenohCounters {
     pub queries: AtomicU64,
     /// Query replies that could not be sent (the querier gone, say).
     pub reply_errors: AtomicU64,
+    /// Publish lag: from the loop's wake-up for a tick to the last of
+    /// that tick's samples handed to zenoh (the loop's compute, the wake-up
+    /// of this thread, encoding and the puts), p50 / p99 / max in ns over
+    /// the run so far, refreshed every [`LAG_REFRESH_TICKS`] and at the end.
+    pub publish_lag_p50_ns: AtomicU64,
+    pub publish_lag_p99_ns: AtomicU64,
+    pub publish_lag_max_ns: AtomicU64,
 }
+
+/// Ticks between refreshes of the publish-lag figures.
+pub const LAG_REFRESH_TICKS: u64 = 1_000;
 
 impl ZenohCounters {
     pub fn to_json(&self) -> serde_json::Value {
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let us = |a: &AtomicU64| l(a) as f64 * 1e-3;
         serde_json::json!({"published": l(&self.published), "publish_errors": l(&self.publish_errors), "ingested": l(&self.ingested),
             "ingest_full": l(&self.ingest_full), "bad_payloads": l(&self.bad_payloads), "queries": l(&self.queries),
-            "reply_errors": l(&self.reply_errors)})
+            "reply_errors": l(&self.reply_errors),
+            "publish_lag_us": {"p50": us(&self.publish_lag_p50_ns), "p99": us(&self.publish_lag_p99_ns), "max": us(&self.publish_lag_max_ns)}})
+    }
+
+    fn store_lag(&self, h: &Histogram) {
+        let ns = |us: f64| (us * 1e3) as u64;
+        self.publish_lag_p50_ns.store(ns(h.quantile_us(0.5)), Ordering::Relaxed);
+        self.publish_lag_p99_ns.store(ns(h.quantile_us(0.99)), Ordering::Relaxed);
+        self.publish_lag_max_ns.store(ns(h.max_us()), Ordering::Relaxed);
     }
 }
 
@@ -146,7 +167,7 @@ const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 /// The loop-side ends the zenoh thread serves: the tick records to
 /// publish, the ring measured samples go into, and the rig's command path.
 pub struct ZenohEnds {
-    pub ticks: rtrb::Consumer<TickRecord>,
+    pub ticks: crate::rt::ring::Receiver<TickRecord>,
     pub ingest: rtrb::Producer<MeasuredSample>,
     pub rig: Option<RigZenoh>,
 }
@@ -380,6 +401,10 @@ fn put_doc(p: &Pub, doc: &str, c: &ZenohCounters) {
     }
 }
 
+/// How long the publisher sleeps without a tick before it looks at the
+/// other queues (rig documents from other threads).
+const IDLE_WAIT: Duration = Duration::from_millis(2);
+
 /// The zenoh side of a run: declares everything, then publishes from the
 /// queues until `stop` and the queues are drained.
 pub fn run(
@@ -402,6 +427,8 @@ pub fn run(
     };
     let mut last_rig_state = None;
     let mut buf = String::with_capacity(128);
+    let mut lag = Histogram::new(5_000);
+    ticks.register();
     loop {
         let mut any = false;
         if let (Some(docs), Some((_, _, live_pub))) = (&docs, &pubs.rig) {
@@ -412,7 +439,7 @@ pub fn run(
                 }
             }
         }
-        while let Ok(r) = ticks.pop() {
+        while let Some(r) = ticks.pop() {
             any = true;
             if let (Some(g), Some((state_pub, ack_pub, _))) = (&r.rig, &pubs.rig) {
                 let key = (g.state, g.cause);
@@ -434,6 +461,10 @@ pub fn run(
                     put_scalar(&pubs.derived[k], s.binary, &mut buf, seq, t_s, v, &c);
                 }
             }
+            lag.record(clock::now_ns().saturating_sub(r.wake_ns));
+            if lag.count().is_multiple_of(LAG_REFRESH_TICKS) {
+                c.store_lag(&lag);
+            }
         }
         while let Some(st) = statuses.pop() {
             any = true;
@@ -447,9 +478,12 @@ pub fn run(
             if stop.load(Ordering::Relaxed) && ticks.is_empty() {
                 break;
             }
-            std::thread::sleep(Duration::from_micros(300));
+            // The loop notifies after each tick's pushes; the timeout
+            // bounds the documents and statuses other threads push.
+            ticks.wait(IDLE_WAIT);
         }
     }
+    c.store_lag(&lag);
     // The queryable first: its callback holds the waiter's channel.
     let waiter = commands.map(|(queryable, waiter)| {
         drop(queryable);

@@ -4,6 +4,7 @@
 
 pub mod clock;
 pub mod pacing;
+pub mod ring;
 pub mod runloop;
 pub mod setup;
 pub mod stats;

@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::clock;
 use super::pacing::{OverrunPolicy, Pace, Pacer};
+use super::ring;
 use super::stats::Histogram;
 use crate::can::outputs::{BridgeState, LoopStatus};
 use crate::model::{Fault, Simulator, TickOutputs};
@@ -176,7 +177,7 @@ pub fn run(
     sim: &mut dyn TickSource,
     cfg: &LoopConfig,
     io: &mut dyn TickIo,
-    records: &mut [rtrb::Producer<TickRecord>],
+    records: &mut [ring::Sender<TickRecord>],
     mut statuses: Option<&mut rtrb::Producer<StatusRecord>>,
     stop: &AtomicBool,
 ) -> LoopReport {
@@ -283,6 +284,10 @@ pub fn run(
             .is_err()
         {
             dropped += 1;
+        }
+        // After the status push, so that one wake-up carries both.
+        for q in records.iter() {
+            q.notify();
         }
         if cfg.fast {
             continue;

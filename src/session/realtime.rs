@@ -148,7 +148,7 @@ impl Progress for Silent {
 struct LoopSide {
     sim: Box<dyn TickSource + Send>,
     io: Box<dyn TickIo + Send>,
-    rings: Vec<rtrb::Producer<TickRecord>>,
+    rings: Vec<crate::rt::ring::Sender<TickRecord>>,
     statuses: rtrb::Producer<StatusRecord>,
     cfg: LoopConfig,
 }
@@ -245,7 +245,7 @@ impl Session {
             None => None,
         };
         // The loop's record and status rings, to the recorder (and zenoh).
-        let (records_tx, records) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        let (records_tx, records) = crate::rt::ring::ring::<TickRecord>(16_384);
         let (statuses, statuses_rx) = rtrb::RingBuffer::<StatusRecord>::new(256);
         let bus = match &launch.can {
             Some(can) => {
@@ -510,7 +510,7 @@ impl Wiring {
 
     /// Gives zenoh its ends (ticks, ingest, rig commands); returns the
     /// loop's producer of zenoh's tick ring.
-    fn attach_zenoh(&mut self, z: &mut ZenohPart, rig: bool) -> rtrb::Producer<TickRecord> {
+    fn attach_zenoh(&mut self, z: &mut ZenohPart, rig: bool) -> crate::rt::ring::Sender<TickRecord> {
         let (ingest, ingest_rx) = rtrb::RingBuffer::<MeasuredSample>::new(1_024);
         self.with(|q| q.with_zenoh_ingest(ingest_rx));
         let rig = rig.then(|| {
@@ -519,7 +519,7 @@ impl Wiring {
             self.with(|q| q.with_zenoh_commands(commands_rx, acks_tx));
             RigZenoh { commands, acks, docs: Arc::clone(&z.docs) }
         });
-        let (zt, ticks) = rtrb::RingBuffer::<TickRecord>::new(16_384);
+        let (zt, ticks) = crate::rt::ring::ring::<TickRecord>(16_384);
         z.attach(super::zenoh_part::ZenohEnds { ticks, ingest, rig });
         zt
     }
@@ -574,7 +574,7 @@ fn recorder_part(
     db: &Database,
     bus_name: &str,
     scenario: &Scenario,
-    records: rtrb::Consumer<TickRecord>,
+    records: crate::rt::ring::Receiver<TickRecord>,
     statuses: rtrb::Consumer<StatusRecord>,
     input_log: Option<rtrb::Consumer<LoggedInput>>,
     bus_log: Arc<ArrayQueue<LogItem>>,

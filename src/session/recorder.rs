@@ -89,7 +89,7 @@ pub struct Recorded {
 
 /// Everything the recorder thread owns.
 pub struct RecorderPart {
-    pub records: rtrb::Consumer<TickRecord>,
+    pub records: crate::rt::ring::Receiver<TickRecord>,
     pub statuses: rtrb::Consumer<StatusRecord>,
     pub input_log: Option<rtrb::Consumer<LoggedInput>>,
     pub bus_log: Arc<ArrayQueue<LogItem>>,
@@ -138,7 +138,7 @@ impl RecorderPart {
 
     fn drain_ticks(&mut self, buf: &mut String) -> Result<bool, RunError> {
         let mut any = false;
-        while let Ok(r) = self.records.pop() {
+        while let Some(r) = self.records.pop() {
             any = true;
             if let Some(c) = self.response.as_mut() {
                 c.push(&r);
