@@ -51,7 +51,7 @@ fn tick_stats(scenario: &str, mount: MountKind) -> TickStats {
 fn offline_rtf(scenario: &str, mount: MountKind, duration_s: f64) -> f64 {
     let t0 = Instant::now();
     let mut sim = build(scenario, mount, duration_s);
-    let mut buf = String::with_capacity(1 << 10);
+    let mut buf = Vec::with_capacity(1 << 10);
     let mut bytes = 0usize;
     for _ in 0..session::ticks_for(duration_s, sim.dt_tick_s()) {
         let o = sim.step_tick().expect("no fault");

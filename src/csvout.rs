@@ -4,7 +4,8 @@
 //! the exact bits the model produced and a golden digest of it is meaningful.
 //! Formatting appends to a caller-owned buffer; nothing here does I/O.
 
-use std::fmt::Write;
+use std::fmt::Write as _;
+use std::io::Write as _;
 
 use crate::model::TickOutputs;
 
@@ -35,37 +36,42 @@ pub fn time_decimals(dt_s: f64) -> usize {
 }
 
 /// Appends `v` in Rust's `{:e}` layout (shortest round-trip digits,
-/// `d.ddde<exp>`) from `ryu`'s digits, at a fraction of std's cost (its
-/// float formatting was a quarter of a `simulate` run). The text is std's
-/// except where the last of 17 digits is an exact tie: ryu rounds it half
-/// to even, std away from zero; both read back as the same bits.
-fn push_exp(buf: &mut String, digits: &mut ryu::Buffer, v: f64) {
+/// `d.ddde<exp>`) from `zmij`'s digits, at a fraction of std's cost (its
+/// float formatting was a quarter of a `simulate` run). zmij (Schubfach)
+/// gives ryu's digits at about half ryu's cost; its own tests compare the
+/// two over 10^8 random bit patterns. The text is std's except where the
+/// last of 17 digits is an exact tie: zmij rounds it half to even, std away
+/// from zero; both read back as the same bits.
+fn push_exp(buf: &mut Vec<u8>, digits: &mut zmij::Buffer, v: f64) {
     if !v.is_finite() || v == 0.0 {
         // NaN, ±inf and ±0 are rare; std writes them (`NaN`, `inf`, `-0e0`).
         push_fmt(buf, format_args!("{v:e}"));
         return;
     }
-    let text = digits.format_finite(v);
-    let bytes = text.as_bytes();
-    let (sign, unsigned) = match bytes.split_first() {
+    let text = digits.format_finite(v).as_bytes();
+    let (sign, unsigned) = match text.split_first() {
         Some((b'-', rest)) => (1, rest),
-        _ => (0, bytes),
+        _ => (0, text),
     };
-    // ryu's scientific form is already std's: `d[.ddd]e<exp>`.
-    if unsigned.contains(&b'e') {
-        return buf.push_str(text);
-    }
-    // A plain decimal `iii.fff` (at most 17 significant digits and 5
-    // leading zeros): its significant digits and their exponent, built in
-    // one stack buffer and appended at once.
+    // One pass over zmij's text, a plain decimal `iii.fff` or scientific
+    // `d[.ddd]e[+-]xx`: its significant digits, where the dot was, and the
+    // written exponent (0 for a plain decimal).
     let mut d = [0u8; 32];
-    let (mut n, mut dot) = (0, unsigned.len());
+    let (mut n, mut dot, mut exp10, mut exp_sign, mut in_exp) = (0, unsigned.len(), 0i64, 1i64, false);
     for (i, &c) in unsigned.iter().enumerate() {
-        if c == b'.' {
-            dot = i;
-        } else {
-            d[n] = c;
-            n += 1;
+        match c {
+            b'.' => dot = i,
+            b'e' => {
+                in_exp = true;
+                dot = dot.min(i);
+            }
+            b'-' => exp_sign = -1,
+            b'+' => {}
+            _ if in_exp => exp10 = 10 * exp10 + i64::from(c - b'0'),
+            _ => {
+                d[n] = c;
+                n += 1;
+            }
         }
     }
     let lead = d[..n].iter().take_while(|&&c| c == b'0').count();
@@ -83,9 +89,8 @@ fn push_exp(buf: &mut String, digits: &mut ryu::Buffer, v: f64) {
     }
     out[m] = b'e';
     m += 1;
-    m += write_int(&mut out[m..], dot as i64 - 1 - lead as i64);
-    // Every byte is an ASCII digit, sign, dot or `e`.
-    buf.push_str(std::str::from_utf8(&out[..m]).unwrap_or_default());
+    m += write_int(&mut out[m..], exp_sign * exp10 + dot as i64 - 1 - lead as i64);
+    buf.extend_from_slice(&out[..m]);
 }
 
 /// Writes `v` in decimal at the start of `out` (room for 20 digits and a
@@ -108,26 +113,26 @@ fn write_int(out: &mut [u8], v: i64) -> usize {
     sign + digits.len() - at
 }
 
-/// Appends formatted text; writing to a `String` cannot fail.
-fn push_fmt(buf: &mut String, args: std::fmt::Arguments) {
+/// Appends formatted text; writing to a `Vec` cannot fail.
+fn push_fmt(buf: &mut Vec<u8>, args: std::fmt::Arguments) {
     if buf.write_fmt(args).is_err() {
-        unreachable!("fmt::Write for String is infallible");
+        unreachable!("io::Write for Vec<u8> is infallible");
     }
 }
 
 /// Appends a decimal integer.
-fn push_int(buf: &mut String, v: i64) {
+fn push_int(buf: &mut Vec<u8>, v: i64) {
     let mut out = [0u8; 21];
     let n = write_int(&mut out, v);
-    buf.push_str(std::str::from_utf8(&out[..n]).unwrap_or_default());
+    buf.extend_from_slice(&out[..n]);
 }
 
-/// Appends one record (with newline) to `buf`.
-pub fn push_row(buf: &mut String, o: &TickOutputs, t_decimals: usize) {
-    let mut digits = ryu::Buffer::new();
+/// Appends one record (with newline) to `buf`: ASCII text.
+pub fn push_row(buf: &mut Vec<u8>, o: &TickOutputs, t_decimals: usize) {
+    let mut digits = zmij::Buffer::new();
     push_fmt(buf, format_args!("{:.*}", t_decimals, o.t_s));
-    let mut f = |buf: &mut String, v: f64| {
-        buf.push(',');
+    let mut f = |buf: &mut Vec<u8>, v: f64| {
+        buf.push(b',');
         push_exp(buf, &mut digits, v);
     };
     f(buf, o.seat_accel_m_s2);
@@ -138,15 +143,15 @@ pub fn push_row(buf: &mut String, o: &TickOutputs, t_decimals: usize) {
     }
     o.forces.drum_soil_n.iter().for_each(|&v| f(buf, v));
     for p in o.drum_phase {
-        buf.push(',');
+        buf.push(b',');
         push_int(buf, i64::from(p.code()));
     }
     o.forces.tyre_n.iter().for_each(|&v| f(buf, v));
     for hop in o.tyre_hop {
-        buf.push_str(if hop { ",1" } else { ",0" });
+        buf.extend_from_slice(if hop { b",1" } else { b",0" });
     }
     f(buf, o.forces.exciter_n);
-    buf.push('\n');
+    buf.push(b'\n');
 }
 
 #[cfg(test)]
@@ -157,8 +162,9 @@ mod tests {
     fn header_starts_with_the_required_columns_and_rows_match_it() {
         let h = header();
         assert!(h.starts_with(REQUIRED_HEADER));
-        let mut row = String::new();
+        let mut row = Vec::new();
         push_row(&mut row, &TickOutputs { t_s: 1.234, ..Default::default() }, 3);
+        let row = String::from_utf8(row).unwrap();
         assert_eq!(row.trim_end().split(',').count(), h.split(',').count());
         assert!(row.starts_with("1.234,"));
         assert_eq!(time_decimals(1e-3), 3);
@@ -167,7 +173,7 @@ mod tests {
 
     /// `push_exp` writes exactly what `{:e}` writes: random bit patterns
     /// (every exponent), values the model produces, and the edges of
-    /// ryu's decimal and scientific forms.
+    /// zmij's decimal and scientific forms.
     #[test]
     fn exp_text_is_std_text() {
         use rand::{RngExt, SeedableRng};
@@ -179,15 +185,16 @@ mod tests {
             xs.extend([p, -p, 1.5 * p, p.next_up(), p.next_down(), 123_456.789 * p]);
         }
         xs.extend([0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 5e-324, f64::MAX, f64::MIN_POSITIVE]);
-        let mut digits = ryu::Buffer::new();
-        let mut got = String::new();
+        let mut digits = zmij::Buffer::new();
+        let mut got = Vec::new();
         let mut ties = 0;
         let n = xs.len();
         for x in xs {
             got.clear();
             push_exp(&mut got, &mut digits, x);
+            let got = std::str::from_utf8(&got).unwrap();
             let want = format!("{x:e}");
-            // Where the 17th digit is an exact tie ryu rounds half to even
+            // Where the 17th digit is an exact tie zmij rounds half to even
             // (as Python's repr) and std away from zero: both read back as
             // `x`, with as many digits. Everywhere else the text is std's.
             if got != want {
@@ -197,11 +204,11 @@ mod tests {
             }
         }
         assert!(ties * 1000 < n, "{ties} of {n} differ from std");
-        let mut s = String::new();
+        let mut s = Vec::new();
         for v in [-1234567i64, -1, 0, 7, 10, 99, 100, i64::MAX, i64::MIN + 1] {
             s.clear();
             push_int(&mut s, v);
-            assert_eq!(s, v.to_string());
+            assert_eq!(s, v.to_string().as_bytes());
         }
     }
 }

@@ -167,7 +167,7 @@ fn write_rows(
     bar: Option<&indicatif::ProgressBar>,
 ) -> Result<(RunStats, Option<roller_hil::model::Fault>)> {
     let decimals = csvout::time_decimals(sim.dt_tick_s());
-    let mut buf = String::with_capacity(512);
+    let mut buf = Vec::with_capacity(512);
     let mut stats = RunStats { hop_ticks: [0; 2], peak_soil_n: 0.0 };
     for k in 0..ticks {
         let o = match sim.step_tick() {
@@ -176,7 +176,7 @@ fn write_rows(
         };
         buf.clear();
         csvout::push_row(&mut buf, &o, decimals);
-        w.write_all(buf.as_bytes())?;
+        w.write_all(&buf)?;
         for j in 0..2 {
             stats.hop_ticks[j] += (o.drum_phase[j] == Phase::Hop) as u64;
         }

@@ -112,11 +112,11 @@ pub struct RecorderPart {
 impl RecorderPart {
     /// The thread body: drains until stopped and empty, then finishes the files.
     pub fn run(mut self) -> Result<Recorded, RunError> {
-        let mut buf = String::with_capacity(512);
+        let (mut buf, mut row) = (String::with_capacity(512), Vec::with_capacity(512));
         let mut history = StatusHistory::default();
         let mut lines = 0u64;
         loop {
-            let any = self.drain_ticks(&mut buf)?
+            let any = self.drain_ticks(&mut row)?
                 | self.drain_inputs()?
                 | self.drain_bus_log(&mut buf, &mut lines)?
                 | self.drain_statuses(&mut history)?;
@@ -136,7 +136,7 @@ impl RecorderPart {
             && self.input_log.as_ref().is_none_or(|q| q.is_empty())
     }
 
-    fn drain_ticks(&mut self, buf: &mut String) -> Result<bool, RunError> {
+    fn drain_ticks(&mut self, buf: &mut Vec<u8>) -> Result<bool, RunError> {
         let mut any = false;
         while let Some(r) = self.records.pop() {
             any = true;
@@ -157,7 +157,7 @@ impl RecorderPart {
             if let Some((w, path)) = self.csv.as_mut() {
                 buf.clear();
                 csvout::push_row(buf, &r.outputs, self.t_decimals);
-                w.write_all(buf.as_bytes()).map_err(|source| RunError::File { path: path.clone(), source })?;
+                w.write_all(buf).map_err(|source| RunError::File { path: path.clone(), source })?;
             }
             if let Some(m) = self.mcap.as_mut() {
                 m.tick(&r)?;

@@ -49,11 +49,11 @@ pub fn run(
         let file = File::create(&path).with_context(|| format!("creating {origin}"))?;
         let mut w = BufWriter::with_capacity(1 << 20, file);
         writeln!(w, "{}", csvout::header()).with_context(|| format!("writing {origin}"))?;
-        let mut buf = String::with_capacity(512);
+        let mut buf = Vec::with_capacity(512);
         let rec = batch::ride_record(&mut sim, ticks, &origin, &mut |o| {
             buf.clear();
             csvout::push_row(&mut buf, o, decimals);
-            w.write_all(buf.as_bytes())
+            w.write_all(&buf)
         });
         // A faulted member keeps the rows before its fault, as a single run does.
         w.flush().with_context(|| format!("writing {origin}"))?;
