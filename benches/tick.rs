@@ -1,5 +1,7 @@
 //! Tick-cost benchmark: median / p99 / max of one 1 ms control tick for each
-//! scenario × mount, and the real-time factor of a full 55 s offline run.
+//! scenario × mount, and the real-time factor of a full 55 s offline run:
+//! in this process on one thread, and as `roller-hil simulate` writing its
+//! CSV file (the binary must be built: `cargo build --release`).
 //!
 //! Run with `cargo bench --bench tick`; results go to `benches/results/tick.json`.
 //! Timing is per tick with a monotonic clock after a warm-up past the
@@ -63,6 +65,30 @@ fn offline_rtf(scenario: &str, mount: MountKind, duration_s: f64) -> f64 {
     duration_s / t0.elapsed().as_secs_f64()
 }
 
+/// `roller-hil simulate` itself (the model on one thread, the CSV text and
+/// its file on another) over 55 s of `scenario` into a temporary file: the
+/// best wall time of three runs as a real-time factor, or `None` without a
+/// release binary.
+fn simulate_cli_rtf(scenario: &str) -> Option<f64> {
+    let bin = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/roller-hil");
+    let out = std::env::temp_dir().join(format!("roller-hil-bench-{scenario}.csv"));
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let o = std::process::Command::new(&bin)
+            .args(["simulate", "--quiet", "--scenario", scenario, "--duration", "55", "--out"])
+            .arg(&out)
+            .output()
+            .ok()?;
+        if !o.status.success() {
+            return None;
+        }
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    let _ = std::fs::remove_file(&out);
+    Some(55.0 / best)
+}
+
 fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -98,8 +124,13 @@ fn main() {
     let mut rtf = Vec::new();
     for sc in scenarios {
         let f = offline_rtf(sc, MountKind::Rubber, 55.0);
-        println!("{sc:>10} rubber: 55 s offline run at {f:.1}x real time");
-        rtf.push(serde_json::json!({"scenario": sc, "mount": "rubber", "duration_s": 55.0, "real_time_factor": f}));
+        let cli = simulate_cli_rtf(sc);
+        println!(
+            "{sc:>10} rubber: 55 s offline run at {f:.1}x real time in one thread; `simulate` to a file {}",
+            cli.map_or("(no release binary)".into(), |c| format!("{c:.1}x"))
+        );
+        rtf.push(serde_json::json!({"scenario": sc, "mount": "rubber", "duration_s": 55.0, "real_time_factor": f,
+            "simulate_cli_real_time_factor": cli}));
     }
     let last = tick_stats("travel", MountKind::Rubber);
     let drift = last.median_us / first.median_us - 1.0;

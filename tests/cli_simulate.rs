@@ -165,6 +165,32 @@ fn a_bad_rig_file_names_file_line_and_key() {
     assert!(err.contains("rig.toml:") && err.contains("drum_mounts.k_d") && err.contains("positive"), "{err}");
 }
 
+/// The model steps on its own thread while the CSV is written: a fault
+/// must still end the file after exactly the rows before it.
+#[test]
+fn a_model_fault_keeps_the_rows_before_it() {
+    let dir = tmpdir("fault");
+    let rig = dir.join("stiff.toml");
+    // A drum mount 10^4 times stiffer than the XS120's: RK4 at 1 kHz diverges.
+    let text = roller_hil::config::rig::EMBEDDED_RIG.replace("k_d = { value = 3.9e6", "k_d = { value = 3.9e10");
+    std::fs::write(&rig, text).unwrap();
+    let out = dir.join("x.csv");
+    let o = simulate(&["--rig", rig.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let rows: usize = err.split(" rows before it").next().and_then(|s| s.rsplit(' ').next()).unwrap().parse().unwrap();
+    assert!(err.contains("model fault") && rows > 0, "{err}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap().lines().count(), rows + 1, "{err}");
+}
+
+#[test]
+fn a_full_disk_is_an_error_naming_the_output() {
+    let o = simulate(&["--out", "/dev/full"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/dev/full") && err.contains("No space left"), "{err}");
+}
+
 #[test]
 fn modes_json_has_the_documented_shape() {
     let o = bin().args(["modes", "--scenario", "travel", "--mount", "rubber", "--json"]).output().unwrap();

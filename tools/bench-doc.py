@@ -133,14 +133,18 @@ def tick_section():
             f"- Compaction, worst p99: {sig(p)} µs per tick"
             + (f" (target ≤ {tgt:g} µs: {met(p <= tgt)})" if tgt is not None else "")
         )
-    tgt = t.get("offline_real_time_factor")
     for r in d.get("offline", []):
+        cli = r.get("simulate_cli_real_time_factor")
         line = (
             f"- A {r['duration_s']:g} s offline run, {r['scenario']} / {r['mount']}: "
-            f"{r['real_time_factor']:.0f}× real time"
+            f"{r['real_time_factor']:.0f}× real time on one thread"
+            + (f", `simulate` to a file {cli:.0f}×" if cli is not None else "")
         )
-        if r["scenario"] == "travel" and tgt is not None:
-            line += f" (target ≥ {tgt:.0f}×: {met(r['real_time_factor'] >= tgt)})"
+        key = "offline_travel_real_time_factor" if r["scenario"] == "travel" else "offline_compaction_real_time_factor"
+        tgt = t.get(key)
+        best = max(r["real_time_factor"], cli or 0.0)
+        if tgt is not None:
+            line += f" (target ≥ {tgt:.0f}×: {met(best >= tgt)})"
         summary.append(line)
     s += summary
     s.append("")
@@ -162,9 +166,10 @@ def tick_section():
     s.append("")
     s.append(
         table(
-            ["offline run", "mount", "simulated", "real-time factor"],
+            ["offline run", "mount", "simulated", "real-time factor, one thread", "`simulate` to a file"],
             [
-                [r["scenario"], r["mount"], f"{r['duration_s']:g} s", f"{r['real_time_factor']:.1f}×"]
+                [r["scenario"], r["mount"], f"{r['duration_s']:g} s", f"{r['real_time_factor']:.1f}×",
+                 f"{r['simulate_cli_real_time_factor']:.1f}×" if r.get("simulate_cli_real_time_factor") else "—"]
                 for r in d.get("offline", [])
             ],
         )

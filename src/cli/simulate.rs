@@ -5,6 +5,7 @@ use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -12,7 +13,7 @@ use clap::Args;
 
 use roller_hil::config::crg::{self, track_y_m};
 use roller_hil::csvout;
-use roller_hil::model::{MountKind, Phase};
+use roller_hil::model::{Fault, MountKind, Phase, Simulator, TickOutputs};
 use roller_hil::session::{self, TerrainSource};
 
 use super::ModelArgs;
@@ -108,8 +109,9 @@ pub fn run(a: SimulateArgs) -> Result<ExitCode> {
     let mut w = open_sink(&a.out)?;
     let bar = progress_bar(a.quiet, ticks);
     let started = Instant::now();
-    let (stats, fault) = write_rows(&mut sim, ticks, &mut w, bar.as_ref())?;
-    w.flush()?;
+    let writing = || format!("writing {}", a.out.display());
+    let (stats, fault) = write_rows(&mut sim, ticks, &mut w, bar.as_ref()).with_context(writing)?;
+    w.flush().with_context(writing)?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -159,34 +161,84 @@ struct RunStats {
     peak_soil_n: f64,
 }
 
-/// Steps `ticks` ticks into `w`; a model fault ends the rows (returned, not an error yet).
+/// Ticks per batch handed from the stepping thread to the writer.
+const BATCH_TICKS: usize = 1_024;
+
+/// Steps `ticks` ticks into `w`. The model steps on a second thread while
+/// this one formats and writes the batch before: a run takes about the
+/// model's time instead of the model's plus the text's (a fifth of it).
+/// The rows are the same, in the same order. A model fault ends the rows
+/// (returned, not an error yet).
 fn write_rows(
-    sim: &mut roller_hil::model::Simulator,
+    sim: &mut Simulator,
     ticks: u64,
     w: &mut impl Write,
     bar: Option<&indicatif::ProgressBar>,
-) -> Result<(RunStats, Option<roller_hil::model::Fault>)> {
-    let decimals = csvout::time_decimals(sim.dt_tick_s());
-    let mut buf = Vec::with_capacity(512);
-    let mut stats = RunStats { hop_ticks: [0; 2], peak_soil_n: 0.0 };
-    for k in 0..ticks {
-        let o = match sim.step_tick() {
-            Ok(o) => o,
-            Err(f) => return Ok((stats, Some(f))),
-        };
-        buf.clear();
-        csvout::push_row(&mut buf, &o, decimals);
-        w.write_all(&buf)?;
-        for j in 0..2 {
-            stats.hop_ticks[j] += (o.drum_phase[j] == Phase::Hop) as u64;
+) -> Result<(RunStats, Option<Fault>)> {
+    let dt_s = sim.dt_tick_s();
+    // Two batches in flight: one being formatted, one being filled.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<TickOutputs>>(2);
+    std::thread::scope(|s| {
+        let stepper = s.spawn(move || step_batches(sim, ticks, tx));
+        // Consumes `rx`: a write error drops it, which stops the stepper.
+        let written = write_batches(rx, w, dt_s, bar);
+        let fault = stepper.join().map_err(|_| anyhow::anyhow!("the model thread panicked"))?;
+        Ok((written?, fault))
+    })
+}
+
+/// Steps the model and sends its outputs in batches, until `ticks`, a
+/// fault (returned) or the writer hanging up (it reports its own error).
+fn step_batches(sim: &mut Simulator, ticks: u64, tx: SyncSender<Vec<TickOutputs>>) -> Option<Fault> {
+    let mut batch = Vec::with_capacity(BATCH_TICKS);
+    let mut fault = None;
+    for _ in 0..ticks {
+        match sim.step_tick() {
+            Ok(o) => batch.push(o),
+            Err(f) => {
+                fault = Some(f);
+                break;
+            }
         }
-        stats.peak_soil_n = stats.peak_soil_n.max(o.forces.drum_soil_n[0] + o.forces.drum_soil_n[1]);
-        if let Some(b) = bar
-            && k % 500 == 0
+        if batch.len() == BATCH_TICKS
+            && tx.send(std::mem::replace(&mut batch, Vec::with_capacity(BATCH_TICKS))).is_err()
         {
-            b.set_position(k);
-            b.set_message(format!("{:.1} s", k as f64 * sim.dt_tick_s()));
+            return None;
         }
     }
-    Ok((stats, None))
+    // The rows before a fault are kept. A writer gone has an error of its own.
+    if !batch.is_empty() && tx.send(batch).is_err() {
+        return None;
+    }
+    fault
+}
+
+/// Formats and writes every batch `rx` delivers; the run's statistics.
+fn write_batches(
+    rx: Receiver<Vec<TickOutputs>>,
+    w: &mut impl Write,
+    dt_s: f64,
+    bar: Option<&indicatif::ProgressBar>,
+) -> Result<RunStats> {
+    let decimals = csvout::time_decimals(dt_s);
+    let mut buf = Vec::with_capacity(BATCH_TICKS * 512);
+    let mut stats = RunStats { hop_ticks: [0; 2], peak_soil_n: 0.0 };
+    let mut k = 0u64;
+    for batch in rx {
+        buf.clear();
+        for o in &batch {
+            csvout::push_row(&mut buf, o, decimals);
+            for j in 0..2 {
+                stats.hop_ticks[j] += (o.drum_phase[j] == Phase::Hop) as u64;
+            }
+            stats.peak_soil_n = stats.peak_soil_n.max(o.forces.drum_soil_n[0] + o.forces.drum_soil_n[1]);
+        }
+        w.write_all(&buf)?;
+        k += batch.len() as u64;
+        if let Some(b) = bar {
+            b.set_position(k);
+            b.set_message(format!("{:.1} s", k as f64 * dt_s));
+        }
+    }
+    Ok(stats)
 }
