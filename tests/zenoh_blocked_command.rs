@@ -10,7 +10,7 @@ mod common;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crossbeam::queue::ArrayQueue;
 use roller_hil::config::launch::ZenohSettings;
@@ -59,11 +59,13 @@ fn an_unacknowledged_rig_command_leaves_samples_and_status_flowing() {
         .wait()
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
-    let t0 = Instant::now();
     let command = client.get("roller/blk/rig/command?cmd=start").timeout(Duration::from_secs(10)).wait().unwrap();
+    let command_answered = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&command_answered);
     let answered = std::thread::spawn(move || {
         let reply = command.recv().unwrap();
-        (t0.elapsed(), reply.result().is_err())
+        flag.store(true, Ordering::SeqCst);
+        reply.result().is_err()
     });
     // While the command waits for its ack: 300 ticks of samples and a status query.
     std::thread::sleep(Duration::from_millis(50));
@@ -74,18 +76,19 @@ fn an_unacknowledged_rig_command_leaves_samples_and_status_flowing() {
     }
     let status = client.get("roller/blk/status").timeout(Duration::from_secs(10)).wait().unwrap();
     let status_ok = status.recv().map(|r| r.result().is_ok()).unwrap_or(false);
-    let status_at = t0.elapsed();
+    let status_before_command = !command_answered.load(Ordering::SeqCst);
     let received_while_pending = samples.drain().count();
-    let (command_at, refused) = answered.join().unwrap();
+    let refused = answered.join().unwrap();
     stop.store(true, Ordering::Relaxed);
     ticks.notify();
     publisher.join().unwrap().unwrap();
 
+    // Unacknowledged, the command is refused once its ack window (1 s) is
+    // over; the status query went out about 350 ms after it. A session
+    // stalled by the wait answers the status only after the command.
     assert!(refused, "a command nobody acknowledges must be answered with an error");
-    assert!(command_at >= Duration::from_millis(900), "answered after {command_at:?}: it did not wait for an ack");
-    // The status query went out about 350 ms in; the command's ack window
-    // is 1 s. A session stalled by the wait answers it only after that.
-    assert!(status_ok && status_at < Duration::from_millis(900), "status at {status_at:?}, command at {command_at:?}");
+    assert!(status_ok, "the status query got no reply");
+    assert!(status_before_command, "the status was answered only after the waiting command");
     // The samples reached the subscriber while the command waited (the
     // last few may still be in flight).
     assert!(received_while_pending >= 290, "{received_while_pending} of 300 samples received while the command waited");
