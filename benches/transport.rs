@@ -160,15 +160,7 @@ fn bridge_path_latency(seconds: u64) -> serde_json::Value {
     for (k, w) in woke.iter_mut().enumerate() {
         clock::sleep_until(start + k as u64 * 1_000_000);
         *w = clock::now_ns();
-        let mut r = TickRecord {
-            outputs: Default::default(),
-            measured: Default::default(),
-            wake_ns: *w,
-            lateness_ns: 0,
-            compute_ns: 0,
-            state: Default::default(),
-            rig: None,
-        };
+        let mut r = TickRecord { wake_ns: *w, ..Default::default() };
         (r.outputs.tick, r.outputs.t_s) = (k as u64, k as f64 * 1e-3);
         ticks.push(r).unwrap();
         ticks.notify();

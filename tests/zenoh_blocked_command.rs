@@ -19,15 +19,7 @@ use roller_hil::rt::runloop::TickRecord;
 use zenoh::Wait;
 
 fn record(tick: u64) -> TickRecord {
-    let mut r = TickRecord {
-        outputs: Default::default(),
-        measured: Default::default(),
-        wake_ns: roller_hil::rt::clock::now_ns(),
-        lateness_ns: 0,
-        compute_ns: 0,
-        state: Default::default(),
-        rig: None,
-    };
+    let mut r = TickRecord { wake_ns: roller_hil::rt::clock::now_ns(), ..Default::default() };
     (r.outputs.tick, r.outputs.t_s) = (tick, tick as f64 * 1e-3);
     r
 }

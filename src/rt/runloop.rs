@@ -109,7 +109,7 @@ impl TickIo for NoIo {
 }
 
 /// One tick, as recorders see it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TickRecord {
     pub outputs: TickOutputs,
     pub measured: Measured,
