@@ -303,8 +303,11 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         }
         for (i, part) in self.pressure.iter().enumerate() {
             for k in 0..N {
-                // Bekker pressure kk·z^n for z > 0, else 0.
-                v[i][k] = if part.z[k] > 0.0 { part.kk * v[i][k] } else { 0.0 };
+                // Bekker pressure kk·z^n for z > 0, else 0. The product
+                // first, then a select: so the lanes stay one vector blend
+                // instead of a branch per node.
+                let p = part.kk * v[i][k];
+                v[i][k] = if part.z[k] > 0.0 { p } else { 0.0 };
             }
         }
         self.add_shear(&mut v);
@@ -334,7 +337,10 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
             for k in 0..N {
                 // τ = (c + p·tanφ)(1 − e^(−j/K)).
                 let tau = (arc.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[a][k]);
-                p[k] = if z[k] > 0.0 { p[k] + tau * arc.x[k] / arc.root[k] } else { 0.0 };
+                // Computed on every lane (`root` > 0 on every node, so it
+                // is finite), then selected, as above.
+                let with_shear = p[k] + tau * arc.x[k] / arc.root[k];
+                p[k] = if z[k] > 0.0 { with_shear } else { 0.0 };
             }
         }
     }

@@ -27,6 +27,8 @@ struct TerrainSurface<'a> {
     ramp: f64,
     track2_weight: Option<f64>,
     track: usize,
+    /// Whether the CPU has AVX2, for the gathered node lookups.
+    avx2: bool,
 }
 
 impl TerrainSurface<'_> {
@@ -48,10 +50,18 @@ impl bekker::Surface for TerrainSurface<'_> {
     #[inline(always)]
     fn at_nodes(&mut self, x: &[f64; bekker::NODES], out: &mut [f64; bekker::NODES]) {
         let s = x.map(|x| self.s_m + x);
-        let mut q = [[0.0; 2]; bekker::NODES];
+        let mut q = [[0.0; bekker::NODES]; 2];
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is `Gl12`'s CPU test.
+            unsafe { self.terrain.elevations_avx2(&s, &mut q) };
+        } else {
+            self.terrain.elevations(&s, &mut q);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
         self.terrain.elevations(&s, &mut q);
         for k in 0..bekker::NODES {
-            out[k] = self.of(q[k]);
+            out[k] = self.of([q[0][k], q[1][k]]);
         }
     }
 }
@@ -263,7 +273,8 @@ impl Model {
     fn tyre_surface(&self, t_s: f64, j: usize) -> TerrainSurface<'_> {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s) - self.params.wheelbase_m();
-        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: None, track: j }
+        let avx2 = self.gl.avx2();
+        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: None, track: j, avx2 }
     }
 
     /// The terrain under drum half `j` at `t_s` (both tracks blended).
@@ -272,7 +283,8 @@ impl Model {
         let (r, _) = self.ramp(t_s);
         let s = self.drum_distance_m(t_s);
         let w2 = self.half_track2_weight[j];
-        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: Some(w2), track: 0 }
+        let avx2 = self.gl.avx2();
+        TerrainSurface { terrain: &self.terrain, s_m: s, ramp: r, track2_weight: Some(w2), track: 0, avx2 }
     }
 
     /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.

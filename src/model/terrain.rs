@@ -56,7 +56,12 @@ const FLOOR_LANE_MAX: f64 = 2.0e9;
 /// vector lanes (x86-64 converts doubles to `i64` one at a time).
 #[inline(always)]
 fn floor_lane(u: f64) -> f64 {
-    let t = (u.clamp(-FLOOR_LANE_MAX, FLOOR_LANE_MAX) as i32) as f64;
+    // A select, not `clamp`, so NaN becomes 0 too; the caller recomputes
+    // every lane outside the range with [`floor`].
+    let inside = if u.abs() < FLOOR_LANE_MAX { u } else { 0.0 };
+    // SAFETY: |inside| < 2e9 < 2^31 and it is not NaN, so it truncates
+    // into an `i32`; unlike `as`, no saturation code per lane.
+    let t = unsafe { inside.to_int_unchecked::<i32>() } as f64;
     if t == u {
         u
     } else if t > u {
@@ -178,10 +183,12 @@ impl Terrain {
     }
 
     /// [`Terrain::elevation`] at `N` distances at once (the Gauss nodes of
-    /// a contact part): the grid position and its floor run as vector
-    /// lanes, the table reads and interpolation overlap. Same bits.
+    /// a contact part), as track arrays `out[track][node]`: the grid
+    /// position and its floor run as vector lanes, the table reads and
+    /// interpolation overlap. Same bits as one [`Terrain::elevation`] per
+    /// node.
     #[inline(always)]
-    pub fn elevations<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; 2]; N]) {
+    pub fn elevations<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
         let mut u = [0.0; N];
         let mut fl = [0.0; N];
         for k in 0..N {
@@ -203,20 +210,73 @@ impl Terrain {
                 }
             }
         }
-        if in_first_period {
+        // Both flags: a lane beyond the lane range has a placeholder `fl`
+        // from `floor_lane`, so only the general path below may read it.
+        if in_first_period && in_lane_range {
             // The common case on a periodic profile, as `cell_index` would
             // find it: every node in the first period, cell `fl`.
             for k in 0..N {
-                let c = &self.cells[fl[k] as usize];
+                // SAFETY: `in_first_period` holds, so 0 ≤ fl[k] < n, an
+                // integer below 2^31; `cells` has one entry per point.
+                let c = unsafe { self.cells.get_unchecked(fl[k].to_int_unchecked::<i32>() as usize) };
                 let frac = u[k] - fl[k];
-                out[k] = [c[0] + c[2] * frac, c[1] + c[3] * frac];
+                out[0][k] = c[0] + c[2] * frac;
+                out[1][k] = c[1] + c[3] * frac;
             }
             return;
         }
         for k in 0..N {
             let (i, frac) = self.cell_index(u[k], fl[k]);
             let c = &self.cells[i];
-            out[k] = [c[0] + c[2] * frac, c[1] + c[3] * frac];
+            out[0][k] = c[0] + c[2] * frac;
+            out[1][k] = c[1] + c[3] * frac;
+        }
+    }
+
+    /// [`Terrain::elevations`] with AVX2 gathers, four nodes per vector:
+    /// the same subtraction, division, floor and interpolation, so the
+    /// same bits (no FMA: a separate multiply and add). As scalar loads,
+    /// the table reads were most of the lookup's instructions. A batch
+    /// with any node outside the first period goes to [`Terrain::elevations`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn elevations_avx2<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
+        use std::arch::x86_64::*;
+        let n = self.points.len();
+        if N % 4 != 0 || !self.periodic || n >= i32::MAX as usize / 4 {
+            return self.elevations(s_m, out);
+        }
+        let (s0, ds) = (_mm256_set1_pd(self.s0_m), _mm256_set1_pd(self.ds_m));
+        let (zero, top) = (_mm256_setzero_pd(), _mm256_set1_pd(n as f64));
+        let base = self.cells.as_ptr() as *const f64;
+        for k in (0..N).step_by(4) {
+            // SAFETY: k + 4 ≤ N.
+            let s = unsafe { _mm256_loadu_pd(s_m.as_ptr().add(k)) };
+            let u = _mm256_div_pd(_mm256_sub_pd(s, s0), ds);
+            let fl = _mm256_floor_pd(u);
+            // 0 ≤ fl < n on every lane; false for NaN (ordered compares).
+            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
+            if _mm256_movemask_pd(inside) != 0b1111 {
+                // It rewrites every node, those stored so far included.
+                return self.elevations(s_m, out);
+            }
+            // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
+            let at = _mm_slli_epi32::<2>(_mm256_cvttpd_epi32(fl));
+            // SAFETY: each lane's cell is in 0..n and `cells` holds n
+            // entries of four f64, so base + 4i + j (j < 4) is in bounds.
+            let c = |j: usize| unsafe { _mm256_i32gather_pd::<8>(base.add(j), at) };
+            let frac = _mm256_sub_pd(u, fl);
+            let left = _mm256_add_pd(c(0), _mm256_mul_pd(c(2), frac));
+            let right = _mm256_add_pd(c(1), _mm256_mul_pd(c(3), frac));
+            // SAFETY: k + 4 ≤ N.
+            unsafe {
+                _mm256_storeu_pd(out[0].as_mut_ptr().add(k), left);
+                _mm256_storeu_pd(out[1].as_mut_ptr().add(k), right);
+            }
         }
     }
 
@@ -471,22 +531,44 @@ mod tests {
             let s = a + (b - a) * k as f64 / 1000.0 + 1e-4;
             assert_eq!(t.elevation(s), t.sample(s).q_m, "s = {s}");
         }
-        // The batch gives the same bits, on the period and off it.
-        let mut batch = [[0.0; 2]; 12];
+        // Both batches give the same bits, on the period and off it.
         for k in -300..300 {
             let s: [f64; 12] = std::array::from_fn(|i| a + (b - a) * (k as f64 / 100.0 + i as f64 * 0.0137) - 0.3);
-            t.elevations(&s, &mut batch);
-            for i in 0..12 {
-                assert_eq!(batch[i].map(f64::to_bits), t.elevation(s[i]).map(f64::to_bits), "s = {}", s[i]);
-            }
+            assert_batches_are_elevation(&t, &s);
         }
         let open = Terrain::from_csv("t.csv", "s_m,left_m,right_m\n0,0.01,0.02\n0.5,0.03,-0.01\n1,0.0,0.04\n").unwrap();
         for k in -20..40 {
             let s: [f64; 12] = std::array::from_fn(|i| (k as f64 + i as f64 * 0.31) * 0.05);
-            open.elevations(&s, &mut batch);
+            assert_batches_are_elevation(&open, &s);
+        }
+        // A node far off the period (the general path) and one NaN.
+        let mut odd: [f64; 12] = std::array::from_fn(|i| a + 0.01 * i as f64);
+        odd[7] = 3e9;
+        assert_batches_are_elevation(&t, &odd);
+        odd[5] = f64::NAN;
+        let mut batch = [[0.0; 12]; 2];
+        t.elevations(&odd, &mut batch);
+        assert!(batch[0][5].is_nan() || t.elevation(f64::NAN)[0].to_bits() == batch[0][5].to_bits());
+    }
+
+    /// [`Terrain::elevations`] and, where the CPU has AVX2, its gather
+    /// build: both bit for bit [`Terrain::elevation`] at every node.
+    fn assert_batches_are_elevation(t: &Terrain, s: &[f64; 12]) {
+        let same = |batch: &[[f64; 12]; 2], build: &str| {
             for i in 0..12 {
-                assert_eq!(batch[i], open.elevation(s[i]), "s = {}", s[i]);
+                let want = t.elevation(s[i]).map(f64::to_bits);
+                assert_eq!([batch[0][i].to_bits(), batch[1][i].to_bits()], want, "{build}: s = {}", s[i]);
             }
+        };
+        let mut batch = [[0.0; 12]; 2];
+        t.elevations(s, &mut batch);
+        same(&batch, "baseline");
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            let mut gathered = [[0.0; 12]; 2];
+            // SAFETY: the CPU has AVX2, tested just above.
+            unsafe { t.elevations_avx2(s, &mut gathered) };
+            same(&gathered, "avx2");
         }
     }
 
