@@ -91,31 +91,40 @@ fn ln_lane(x: f64) -> f64 {
     s * (hfsq + r) + dk * LN2_LO - hfsq + f + dk * LN2_HI
 }
 
-/// Runs `lane` on every element, then `slow` (libm) wherever `fast` says
-/// the argument lies outside the lane's range.
+/// Runs `lane` on every element, then `slow` (libm) on any element
+/// outside the lane's range `lo ..= hi` (NaN included).
 #[inline(always)]
 fn batch<const N: usize>(
     x: &[f64; N],
     out: &mut [f64; N],
     lane: impl Fn(f64) -> f64,
-    fast: impl Fn(f64) -> bool,
+    (lo, hi): (f64, f64),
     slow: fn(f64) -> f64,
 ) {
-    let mut all_fast = true;
+    // Outside the range iff `x − clamp(x)` is not ±0 (two distinct doubles
+    // never subtract to 0; NaN stays NaN): its bits without the sign,
+    // OR-ed over the batch. An integer OR reduces in vector lanes, where
+    // a `bool` AND had become one scalar compare and branch per element.
+    let mut outside = 0u64;
     for i in 0..N {
         out[i] = lane(x[i]);
-        // `&` not `&&`: one vector compare per lane group, no branch.
-        all_fast &= fast(x[i]);
+        outside |= (x[i] - x[i].clamp(lo, hi)).to_bits() << 1;
     }
-    if all_fast {
+    if outside == 0 {
         return;
     }
     for i in 0..N {
-        if !fast(x[i]) {
+        if !(lo..=hi).contains(&x[i]) {
             out[i] = slow(x[i]);
         }
     }
 }
+
+/// The arguments each lane covers, inclusive.
+const EXP_RANGE: (f64, f64) = (EXP_MIN, EXP_MAX);
+const LN_RANGE: (f64, f64) = (f64::MIN_POSITIVE, f64::MAX);
+/// `|x| < 0.5`.
+const ASIN_RANGE: (f64, f64) = (-0.499_999_999_999_999_94, 0.499_999_999_999_999_94);
 
 /// `out[i] = exp(x[i])`, bit for bit `libm::exp`. Inlined into a caller's
 /// kernel (`bekker`'s integrands), which is built for baseline x86-64 and
@@ -124,13 +133,13 @@ fn batch<const N: usize>(
 #[inline(always)]
 pub fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
     // `contains` is false for NaN.
-    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), |v: f64| (EXP_MIN..=EXP_MAX).contains(&v), libm::exp)
+    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), EXP_RANGE, libm::exp)
 }
 
 /// `out[i] = ln(x[i])`, bit for bit `libm::log`; see [`exp`].
 #[inline(always)]
 pub fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    batch(x, out, ln_lane, |v: f64| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log)
+    batch(x, out, ln_lane, LN_RANGE, libm::log)
 }
 
 const PS0: f64 = f64::from_bits(0x3fc5_5555_5555_5555); // 1.66666666666666657415e-1
@@ -166,7 +175,7 @@ pub fn asin1(x: f64) -> f64 {
 /// `x/r` below 0.5, and lanes at or beyond it take `libm`; see [`exp`].
 #[inline(always)]
 pub fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
-    batch(x, out, asin_lane, |v: f64| v.abs() < 0.5, libm::asin)
+    batch(x, out, asin_lane, ASIN_RANGE, libm::asin)
 }
 
 #[cfg(test)]
@@ -242,17 +251,11 @@ mod tests {
         for _ in 0..50_000 {
             let x: [f64; 12] = std::array::from_fn(|_| rng.random_range(-20.0..1.0));
             let (mut e, mut l, mut a) = ([0.0; 12], [0.0; 12], [0.0; 12]);
-            batch(
-                &x,
-                &mut e,
-                |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)),
-                |v| (EXP_MIN..=EXP_MAX).contains(&v),
-                libm::exp,
-            );
+            batch(&x, &mut e, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), EXP_RANGE, libm::exp);
             let z = x.map(libm::exp);
-            batch(&z, &mut l, ln_lane, |v| (f64::MIN_POSITIVE..=f64::MAX).contains(&v), libm::log);
+            batch(&z, &mut l, ln_lane, LN_RANGE, libm::log);
             let s = x.map(|v| v / 40.0);
-            batch(&s, &mut a, asin_lane, |v: f64| v.abs() < 0.5, libm::asin);
+            batch(&s, &mut a, asin_lane, ASIN_RANGE, libm::asin);
             for i in 0..12 {
                 assert_eq!(e[i].to_bits(), libm::exp(x[i]).to_bits(), "exp({})", x[i]);
                 assert_eq!(l[i].to_bits(), libm::log(z[i]).to_bits(), "ln({})", z[i]);
@@ -291,6 +294,7 @@ mod tests {
 
     #[test]
     fn asin_equals_libm_over_random_and_special_arguments() {
+        assert_eq!(ASIN_RANGE, (-(0.5f64.next_down()), 0.5f64.next_down()), "|x| < 0.5");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let mut xs: Vec<f64> = (0..1_000_000).map(|_| rng.random_range(-1.0..1.0)).collect();
         xs.extend((0..200_000).map(|_| rng.random_range(-1e-7..1e-7)));

@@ -247,7 +247,7 @@ impl Terrain {
     pub unsafe fn elevations_avx2<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
         use std::arch::x86_64::*;
         let n = self.points.len();
-        if N % 4 != 0 || !self.periodic || n >= i32::MAX as usize / 4 {
+        if !N.is_multiple_of(4) || !self.periodic || n >= i32::MAX as usize / 4 {
             return self.elevations(s_m, out);
         }
         let (s0, ds) = (_mm256_set1_pd(self.s0_m), _mm256_set1_pd(self.ds_m));
