@@ -56,7 +56,7 @@ impl bekker::Surface for TerrainSurface<'_> {
             // SAFETY: `avx2` is `Gl12`'s CPU test.
             unsafe { self.terrain.elevations_avx2(&s, &mut q) };
         } else {
-            self.terrain.elevations(&s, &mut q);
+            self.terrain.elevations_out_of_line(&s, &mut q);
         }
         #[cfg(not(target_arch = "x86_64"))]
         self.terrain.elevations(&s, &mut q);

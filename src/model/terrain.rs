@@ -233,6 +233,13 @@ impl Terrain {
         }
     }
 
+    /// [`Terrain::elevations`], not inlined: the soil kernel's fallback,
+    /// kept out of its hot code (six inlined copies were a third of it).
+    #[inline(never)]
+    pub fn elevations_out_of_line<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
+        self.elevations(s_m, out)
+    }
+
     /// [`Terrain::elevations`] with AVX2 gathers, four nodes per vector:
     /// the same subtraction, division, floor and interpolation, so the
     /// same bits (no FMA: a separate multiply and add). As scalar loads,
@@ -248,7 +255,7 @@ impl Terrain {
         use std::arch::x86_64::*;
         let n = self.points.len();
         if !N.is_multiple_of(4) || !self.periodic || n >= i32::MAX as usize / 4 {
-            return self.elevations(s_m, out);
+            return self.elevations_out_of_line(s_m, out);
         }
         let (s0, ds) = (_mm256_set1_pd(self.s0_m), _mm256_set1_pd(self.ds_m));
         let (zero, top) = (_mm256_setzero_pd(), _mm256_set1_pd(n as f64));
@@ -262,7 +269,7 @@ impl Terrain {
             let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
             if _mm256_movemask_pd(inside) != 0b1111 {
                 // It rewrites every node, those stored so far included.
-                return self.elevations(s_m, out);
+                return self.elevations_out_of_line(s_m, out);
             }
             // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
             let at = _mm_slli_epi32::<2>(_mm256_cvttpd_epi32(fl));
