@@ -188,15 +188,8 @@ fn recorder_throughput() -> serde_json::Value {
     let n = 100_000u64;
     let t0 = Instant::now();
     for tick in 0..n {
-        let mut r = TickRecord {
-            outputs: Default::default(),
-            measured: Default::default(),
-            wake_ns: clock::now_ns(),
-            lateness_ns: 20_000,
-            compute_ns: 15_000,
-            state: Default::default(),
-            rig: None,
-        };
+        let mut r =
+            TickRecord { wake_ns: clock::now_ns(), lateness_ns: 20_000, compute_ns: 15_000, ..Default::default() };
         r.outputs.tick = tick;
         r.outputs.t_s = tick as f64 * 1e-3;
         r.outputs.seat_accel_m_s2 = (tick as f64 * 0.01).sin();

@@ -304,15 +304,7 @@ fn zenoh_publisher_to_subscriber_in_process_json_and_binary() {
         let ends = zenoh_io::ZenohEnds { ticks: t, ingest: ig, rig: None };
         let h = std::thread::spawn(move || zenoh_io::run(session, s, ends, st, c, sp));
         for tick in 0..1000u64 {
-            let mut r = roller_hil::rt::runloop::TickRecord {
-                outputs: Default::default(),
-                measured: Default::default(),
-                wake_ns: 0,
-                lateness_ns: 0,
-                compute_ns: 0,
-                state: Default::default(),
-                rig: None,
-            };
+            let mut r = roller_hil::rt::runloop::TickRecord::default();
             r.outputs.tick = tick;
             r.outputs.t_s = tick as f64 * 1e-3;
             r.outputs.floor_accel_m_s2[2] = tick as f64 * 0.25 - 3.0;
