@@ -71,6 +71,10 @@ fn floor_lane(u: f64) -> f64 {
     }
 }
 
+/// Below this `|floor(u)|` the gather lookup wraps `u` into the period
+/// itself: the cell arithmetic is exact and the index fits an `i32`.
+const WRAP_LANE_MAX: f64 = 2_147_483_648.0;
+
 /// One tabulated point: elevations and slopes of both tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Point {
@@ -241,10 +245,11 @@ impl Terrain {
     }
 
     /// [`Terrain::elevations`] with AVX2 gathers, four nodes per vector:
-    /// the same subtraction, division, floor and interpolation, so the
-    /// same bits (no FMA: a separate multiply and add). As scalar loads,
-    /// the table reads were most of the lookup's instructions. A batch
-    /// with any node outside the first period goes to [`Terrain::elevations`].
+    /// the same subtraction, division, floor, wrap into the period and
+    /// interpolation, so the same bits (no FMA: a separate multiply and
+    /// add). As scalar loads, the table reads were most of the lookup's
+    /// instructions. An open profile, or a batch with a node 2^31 grid
+    /// steps away, goes to [`Terrain::elevations`].
     ///
     /// # Safety
     /// The CPU must have AVX2.
@@ -258,21 +263,29 @@ impl Terrain {
             return self.elevations_out_of_line(s_m, out);
         }
         let (s0, ds) = (_mm256_set1_pd(self.s0_m), _mm256_set1_pd(self.ds_m));
-        let (zero, top) = (_mm256_setzero_pd(), _mm256_set1_pd(n as f64));
+        let (zero, top, inv_n) = (_mm256_setzero_pd(), _mm256_set1_pd(n as f64), _mm256_set1_pd(1.0 / n as f64));
+        let far = _mm256_set1_pd(WRAP_LANE_MAX);
         let base = self.cells.as_ptr() as *const f64;
         for k in (0..N).step_by(4) {
             // SAFETY: k + 4 ≤ N.
             let s = unsafe { _mm256_loadu_pd(s_m.as_ptr().add(k)) };
             let u = _mm256_div_pd(_mm256_sub_pd(s, s0), ds);
             let fl = _mm256_floor_pd(u);
-            // 0 ≤ fl < n on every lane; false for NaN (ordered compares).
-            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
-            if _mm256_movemask_pd(inside) != 0b1111 {
+            // |fl| < 2^31 on every lane; false for NaN (ordered compare).
+            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), fl);
+            if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, far)) != 0b1111 {
                 // It rewrites every node, those stored so far included.
                 return self.elevations_out_of_line(s_m, out);
             }
+            // The cell is `fl` wrapped into the period, as `cell_index`'s
+            // `rem_euclid`: fl − n·floor(fl/n), exact in doubles for these
+            // integers; the estimate of floor(fl/n) may be one off near a
+            // multiple of n, which the two steps after it correct.
+            let i = _mm256_sub_pd(fl, _mm256_mul_pd(_mm256_floor_pd(_mm256_mul_pd(fl, inv_n)), top));
+            let i = _mm256_add_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(i, zero), top));
+            let i = _mm256_sub_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(i, top), top));
             // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
-            let at = _mm_slli_epi32::<2>(_mm256_cvttpd_epi32(fl));
+            let at = _mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i));
             // SAFETY: each lane's cell is in 0..n and `cells` holds n
             // entries of four f64, so base + 4i + j (j < 4) is in bounds.
             let c = |j: usize| unsafe { _mm256_i32gather_pd::<8>(base.add(j), at) };
