@@ -48,69 +48,116 @@ fn push_exp(buf: &mut Vec<u8>, digits: &mut zmij::Buffer, v: f64) {
         push_fmt(buf, format_args!("{v:e}"));
         return;
     }
-    let text = digits.format_finite(v).as_bytes();
-    let (sign, unsigned) = match text.split_first() {
+    let mut out = [0u8; EXP_TEXT_MAX];
+    let m = exp_layout(digits.format_finite(v).as_bytes(), &mut out);
+    push_fixed(buf, &out, m);
+}
+
+/// Room for any `{:e}` text of a finite double: sign, 17 digits, dot,
+/// `e`, exponent sign and three digits are 24 bytes.
+const EXP_TEXT_MAX: usize = 32;
+
+/// Rewrites zmij's text into `{:e}` layout in `out`; returns its length.
+/// zmij writes `[-]iii.fff` for decimal exponents −5 ..= 15 (`1200.0`,
+/// `0.000012345`) and `[-]d[.ddd]e[+-]x` otherwise (`1.5e+300`), always
+/// with the shortest digits, so no trailing zero after the first digit.
+fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
+    let (mut m, t) = match text.split_first() {
         Some((b'-', rest)) => (1, rest),
         _ => (0, text),
     };
-    // One pass over zmij's text, a plain decimal `iii.fff` or scientific
-    // `d[.ddd]e[+-]xx`: its significant digits, where the dot was, and the
-    // written exponent (0 for a plain decimal).
-    let mut d = [0u8; 32];
-    let (mut n, mut dot, mut exp10, mut exp_sign, mut in_exp) = (0, unsigned.len(), 0i64, 1i64, false);
-    for (i, &c) in unsigned.iter().enumerate() {
-        match c {
-            b'.' => dot = i,
-            b'e' => {
-                in_exp = true;
-                dot = dot.min(i);
+    out[0] = b'-';
+    if let Some(e) = t.iter().position(|&c| c == b'e') {
+        // Already `d[.ddd]`: copy it and the exponent, less any `+`.
+        // Plain loops: iterator chains cost more than the bytes here.
+        for &c in &t[..e] {
+            out[m] = c;
+            m += 1;
+        }
+        out[m] = b'e';
+        m += 1;
+        for &c in &t[e + 1..] {
+            if c != b'+' {
+                out[m] = c;
+                m += 1;
             }
-            b'-' => exp_sign = -1,
-            b'+' => {}
-            _ if in_exp => exp10 = 10 * exp10 + i64::from(c - b'0'),
-            _ => {
-                d[n] = c;
-                n += 1;
+        }
+        return m;
+    }
+    let dot = t.iter().position(|&c| c == b'.').unwrap_or(t.len());
+    let (int, frac) = (&t[..dot], t.get(dot + 1..).unwrap_or_default());
+    let frac = &frac[..frac.len() - frac.iter().rev().take_while(|&&c| c == b'0').count()];
+    // The significant digits are `int` then `frac` without the zeros at
+    // either end; the exponent is where the first of them sits.
+    let (first, rest, exp): (u8, [&[u8]; 2], i64) = match int {
+        [b'0'] => {
+            let lz = frac.iter().take_while(|&&c| c == b'0').count();
+            match frac.get(lz) {
+                Some(&d) => (d, [&[], &frac[lz + 1..]], -(lz as i64) - 1),
+                None => (b'0', [&[], &[]], 0), // not reached: v ≠ 0
+            }
+        }
+        [d, tail @ ..] if frac.is_empty() => {
+            let tail = &tail[..tail.len() - tail.iter().rev().take_while(|&&c| c == b'0').count()];
+            (*d, [tail, &[]], int.len() as i64 - 1)
+        }
+        [d, tail @ ..] => (*d, [tail, frac], int.len() as i64 - 1),
+        [] => (b'0', [&[], &[]], 0), // not reached: zmij writes a digit before the dot
+    };
+    out[m] = first;
+    m += 1;
+    if !rest[0].is_empty() || !rest[1].is_empty() {
+        out[m] = b'.';
+        m += 1;
+        for part in rest {
+            for &c in part {
+                out[m] = c;
+                m += 1;
             }
         }
     }
-    let lead = d[..n].iter().take_while(|&&c| c == b'0').count();
-    let end = n - d[..n].iter().rev().take_while(|&&c| c == b'0').count();
-    let mut out = [0u8; 64];
-    out[0] = b'-';
-    let mut m = sign;
-    out[m] = d[lead];
-    m += 1;
-    if end > lead + 1 {
-        out[m] = b'.';
-        m += 1;
-        out[m..m + end - lead - 1].copy_from_slice(&d[lead + 1..end]);
-        m += end - lead - 1;
-    }
     out[m] = b'e';
-    m += 1;
-    m += write_int(&mut out[m..], exp_sign * exp10 + dot as i64 - 1 - lead as i64);
-    buf.extend_from_slice(&out[..m]);
+    m + 1 + write_int(&mut out[m + 1..], exp)
+}
+
+/// Appends `out[..m]`: one fixed-size copy into reserved room instead of
+/// a `memcpy` call per value (a variable-length copy is one).
+fn push_fixed(buf: &mut Vec<u8>, out: &[u8; EXP_TEXT_MAX], m: usize) {
+    let m = m.min(EXP_TEXT_MAX);
+    buf.reserve(EXP_TEXT_MAX);
+    let len = buf.len();
+    // SAFETY: `reserve` left room for EXP_TEXT_MAX bytes past `len`, so the
+    // copy stays inside the allocation; the first `m` of them are `out`'s
+    // initialised bytes, and only those become part of the vector.
+    unsafe {
+        std::ptr::copy_nonoverlapping(out.as_ptr(), buf.as_mut_ptr().add(len), EXP_TEXT_MAX);
+        buf.set_len(len + m);
+    }
 }
 
 /// Writes `v` in decimal at the start of `out` (room for 20 digits and a
 /// sign); returns the length.
 fn write_int(out: &mut [u8], v: i64) -> usize {
-    let mut digits = [0u8; 20];
+    let sign = usize::from(v < 0);
+    out[0] = b'-';
     let mut n = v.unsigned_abs();
-    let mut at = digits.len();
+    let mut len = sign + 1;
+    let mut rest = n / 10;
+    while rest > 0 {
+        rest /= 10;
+        len += 1;
+    }
+    // Back to front, straight into `out` (no copy of a variable length).
+    let mut at = len;
     loop {
         at -= 1;
-        digits[at] = b'0' + (n % 10) as u8;
+        out[at] = b'0' + (n % 10) as u8;
         n /= 10;
         if n == 0 {
             break;
         }
     }
-    let sign = usize::from(v < 0);
-    out[0] = b'-';
-    out[sign..sign + digits.len() - at].copy_from_slice(&digits[at..]);
-    sign + digits.len() - at
+    len
 }
 
 /// Appends formatted text; writing to a `Vec` cannot fail.
