@@ -69,24 +69,13 @@ fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
     out[0] = b'-';
     if let Some(e) = t.iter().position(|&c| c == b'e') {
         // Already `d[.ddd]`: copy it and the exponent, less any `+`.
-        // Plain loops: iterator chains cost more than the bytes here.
-        for &c in &t[..e] {
-            out[m] = c;
-            m += 1;
-        }
-        out[m] = b'e';
-        m += 1;
-        for &c in &t[e + 1..] {
-            if c != b'+' {
-                out[m] = c;
-                m += 1;
-            }
-        }
-        return m;
+        let exp = &t[e + 1..];
+        let m = put(out, m, &t[..e + 1]);
+        return put(out, m, exp.strip_prefix(b"+").unwrap_or(exp));
     }
     let dot = t.iter().position(|&c| c == b'.').unwrap_or(t.len());
     let (int, frac) = (&t[..dot], t.get(dot + 1..).unwrap_or_default());
-    let frac = &frac[..frac.len() - frac.iter().rev().take_while(|&&c| c == b'0').count()];
+    let frac = without_trailing_zeros(frac);
     // The significant digits are `int` then `frac` without the zeros at
     // either end; the exponent is where the first of them sits.
     let (first, rest, exp): (u8, [&[u8]; 2], i64) = match int {
@@ -97,10 +86,7 @@ fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
                 None => (b'0', [&[], &[]], 0), // not reached: v ≠ 0
             }
         }
-        [d, tail @ ..] if frac.is_empty() => {
-            let tail = &tail[..tail.len() - tail.iter().rev().take_while(|&&c| c == b'0').count()];
-            (*d, [tail, &[]], int.len() as i64 - 1)
-        }
+        [d, tail @ ..] if frac.is_empty() => (*d, [without_trailing_zeros(tail), &[]], int.len() as i64 - 1),
         [d, tail @ ..] => (*d, [tail, frac], int.len() as i64 - 1),
         [] => (b'0', [&[], &[]], 0), // not reached: zmij writes a digit before the dot
     };
@@ -108,16 +94,26 @@ fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
     m += 1;
     if !rest[0].is_empty() || !rest[1].is_empty() {
         out[m] = b'.';
-        m += 1;
-        for part in rest {
-            for &c in part {
-                out[m] = c;
-                m += 1;
-            }
-        }
+        m = put(out, m + 1, rest[0]);
+        m = put(out, m, rest[1]);
     }
     out[m] = b'e';
     m + 1 + write_int(&mut out[m + 1..], exp)
+}
+
+/// Copies `bytes` into `out` at `m`; returns the end. A plain loop: an
+/// iterator chain or a variable-length `copy_from_slice` (a `memcpy`
+/// call) costs more than these few bytes.
+fn put(out: &mut [u8; EXP_TEXT_MAX], mut m: usize, bytes: &[u8]) -> usize {
+    for &c in bytes {
+        out[m] = c;
+        m += 1;
+    }
+    m
+}
+
+fn without_trailing_zeros(digits: &[u8]) -> &[u8] {
+    &digits[..digits.len() - digits.iter().rev().take_while(|&&c| c == b'0').count()]
 }
 
 /// Appends `out[..m]`: one fixed-size copy into reserved room instead of
