@@ -70,7 +70,8 @@ pub fn dbc(data: &[u8]) {
     }
 }
 
-/// `run --inputs FILE.mcap`: the loop's input log, or the raw ingest samples of older recordings.
+/// `run --inputs FILE.mcap`: the loop's input log, or the raw ingest samples of older recordings,
+/// and the numerics the recording names.
 pub fn mcap_inputs(data: &[u8]) {
     thread_local! {
         static DB: crate::can::dbc::Database =
@@ -80,6 +81,7 @@ pub fn mcap_inputs(data: &[u8]) {
         let _ = crate::io::mcap_rec::read_replay_bytes("fuzz.mcap", data, db);
     });
     let _ = crate::io::mcap_rec::read_ingest_bytes("fuzz.mcap", data);
+    let _ = crate::io::mcap_rec::read_numerics_bytes("fuzz.mcap", data);
 }
 
 /// `recover`: whatever it salvages must be a complete, readable MCAP.

@@ -57,6 +57,36 @@ fn golden_compact35_hydraulic_seed3() {
     );
 }
 
+/// The digest of a preset run with `numerics = "msun"` pinned in its
+/// scenario: the bits of every release before `fused`, kept for the
+/// recordings made with them.
+fn golden_msun(name: &str, preset: &str, args: &[&str]) {
+    let dir = tmpdir(&format!("{name}-scenario"));
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("rig/scenarios/{preset}.toml")),
+    )
+    .unwrap();
+    let pinned = text.replacen("[scenario]\n", "[scenario]\nnumerics = \"msun\"\n", 1);
+    assert_ne!(pinned, text);
+    let scenario = dir.join(format!("{preset}.toml"));
+    std::fs::write(&scenario, pinned).unwrap();
+    golden(name, &[&["--scenario", scenario.to_str().unwrap()], args].concat());
+}
+
+#[test]
+fn golden_travel_rubber_seed7_in_msun_numerics_is_the_old_digest() {
+    golden_msun("travel_rubber_seed7_3s_msun", "travel", &["--mount", "rubber", "--seed", "7", "--duration", "3"]);
+}
+
+#[test]
+fn golden_compact28_pneumatic_seed7_in_msun_numerics_is_the_old_digest() {
+    golden_msun(
+        "compact28_pneumatic_seed7_3s_msun",
+        "compact-28",
+        &["--mount", "pneumatic", "--seed", "7", "--duration", "3"],
+    );
+}
+
 #[test]
 fn csv_has_the_required_header_and_1khz_rows_from_zero() {
     let dir = tmpdir("header");

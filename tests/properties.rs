@@ -9,6 +9,7 @@ use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::config::rig;
 use roller_hil::model::Terrain;
 use roller_hil::model::bekker::{Gl12, drum_half_force, tyre_force};
+use roller_hil::model::fastmath::{Fused, Msun, Numerics};
 use roller_hil::model::params::{BekkerSoil, Roll};
 
 proptest! {
@@ -60,10 +61,13 @@ proptest! {
         let drum = Roll { radius_m: 0.76, width_m: 2.13, slip: 0.1 };
         let tyre = Roll { radius_m: 0.8, width_m: 0.59, slip: 0.1 };
         let t = phi.tan();
-        let (a, b) = (drum_half_force(&gl, &soil, t, &drum, z, |_| 0.0), drum_half_force(&gl, &soil, t, &drum, z + dz, |_| 0.0));
-        prop_assert!(a >= 0.0 && b >= a * (1.0 - 1e-12), "drum {} -> {}", a, b);
-        let (a, b) = (tyre_force(&gl, &soil, t, &tyre, z, delta, |_| 0.0), tyre_force(&gl, &soil, t, &tyre, z + dz, delta, |_| 0.0));
-        prop_assert!(a >= 0.0 && b >= a * (1.0 - 1e-12), "tyre {} -> {}", a, b);
+        for (numerics, [drum_a, drum_b, tyre_a, tyre_b]) in [
+            ("msun", forces::<Msun>(&gl, &soil, t, (&drum, &tyre), z, dz, delta)),
+            ("fused", forces::<Fused>(&gl, &soil, t, (&drum, &tyre), z, dz, delta)),
+        ] {
+            prop_assert!(drum_a >= 0.0 && drum_b >= drum_a * (1.0 - 1e-12), "{}: drum {} -> {}", numerics, drum_a, drum_b);
+            prop_assert!(tyre_a >= 0.0 && tyre_b >= tyre_a * (1.0 - 1e-12), "{}: tyre {} -> {}", numerics, tyre_a, tyre_b);
+        }
     }
 
     /// Pair formulas and plane fit recover any rigid cab motion.
@@ -77,4 +81,22 @@ proptest! {
         let f = k.fit(&a);
         prop_assert!((f.pitch_rad_s2 - p).abs() < 1e-9 && (f.roll_rad_s2 - r).abs() < 1e-9 && f.residual_rms_m_s2 < 1e-9);
     }
+}
+
+/// Drum and tyre forces at sinkage `z` and `z + dz`, in numerics `M`.
+fn forces<M: Numerics>(
+    gl: &Gl12,
+    soil: &BekkerSoil,
+    tan_phi: f64,
+    (drum, tyre): (&Roll, &Roll),
+    z: f64,
+    dz: f64,
+    delta: f64,
+) -> [f64; 4] {
+    [
+        drum_half_force::<M>(gl, soil, tan_phi, drum, z, |_| 0.0),
+        drum_half_force::<M>(gl, soil, tan_phi, drum, z + dz, |_| 0.0),
+        tyre_force::<M>(gl, soil, tan_phi, tyre, z, delta, |_| 0.0),
+        tyre_force::<M>(gl, soil, tan_phi, tyre, z + dz, delta, |_| 0.0),
+    ]
 }

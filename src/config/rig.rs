@@ -6,6 +6,7 @@
 
 use super::doc::{Check, Section, TomlDoc};
 use super::error::ConfigError;
+use crate::model::fastmath::NumericsKind;
 use crate::model::params::*;
 
 /// `rig/xs120.toml`, compiled in.
@@ -249,6 +250,10 @@ pub fn parse_scenario(file: &str, text: &str, rig: &Params, terrain: &TerrainCat
     let substeps = sc.count("substeps", 1000)? as u32;
     let s_offset_m = sc.quantity("s_offset", M, Check::NonNegative)?;
     let ramp_s = sc.quantity("ramp", "s", Check::Positive)?;
+    let numerics = match sc.has("numerics") {
+        true => NumericsKind::from_name(&sc.choice("numerics", &NumericsKind::NAMES)?).unwrap_or_default(),
+        false => NumericsKind::default(),
+    };
     sc.finish()?;
 
     let gr = root.table("ground")?;
@@ -295,6 +300,7 @@ pub fn parse_scenario(file: &str, text: &str, rig: &Params, terrain: &TerrainCat
             coherence_a: terrain.coherence_a,
         },
         exciter,
+        numerics,
     })
 }
 
@@ -372,5 +378,18 @@ mod tests {
         let text = EMBEDDED_SCENARIOS[0].1.replace("class           = \"poor\"", "class = \"awful\"");
         let e = parse_scenario("s.toml", &text, &rig, &terr).unwrap_err().to_string();
         assert!(e.contains("terrain.class") && e.contains("awful") && e.contains("very_poor"), "{e}");
+    }
+
+    #[test]
+    fn a_scenario_may_pin_its_numerics_and_defaults_to_fused() {
+        let rig = parse_rig("r", EMBEDDED_RIG).unwrap();
+        let terr = parse_terrain("t", EMBEDDED_TERRAIN).unwrap();
+        let base = EMBEDDED_SCENARIOS[0].1;
+        assert_eq!(parse_scenario("s.toml", base, &rig, &terr).unwrap().numerics, NumericsKind::Fused);
+        let pin = |v: &str| base.replacen("[scenario]\n", &format!("[scenario]\nnumerics = \"{v}\"\n"), 1);
+        assert_eq!(parse_scenario("s.toml", &pin("msun"), &rig, &terr).unwrap().numerics, NumericsKind::Msun);
+        assert_eq!(parse_scenario("s.toml", &pin("fused"), &rig, &terr).unwrap().numerics, NumericsKind::Fused);
+        let e = parse_scenario("s.toml", &pin("fast"), &rig, &terr).unwrap_err().to_string();
+        assert!(e.starts_with("s.toml:") && e.contains("numerics") && e.contains("msun"), "{e}");
     }
 }

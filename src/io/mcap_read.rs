@@ -240,6 +240,25 @@ pub fn each_message(
     Err(Stop::Damage(format!("no data end: the file stops after {n} messages")))
 }
 
+/// The data of the first attachment called `name` among the records before
+/// the data end, if any. A walk that meets damage first finds nothing: the
+/// recorder writes its attachments ahead of every message.
+pub fn attachment(bytes: &[u8], name: &str) -> Option<Vec<u8>> {
+    let mut pos = MAGIC.len();
+    if !bytes.starts_with(MAGIC) {
+        return None;
+    }
+    while let Some((op, body, next)) = record_at(bytes, pos) {
+        match parse(op, body).ok()? {
+            Record::Attachment { header, data, .. } if header.name == name => return Some(data.into_owned()),
+            Record::DataEnd(_) | Record::Footer(_) => return None,
+            _ => {}
+        }
+        pos = next;
+    }
+    None
+}
+
 /// One framed record (opcode, length, body), for tests that build files by hand.
 #[cfg(test)]
 pub(crate) fn test_record(op: u8, body: &[u8]) -> Vec<u8> {

@@ -20,6 +20,7 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 use super::bridge::{Input, InputReplay, LoggedInput, ZenohCommand};
 use super::bus::LogItem;
 use super::zenoh_wire::MeasuredSample;
+use crate::model::fastmath::NumericsKind;
 use crate::rig::controller::LoopHealth;
 use crate::rt::runloop::{StatusRecord, TickRecord};
 
@@ -214,6 +215,39 @@ pub fn read_replay(path: &Path, db: &crate::can::dbc::Database) -> Result<Option
         replay_records(&name, &bytes, db, &mut inputs, &mut ticks)?;
     }
     Ok(input_replay(inputs, ticks))
+}
+
+/// The attachment that names the model's numerics, `{"numerics":"…"}`.
+pub const MODEL_ATTACHMENT: &str = "model.json";
+
+/// [`MODEL_ATTACHMENT`]'s content for a model that runs `numerics`.
+pub fn model_attachment(numerics: NumericsKind) -> String {
+    format!("{{\"numerics\":\"{}\"}}", numerics.name())
+}
+
+/// The numerics the recording at `path` (its first part) ran in: its
+/// [`MODEL_ATTACHMENT`], or `msun` for a recording made before the
+/// attachment existed, when msun was the only numerics.
+pub fn read_numerics(path: &Path) -> Result<NumericsKind, McapError> {
+    let (name, bytes) = read_all(path)?;
+    read_numerics_bytes(&name, &bytes)
+}
+
+/// [`read_numerics`] of a recording in memory.
+pub fn read_numerics_bytes(name: &str, bytes: &[u8]) -> Result<NumericsKind, McapError> {
+    let err = |message: String| McapError { path: name.to_string(), message };
+    let Some(data) = super::mcap_read::attachment(bytes, MODEL_ATTACHMENT) else {
+        return Ok(NumericsKind::Msun);
+    };
+    let v: serde_json::Value =
+        serde_json::from_slice(&data).map_err(|e| err(format!("attachment {MODEL_ATTACHMENT}: {e}")))?;
+    let numerics = v["numerics"].as_str().unwrap_or("");
+    NumericsKind::from_name(numerics).ok_or_else(|| {
+        err(format!(
+            "attachment {MODEL_ATTACHMENT} names numerics `{numerics}`; this build runs {}",
+            NumericsKind::NAMES.join(", ")
+        ))
+    })
 }
 
 /// [`read_replay`] of a recording in memory.
@@ -846,6 +880,32 @@ mod tests {
             state: Default::default(),
             rig: Some(rig),
         }
+    }
+
+    #[test]
+    fn a_recording_names_its_numerics_and_one_without_the_attachment_ran_msun() {
+        let dir = std::env::temp_dir().join(format!("roller-hil-numerics-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let record = |name: &str, model: Option<&str>| {
+            let p = dir.join(name);
+            let mut att: Vec<(&str, &[u8], &str)> = vec![("launch.toml", b"x = 1", "application/toml")];
+            if let Some(m) = model {
+                att.push((MODEL_ATTACHMENT, m.as_bytes(), "application/json"));
+            }
+            let mut rec = Recorder::open(Some(&p), &att, None).unwrap();
+            rec.tick(&tick_at(0, 0)).unwrap();
+            rec.finish().unwrap();
+            p
+        };
+        for k in [NumericsKind::Msun, NumericsKind::Fused] {
+            let p = record(&format!("{}.mcap", k.name()), Some(&model_attachment(k)));
+            assert_eq!(read_numerics(&p).unwrap(), k);
+        }
+        assert_eq!(read_numerics(&record("old.mcap", None)).unwrap(), NumericsKind::Msun);
+        let bad = record("bad.mcap", Some(r#"{"numerics":"fast-math"}"#));
+        let e = read_numerics(&bad).unwrap_err();
+        assert!(e.to_string().contains("bad.mcap") && e.message.contains("`fast-math`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

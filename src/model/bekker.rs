@@ -12,25 +12,27 @@
 //! being IEEE's correctly rounded root). Nothing here reads the terrain
 //! table itself: a [`Surface`] does.
 
-use super::fastmath;
+use super::fastmath::Numerics;
 use super::params::{BekkerSoil, Roll};
 use super::quadrature::GaussLegendre;
 
 /// The 12-point rule every Bekker integral uses, and whether this CPU
-/// runs the integrands' AVX2 build (asked once, here, not per integral).
+/// runs the integrands' AVX2 build, and its FMA one (asked once, here,
+/// not per integral).
 #[derive(Debug, Clone, Copy)]
 pub struct Gl12 {
     rule: GaussLegendre<12>,
     avx2: bool,
+    fma: bool,
 }
 
 impl Gl12 {
     pub fn new() -> Self {
         #[cfg(target_arch = "x86_64")]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let (avx2, fma) = (std::arch::is_x86_feature_detected!("avx2"), std::arch::is_x86_feature_detected!("fma"));
         #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = false;
-        Self { rule: GaussLegendre::new(), avx2 }
+        let (avx2, fma) = (false, false);
+        Self { rule: GaussLegendre::new(), avx2, fma }
     }
 }
 
@@ -38,6 +40,11 @@ impl Gl12 {
     /// Whether this CPU runs the AVX2 build of the soil kernel.
     pub fn avx2(&self) -> bool {
         self.avx2
+    }
+
+    /// Whether this CPU has hardware FMA for the fused AVX2 build.
+    pub fn fma(&self) -> bool {
+        self.fma
     }
 }
 
@@ -101,18 +108,18 @@ fn shear_displacement(slip_r: f64, asin_edge: f64, x: f64, r: f64) -> f64 {
 /// The Gauss nodes of `[a, b]` and the half-width `h`, as
 /// `GaussLegendre::integrate` places them.
 #[inline(always)]
-fn nodes(gl: &Gl12, a: f64, b: f64) -> ([f64; N], f64) {
+fn nodes<M: Numerics>(gl: &Gl12, a: f64, b: f64) -> ([f64; N], f64) {
     let h = 0.5 * (b - a);
     let m = 0.5 * (a + b);
-    (std::array::from_fn(|k| m + h * gl.rule.nodes[k]), h)
+    (std::array::from_fn(|k| M::mul_add(h, gl.rule.nodes[k], m)), h)
 }
 
 /// `Σ w_k·v_k·h` in node order, as `GaussLegendre::integrate` sums.
 #[inline(always)]
-fn weighted_sum(gl: &Gl12, v: &[f64; N], h: f64) -> f64 {
+fn weighted_sum<M: Numerics>(gl: &Gl12, v: &[f64; N], h: f64) -> f64 {
     let mut acc = 0.0;
     for k in 0..N {
-        acc += gl.rule.weights[k] * v[k];
+        acc = M::mul_add(gl.rule.weights[k], v[k], acc);
     }
     acc * h
 }
@@ -192,7 +199,7 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
     /// `tan` of the soil's friction angle.
     #[allow(clippy::too_many_arguments)] // the §4.6 inputs, each a quantity
     #[inline(always)]
-    pub fn set_tyre(
+    pub fn set_tyre<M: Numerics>(
         &mut self,
         (flat, arc): (usize, usize),
         gl: &Gl12,
@@ -210,7 +217,7 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         self.pressure[flat] = PressurePart::default();
         if a > MIN_LENGTH_M {
             let b = tyre.width_m.min(2.0 * a);
-            let (x, h) = nodes(gl, 0.0, a);
+            let (x, h) = nodes::<M>(gl, 0.0, a);
             let mut z = [0.0; N];
             q.at_nodes(&x, &mut z);
             let z = z.map(|q| z_g + q);
@@ -229,8 +236,8 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         self.arc[arc] = ArcPart::default();
         if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
             let b = tyre.width_m.min(l2);
-            let (x, h) = nodes(gl, a, a + span);
-            let root = x.map(|x| (r * r - x * x).sqrt());
+            let (x, h) = nodes::<M>(gl, a, a + span);
+            let root = x.map(|x| M::mul_add(-x, x, r * r).sqrt());
             let mut z = [0.0; N];
             q.at_nodes(&x, &mut z);
             for k in 0..N {
@@ -238,7 +245,7 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
             }
             let kk = soil.k_c / b + soil.k_phi;
             self.pressure[p] = PressurePart { z, h, kk, n: soil.n, scale: tyre.width_m };
-            self.arc[arc] = ArcPart::of(soil, tan_phi, r, fastmath::asin1(x_e / r), r * tyre.slip, x, root);
+            self.arc[arc] = ArcPart::of(soil, tan_phi, r, M::asin1(x_e / r), r * tyre.slip, x, root);
         }
     }
 
@@ -248,7 +255,7 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
     /// half's terrain elevation as a function of the distance ahead of the
     /// contact; `tan_phi`: `tan` of the soil's friction angle.
     #[inline(always)]
-    pub fn set_drum_half(
+    pub fn set_drum_half<M: Numerics>(
         &mut self,
         arc: usize,
         gl: &Gl12,
@@ -269,8 +276,8 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         }
         let end = (1.15 * l0).min(0.999 * r);
         let b = half_w.min(l0);
-        let (x, h) = nodes(gl, 0.0, end);
-        let root = x.map(|x| (r * r - x * x).sqrt());
+        let (x, h) = nodes::<M>(gl, 0.0, end);
+        let root = x.map(|x| M::mul_add(-x, x, r * r).sqrt());
         let mut z = [0.0; N];
         q.at_nodes(&x, &mut z);
         for k in 0..N {
@@ -278,14 +285,14 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         }
         let kk = soil.k_c / b + soil.k_phi;
         self.pressure[p] = PressurePart { z, h, kk, n: soil.n, scale: half_w };
-        self.arc[arc] = ArcPart::of(soil, tan_phi, r, fastmath::asin1(l0 / r), r * drum.slip, x, root);
+        self.arc[arc] = ArcPart::of(soil, tan_phi, r, M::asin1(l0 / r), r * drum.slip, x, root);
     }
 
     /// The force of every part, N: `scale·∫ (p + τ·x/√(r²−x²)) dx`, the
     /// shear term on arcs only. Stage by stage over all parts: `ln`, `exp`
     /// for `z^n = exp(n·ln z)`, then `asin` and `exp` for the shear.
     #[inline(always)]
-    pub fn integrate(&self, gl: &Gl12) -> [f64; P] {
+    pub fn integrate<M: Numerics>(&self, gl: &Gl12) -> [f64; P] {
         let mut v = [[0.0; N]; P];
         let mut u = [[0.0; N]; P];
         for (i, part) in self.pressure.iter().enumerate() {
@@ -293,13 +300,13 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
             u[i] = part.z.map(|z| if z > 0.0 { z } else { 1.0 });
         }
         for i in 0..P {
-            fastmath::ln(&u[i], &mut v[i]);
+            M::ln(&u[i], &mut v[i]);
         }
         for (i, part) in self.pressure.iter().enumerate() {
             u[i] = v[i].map(|l| part.n * l);
         }
         for i in 0..P {
-            fastmath::exp(&u[i], &mut v[i]);
+            M::exp(&u[i], &mut v[i]);
         }
         for (i, part) in self.pressure.iter().enumerate() {
             for k in 0..N {
@@ -310,33 +317,33 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
                 v[i][k] = if part.z[k] > 0.0 { p } else { 0.0 };
             }
         }
-        self.add_shear(&mut v);
-        std::array::from_fn(|i| self.pressure[i].scale * weighted_sum(gl, &v[i], self.pressure[i].h))
+        self.add_shear::<M>(&mut v);
+        std::array::from_fn(|i| self.pressure[i].scale * weighted_sum::<M>(gl, &v[i], self.pressure[i].h))
     }
 
     /// Turns the arcs' pressures `v` into `p + τ·x/√(r²−x²)`.
     #[inline(always)]
-    fn add_shear(&self, v: &mut [[f64; N]; P]) {
+    fn add_shear<M: Numerics>(&self, v: &mut [[f64; N]; P]) {
         let mut t = [[0.0; N]; A];
         let mut e = [[0.0; N]; A];
         for (a, arc) in self.arc.iter().enumerate() {
             t[a] = arc.x.map(|x| x / arc.r);
         }
         for a in 0..A {
-            fastmath::asin(&t[a], &mut e[a]);
+            M::asin(&t[a], &mut e[a]);
         }
         for (a, arc) in self.arc.iter().enumerate() {
             // j = r·s·max(0, asin(x_e/r) − asin(x/r)), as `shear_displacement`.
             t[a] = e[a].map(|s| -(arc.slip_r * (arc.asin_edge - s).max(0.0)) / arc.shear_modulus_m);
         }
         for a in 0..A {
-            fastmath::exp(&t[a], &mut e[a]);
+            M::exp(&t[a], &mut e[a]);
         }
         for (a, arc) in self.arc.iter().enumerate() {
             let (p, z) = (&mut v[Self::FLAT + a], &self.pressure[Self::FLAT + a].z);
             for k in 0..N {
                 // τ = (c + p·tanφ)(1 − e^(−j/K)).
-                let tau = (arc.cohesion_pa + p[k] * arc.tan_phi) * (1.0 - e[a][k]);
+                let tau = M::mul_add(p[k], arc.tan_phi, arc.cohesion_pa) * (1.0 - e[a][k]);
                 // Computed on every lane (`root` > 0 on every node, so it
                 // is finite), then selected, as above.
                 let with_shear = p[k] + tau * arc.x[k] / arc.root[k];
@@ -357,7 +364,7 @@ impl ArcPart {
 /// Soil force under one tyre, N (positive = supporting): [`Contacts::set_tyre`]
 /// alone.
 #[inline(always)]
-pub fn tyre_force(
+pub fn tyre_force<M: Numerics>(
     gl: &Gl12,
     soil: &BekkerSoil,
     tan_phi: f64,
@@ -367,22 +374,30 @@ pub fn tyre_force(
     q: impl Surface,
 ) -> f64 {
     let mut c = Contacts::<2, 1>::default();
-    c.set_tyre((0, 0), gl, (soil, tan_phi), tyre, z_g, delta, q);
-    let [flat, arc] = c.integrate(gl);
+    c.set_tyre::<M>((0, 0), gl, (soil, tan_phi), tyre, z_g, delta, q);
+    let [flat, arc] = c.integrate::<M>(gl);
     flat + arc
 }
 
 /// Soil force under one drum half of width `B_d/2`, N: [`Contacts::set_drum_half`] alone.
 #[inline(always)]
-pub fn drum_half_force(gl: &Gl12, soil: &BekkerSoil, tan_phi: f64, drum: &Roll, depth: f64, q: impl Surface) -> f64 {
+pub fn drum_half_force<M: Numerics>(
+    gl: &Gl12,
+    soil: &BekkerSoil,
+    tan_phi: f64,
+    drum: &Roll,
+    depth: f64,
+    q: impl Surface,
+) -> f64 {
     let mut c = Contacts::<1, 1>::default();
-    c.set_drum_half(0, gl, (soil, tan_phi), drum, depth, q);
-    c.integrate(gl)[0]
+    c.set_drum_half::<M>(0, gl, (soil, tan_phi), drum, depth, q);
+    c.integrate::<M>(gl)[0]
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::fastmath::Msun;
 
     fn tan_phi(soil: &BekkerSoil) -> f64 {
         libm::tan(soil.friction_angle_rad)
@@ -420,8 +435,8 @@ mod tests {
     #[test]
     fn no_contact_no_force() {
         let gl = Gl12::new();
-        assert_eq!(drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), -0.01, |_| 0.0), 0.0);
-        assert_eq!(tyre_force(&gl, &loam(), tan_phi(&loam()), &tyre(), -0.01, 0.0, |_| 0.0), 0.0);
+        assert_eq!(drum_half_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &drum(), -0.01, |_| 0.0), 0.0);
+        assert_eq!(tyre_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &tyre(), -0.01, 0.0, |_| 0.0), 0.0);
     }
 
     #[test]
@@ -430,14 +445,14 @@ mod tests {
         let mut last = 0.0;
         for k in 1..40 {
             let z = k as f64 * 0.002;
-            let f = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), z, |_| 0.0);
+            let f = drum_half_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &drum(), z, |_| 0.0);
             assert!(f > last, "drum at {z}");
             last = f;
         }
         let mut last = 0.0;
         for k in 1..40 {
             let z = k as f64 * 0.002;
-            let f = tyre_force(&gl, &loam(), tan_phi(&loam()), &tyre(), z, 0.02, |_| 0.0);
+            let f = tyre_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &tyre(), z, 0.02, |_| 0.0);
             assert!(f > last, "tyre at {z}");
             last = f;
         }
@@ -499,7 +514,7 @@ mod tests {
         let end = (1.15 * l0).min(0.999 * r);
         // b = min(B/2, l0) = l0 enters k_c/b; k_c = 0 here, so kk = k_φ.
         let want = 0.5 * dr.width_m * clamped_shear_integral(&gl, r, dr.slip, l0, 0.0, end, z);
-        let got = drum_half_force(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &dr, depth, rising);
+        let got = drum_half_force::<Msun>(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &dr, depth, rising);
         assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond l0 is not clamped at 0");
     }
 
@@ -518,15 +533,15 @@ mod tests {
         assert!(z(1.1 * x_e) > 0.0, "a node beyond x_e is in the soil");
         let span = (1.15 * x_e).min(0.999 * r);
         let want = ty.width_m * clamped_shear_integral(&gl, r, ty.slip, x_e, 0.0, span, z);
-        let got = tyre_force(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &ty, z_g, 0.0, rising);
+        let got = tyre_force::<Msun>(&gl, &shear_only_soil(), tan_phi(&shear_only_soil()), &ty, z_g, 0.0, rising);
         assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want} N: τ beyond x_e is not clamped at 0");
     }
 
     #[test]
     fn raised_terrain_equals_deeper_drum_on_flat() {
         let gl = Gl12::new();
-        let a = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), 0.03, |_| 0.01);
-        let b = drum_half_force(&gl, &loam(), tan_phi(&loam()), &drum(), 0.04, |_| 0.0);
+        let a = drum_half_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &drum(), 0.03, |_| 0.01);
+        let b = drum_half_force::<Msun>(&gl, &loam(), tan_phi(&loam()), &drum(), 0.04, |_| 0.0);
         assert!((a - b).abs() < 1e-9 * b);
     }
 
@@ -549,7 +564,7 @@ mod tests {
         let l0 = (r * r - (r - z0) * (r - z0)).sqrt();
         let exact_integral = (z0 - r) * l0 + 0.5 * (l0 * (r * r - l0 * l0).sqrt() + r * r * (l0 / r).asin());
         let exact = 0.5 * dr.width_m * 1e6 * exact_integral;
-        let got = drum_half_force(&gl, &soil, tan_phi(&soil), &dr, z0, |_| 0.0);
+        let got = drum_half_force::<Msun>(&gl, &soil, tan_phi(&soil), &dr, z0, |_| 0.0);
         // The integrand has a kink at l0 inside the span, so quadrature is not exact.
         assert!((got - exact).abs() < 0.02 * exact, "{got} vs {exact}");
     }

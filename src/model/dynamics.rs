@@ -9,6 +9,7 @@ use std::f64::consts::PI;
 use super::adam_kopf::{self, HalfSoil, HalfState, Phase};
 use super::bekker::{self, Gl12};
 use super::dof::*;
+use super::fastmath::{Fused, Msun, Numerics, NumericsKind};
 use super::params::*;
 use super::terrain::Terrain;
 
@@ -155,6 +156,8 @@ pub struct Model {
     /// Weight of track 2 when interpolating the terrain at each drum half.
     half_track2_weight: [f64; 2],
     gl: Gl12,
+    /// The soil kernel's arithmetic, fixed for the model's life.
+    numerics: NumericsKind,
     /// `tan φ` of the tyre's and the drum's Bekker soil, once.
     tan_phi: TanPhi,
 }
@@ -204,6 +207,7 @@ impl Model {
             mounts: [f, f, r, r],
             half_track2_weight: [w(geometry.drum_half_y_m[0]), w(geometry.drum_half_y_m[1])],
             gl: Gl12::new(),
+            numerics: scenario.numerics,
             tan_phi: TanPhi {
                 tyre: libm::tan(scenario.tyre_soil.friction_angle_rad),
                 drum: match scenario.drum_ground {
@@ -289,55 +293,92 @@ impl Model {
 
     /// Tyre soil force for node depth `z_g` and deflection `delta` at time `t_s`.
     pub fn tyre_soil_force(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
+        match self.numerics {
+            NumericsKind::Msun => self.tyre_soil_force_in::<Msun>(t_s, j, z_g, delta),
+            NumericsKind::Fused => self.tyre_soil_force_in::<Fused>(t_s, j, z_g, delta),
+        }
+    }
+
+    fn tyre_soil_force_in<M: Numerics>(&self, t_s: f64, j: usize, z_g: f64, delta: f64) -> f64 {
         let (soil, tyre) = (&self.tyre_soil, &self.params.tyre);
-        bekker::tyre_force(&self.gl, soil, self.tan_phi.tyre, tyre, z_g, delta, self.tyre_surface(t_s, j))
+        bekker::tyre_force::<M>(&self.gl, soil, self.tan_phi.tyre, tyre, z_g, delta, self.tyre_surface(t_s, j))
+    }
+
+    /// The soil kernel's arithmetic.
+    pub fn numerics(&self) -> NumericsKind {
+        self.numerics
+    }
+
+    /// Runs the soil kernel in `numerics` from now on; set it before the
+    /// first step (equilibrium included) for a run that is all one numerics.
+    pub fn set_numerics(&mut self, numerics: NumericsKind) {
+        self.numerics = numerics;
     }
 
     /// The Bekker soil forces of §4.6 and §4.7: the two rear tyres and,
     /// in travel, the two drum halves (zero on Adam–Kopf ground), N.
     ///
-    /// One kernel for all of them, built for baseline x86-64 and for AVX2
-    /// and picked by `Gl12`'s CPU test (asked once, at construction): the
-    /// same IEEE operations (no FMA) on two or four lanes, so the same bits.
+    /// One kernel for all of them, per numerics, built for baseline x86-64
+    /// and for AVX2 (with FMA for [`Fused`]) and picked by `Gl12`'s CPU test
+    /// (asked once, at construction): the same IEEE operations on two or
+    /// four lanes, so the same bits.
     /// Terrain lookups, node placement and the integrands all run in the
     /// wider build, and the contact parts' nodes are one batch
     /// ([`bekker::Contacts`]). The kernel is not inlined into `eval`,
     /// where the compiler scattered the node batches into lane shuffles.
     #[inline(never)]
     fn bekker_forces(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
-        #[cfg(target_arch = "x86_64")]
-        if self.gl.avx2() {
-            // SAFETY: `Gl12::new` found AVX2 on this CPU.
-            return unsafe { self.bekker_forces_avx2(t_s, x) };
+        match self.numerics {
+            NumericsKind::Msun => {
+                #[cfg(target_arch = "x86_64")]
+                if self.gl.avx2() {
+                    // SAFETY: `Gl12::new` found AVX2 on this CPU.
+                    return unsafe { self.bekker_forces_avx2(t_s, x) };
+                }
+                self.bekker_forces_body::<Msun>(t_s, x)
+            }
+            NumericsKind::Fused => {
+                #[cfg(target_arch = "x86_64")]
+                if self.gl.avx2() && self.gl.fma() {
+                    // SAFETY: `Gl12::new` found AVX2 and FMA on this CPU.
+                    return unsafe { self.bekker_forces_avx2_fma(t_s, x) };
+                }
+                self.bekker_forces_body::<Fused>(t_s, x)
+            }
         }
-        self.bekker_forces_body(t_s, x)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn bekker_forces_avx2(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
-        self.bekker_forces_body(t_s, x)
+        self.bekker_forces_body::<Msun>(t_s, x)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn bekker_forces_avx2_fma(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
+        self.bekker_forces_body::<Fused>(t_s, x)
     }
 
     #[inline(always)]
-    fn bekker_forces_body(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
+    fn bekker_forces_body<M: Numerics>(&self, t_s: f64, x: &State) -> ([f64; 2], [f64; 2]) {
         match &self.ground {
             // Two tyres (flat + arc each) and two drum-half arcs.
             Ground::Bekker(soil) => {
                 let mut c = bekker::Contacts::<6, 4>::default();
-                self.set_tyres(&mut c, t_s, x);
+                self.set_tyres::<M, 6, 4>(&mut c, t_s, x);
                 let drum = (soil, self.tan_phi.drum);
                 for j in 0..2 {
                     let depth = x[slot::Q + Z_D] + self.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
-                    c.set_drum_half(2 + j, &self.gl, drum, &self.params.drum, depth, self.drum_surface(t_s, j));
+                    c.set_drum_half::<M>(2 + j, &self.gl, drum, &self.params.drum, depth, self.drum_surface(t_s, j));
                 }
-                let f = c.integrate(&self.gl);
+                let f = c.integrate::<M>(&self.gl);
                 ([f[0] + f[2], f[1] + f[3]], [f[4], f[5]])
             }
             Ground::AdamKopf(_) => {
                 let mut c = bekker::Contacts::<4, 2>::default();
-                self.set_tyres(&mut c, t_s, x);
-                let f = c.integrate(&self.gl);
+                self.set_tyres::<M, 4, 2>(&mut c, t_s, x);
+                let f = c.integrate::<M>(&self.gl);
                 ([f[0] + f[2], f[1] + f[3]], [0.0; 2])
             }
         }
@@ -345,12 +386,17 @@ impl Model {
 
     /// Sets both tyres' parts: flat parts 0 and 1, arcs 0 and 1.
     #[inline(always)]
-    fn set_tyres<const P: usize, const A: usize>(&self, c: &mut bekker::Contacts<P, A>, t_s: f64, x: &State) {
+    fn set_tyres<M: Numerics, const P: usize, const A: usize>(
+        &self,
+        c: &mut bekker::Contacts<P, A>,
+        t_s: f64,
+        x: &State,
+    ) {
         for j in 0..2 {
             let (zh, _) = self.hub(x, j);
             let zg = x[slot::ZG + j];
             let soil = (&self.tyre_soil, self.tan_phi.tyre);
-            c.set_tyre((j, j), &self.gl, soil, &self.params.tyre, zg, zh - zg, self.tyre_surface(t_s, j));
+            c.set_tyre::<M>((j, j), &self.gl, soil, &self.params.tyre, zg, zh - zg, self.tyre_surface(t_s, j));
         }
     }
 
@@ -507,8 +553,9 @@ mod tests {
 
     #[test]
     fn the_batched_soil_kernel_gives_the_lone_integrals_bits() {
-        for scenario in ["travel", "compact-28"] {
-            let (m, states) = states(scenario);
+        for (scenario, numerics) in [("travel", NumericsKind::Msun), ("compact-28", NumericsKind::Fused)] {
+            let (mut m, states) = states(scenario);
+            m.set_numerics(numerics);
             for (t, x) in &states {
                 let (tyre, drum) = m.bekker_forces(*t, x);
                 for j in 0..2 {
@@ -522,7 +569,11 @@ mod tests {
                     if let Ground::Bekker(soil) = &m.ground {
                         let depth = x[slot::Q + Z_D] + m.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
                         let q = m.drum_surface(*t, j);
-                        let lone = bekker::drum_half_force(&m.gl, soil, m.tan_phi.drum, &m.params.drum, depth, q);
+                        let (gl, tan_phi, roll) = (&m.gl, m.tan_phi.drum, &m.params.drum);
+                        let lone = match numerics {
+                            NumericsKind::Msun => bekker::drum_half_force::<Msun>(gl, soil, tan_phi, roll, depth, q),
+                            NumericsKind::Fused => bekker::drum_half_force::<Fused>(gl, soil, tan_phi, roll, depth, q),
+                        };
                         assert_eq!(drum[j].to_bits(), lone.to_bits(), "{scenario} t = {t}");
                     }
                 }
@@ -531,24 +582,28 @@ mod tests {
     }
 
     /// The AVX2 build and the baseline build of the soil kernel agree bit
-    /// for bit (no FMA, lane-independent operations): what lets a run
-    /// reproduce on any x86-64.
+    /// for bit, in each numerics (lane-independent operations; a fused
+    /// multiply-add rounds once in hardware and in software): what lets a
+    /// run reproduce on any x86-64.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_avx2_and_baseline_soil_kernels_agree_bit_for_bit() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("no AVX2 on this CPU: only the baseline build runs here");
+        if !std::arch::is_x86_feature_detected!("avx2") || !std::arch::is_x86_feature_detected!("fma") {
+            eprintln!("no AVX2 and FMA on this CPU: only the baseline build runs here");
             return;
         }
+        let bits = |f: ([f64; 2], [f64; 2])| [f.0[0], f.0[1], f.1[0], f.1[1]].map(f64::to_bits);
         for scenario in ["travel", "compact-35"] {
             let (m, states) = states(scenario);
             assert!(states.len() > 400);
             for (t, x) in &states {
-                let base = m.bekker_forces_body(*t, x);
-                // SAFETY: AVX2 was detected above.
+                let base = m.bekker_forces_body::<Msun>(*t, x);
+                // SAFETY: AVX2 and FMA were detected above.
                 let avx2 = unsafe { m.bekker_forces_avx2(*t, x) };
-                let bits = |f: ([f64; 2], [f64; 2])| [f.0[0], f.0[1], f.1[0], f.1[1]].map(f64::to_bits);
-                assert_eq!(bits(base), bits(avx2), "{scenario} t = {t}");
+                assert_eq!(bits(base), bits(avx2), "msun, {scenario} t = {t}");
+                let base = m.bekker_forces_body::<Fused>(*t, x);
+                let avx2 = unsafe { m.bekker_forces_avx2_fma(*t, x) };
+                assert_eq!(bits(base), bits(avx2), "fused, {scenario} t = {t}");
             }
         }
     }

@@ -1,17 +1,25 @@
-//! `exp` and `ln` over a batch of lanes, bit-identical to `libm` (the
-//! FreeBSD msun algorithms that `libm` ports), written branch-free so that
-//! the compiler turns a batch into SSE2 vector code: baseline x86-64, no
-//! runtime CPU dispatch, no FMA, so every x86-64 gives the same bits.
+//! `exp`, `ln` and `asin` over a batch of lanes, in two numerics the soil
+//! kernel can run ([`Numerics`]), each written branch-free so that the
+//! compiler turns a batch into vector code:
+//!
+//! - [`Msun`]: the FreeBSD msun algorithms that `libm` ports, operation for
+//!   operation, so bit-identical to `libm` (the numerics of every recording
+//!   made before the fused ones existed);
+//! - [`Fused`]: the same reductions with fused multiply-adds and a
+//!   division-free `exp` polynomial, within 1 ulp of `libm` (tested). A
+//!   fused multiply-add rounds once on every CPU, in hardware or in
+//!   software (`f64::mul_add` without FMA is the C library's correctly
+//!   rounded `fma`), so the bits are the same on any x86-64.
 //!
 //! Why: the Bekker integrals take `z^n = exp(n·ln z)` and the shear
 //! `1 − e^(−j/K)` at every Gauss node, and one scalar `libm` call per node
-//! was half of a travel tick. Being bit-identical (not merely close), the
-//! change leaves every output and golden digest as it was.
+//! was half of a travel tick.
 //!
 //! The fast path covers the arguments the model produces; any lane outside
 //! it (`exp` beyond the normal-result range, `ln` of a non-normal or
-//! non-positive number, NaN) is recomputed with `libm`, so the result is
-//! `libm`'s for every input. Pure and allocation-free.
+//! non-positive number, NaN) is recomputed with `libm` in both numerics.
+//! Pure and allocation-free; no runtime CPU dispatch here (the caller's
+//! kernel picks a build, and every build gives the same bits).
 
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-1
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
@@ -50,9 +58,10 @@ const SCALE_BIAS: f64 = f64::from_bits(0x4330_0000_0000_03ff); // 45035996273715
 fn exp_lane(x: f64) -> f64 {
     let ax = x.abs();
     let half = if x < 0.0 { -0.5 } else { 0.5 };
-    // SAFETY: |x| ≤ 709 (the caller clamps), so |x/ln2| + 0.5 < 1024
-    // fits an i32; the conversion truncates toward zero as C's cast does.
-    let k_far = unsafe { (INV_LN2 * x + half).to_int_unchecked::<i32>() } as f64;
+    // Truncation toward zero, as C's cast. `batch` clamps |x| ≤ 709 but
+    // lets NaN through (its lane is redone with libm), so the saturating
+    // cast, not `to_int_unchecked`, whose NaN is undefined behaviour.
+    let k_far = (INV_LN2 * x + half) as i32 as f64;
     let kf = if ax >= FAR {
         k_far
     } else if ax >= NEAR {
@@ -107,8 +116,11 @@ fn batch<const N: usize>(
     // a `bool` AND had become one scalar compare and branch per element.
     let mut outside = 0u64;
     for i in 0..N {
-        out[i] = lane(x[i]);
-        outside |= (x[i] - x[i].clamp(lo, hi)).to_bits() << 1;
+        // The lane sees the clamped argument (in its range by construction);
+        // lanes where the clamp moved it are redone below.
+        let c = x[i].clamp(lo, hi);
+        out[i] = lane(c);
+        outside |= (x[i] - c).to_bits() << 1;
     }
     if outside == 0 {
         return;
@@ -133,7 +145,7 @@ const ASIN_RANGE: (f64, f64) = (-0.499_999_999_999_999_94, 0.499_999_999_999_999
 #[inline(always)]
 pub fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
     // `contains` is false for NaN.
-    batch(x, out, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), EXP_RANGE, libm::exp)
+    batch(x, out, exp_lane, EXP_RANGE, libm::exp)
 }
 
 /// `out[i] = ln(x[i])`, bit for bit `libm::log`; see [`exp`].
@@ -176,6 +188,180 @@ pub fn asin1(x: f64) -> f64 {
 #[inline(always)]
 pub fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
     batch(x, out, asin_lane, ASIN_RANGE, libm::asin)
+}
+
+/// `1/k!` for `k = 2 ..= 13`, each the nearest double: `e^r`'s Taylor
+/// coefficients. On `|r| ≤ ln2/2` the remainder after degree 13 is below
+/// `5.9e-18·e^r` (0.05 ulp), so no fitted coefficients are needed.
+const INV_FACT: [f64; 12] = [
+    f64::from_bits(0x3fe0_0000_0000_0000),
+    f64::from_bits(0x3fc5_5555_5555_5555),
+    f64::from_bits(0x3fa5_5555_5555_5555),
+    f64::from_bits(0x3f81_1111_1111_1111),
+    f64::from_bits(0x3f56_c16c_16c1_6c17),
+    f64::from_bits(0x3f2a_01a0_1a01_a01a),
+    f64::from_bits(0x3efa_01a0_1a01_a01a),
+    f64::from_bits(0x3ec7_1de3_a556_c734),
+    f64::from_bits(0x3e92_7e4f_b778_9f5c),
+    f64::from_bits(0x3e5a_e645_67f5_44e4),
+    f64::from_bits(0x3e21_eed8_eff8_d898),
+    f64::from_bits(0x3de6_1246_13a8_6d09),
+];
+/// `1.5·2^52`: `x + SHIFT` rounds `x` to the nearest integer (ties to even)
+/// into the low mantissa bits, for `|x| < 2^51`.
+const SHIFT: f64 = f64::from_bits(0x4338_0000_0000_0000);
+
+/// `exp(x)` for `EXP_MIN ≤ x ≤ EXP_MAX` with fused multiply-adds and no
+/// division: `k = round(x/ln2)`, `r = x − k·ln2` (Cody–Waite, exact high
+/// part), `e^r` by Horner to degree 13, times `2^k`.
+#[inline(always)]
+fn exp_lane_fused(x: f64) -> f64 {
+    let kd = x.mul_add(INV_LN2, SHIFT);
+    let kf = kd - SHIFT;
+    // LN2_HI has 32 trailing zero bits, so k·LN2_HI is exact and so is the
+    // difference from x (Sterbenz): only the LN2_LO term rounds.
+    let r = (-kf).mul_add(LN2_LO, (-kf).mul_add(LN2_HI, x));
+    let mut p = INV_FACT[11];
+    for c in INV_FACT[..11].iter().rev() {
+        p = p.mul_add(r, *c);
+    }
+    let y = p.mul_add(r, 1.0).mul_add(r, 1.0);
+    // kd's low bits hold k; (k + 1023) << 52 is 2^k for -1022 ≤ k ≤ 1023.
+    y * f64::from_bits(kd.to_bits().wrapping_add(1023) << 52)
+}
+
+/// `ln(x)` for a positive normal finite `x`: msun's reduction and
+/// polynomial (see [`ln_lane`]) with its products and sums fused.
+#[inline(always)]
+fn ln_lane_fused(x: f64) -> f64 {
+    let ui = x.to_bits();
+    let hx = ((ui >> 32) as u32).wrapping_add(0x3ff0_0000 - 0x3fe6_a09e);
+    let k = ((hx >> 20) as i32) - 0x3ff;
+    let hx = (hx & 0x000f_ffff) + 0x3fe6_a09e;
+    let m = f64::from_bits(((hx as u64) << 32) | (ui & 0xffff_ffff));
+    let f = m - 1.0;
+    let hfsq = 0.5 * f * f;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * w.mul_add(w.mul_add(LG6, LG4), LG2);
+    let t2 = z * w.mul_add(w.mul_add(w.mul_add(LG7, LG5), LG3), LG1);
+    let dk = k as f64;
+    let lo = s.mul_add(hfsq + (t2 + t1), dk * LN2_LO);
+    dk.mul_add(LN2_HI, (lo - hfsq) + f)
+}
+
+/// `asin(x)` for `|x| < 0.5`: msun's `x + x·P(x²)/Q(x²)` (see
+/// [`asin_lane`]) with its products and sums fused.
+#[inline(always)]
+fn asin_lane_fused(x: f64) -> f64 {
+    let z = x * x;
+    let p = z * z.mul_add(z.mul_add(z.mul_add(z.mul_add(z.mul_add(PS5, PS4), PS3), PS2), PS1), PS0);
+    let q = z.mul_add(z.mul_add(z.mul_add(z.mul_add(QS4, QS3), QS2), QS1), 1.0);
+    x.mul_add(p / q, x)
+}
+
+/// Which [`Numerics`] a model runs, by name: what a recording stores and a
+/// configuration may pin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NumericsKind {
+    /// [`Msun`]: libm's bits, the numerics of recordings made before
+    /// [`Fused`] existed (they carry no name and replay in these).
+    Msun,
+    /// [`Fused`]: the default.
+    #[default]
+    Fused,
+}
+
+impl NumericsKind {
+    /// Every name, as a configuration spells it.
+    pub const NAMES: [&'static str; 2] = ["msun", "fused"];
+
+    /// The name a recording and a configuration use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Msun => "msun",
+            Self::Fused => "fused",
+        }
+    }
+
+    /// The numerics of `name` ([`NumericsKind::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Self::Msun, Self::Fused].into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// The arithmetic of the soil kernel: its `exp`, `ln`, `asin` and
+/// `a·b + c`. A model runs one numerics for its whole life, and a
+/// recording names it, so a re-run from the recording gives its bits.
+pub trait Numerics: Copy + 'static {
+    /// `out[i] = exp(x[i])`.
+    fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]);
+    /// `out[i] = ln(x[i])`.
+    fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]);
+    /// `out[i] = asin(x[i])`.
+    fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]);
+    /// `asin(x)` of one argument.
+    fn asin1(x: f64) -> f64;
+    /// `a·b + c`: two roundings ([`Msun`]) or one ([`Fused`]).
+    fn mul_add(a: f64, b: f64, c: f64) -> f64;
+}
+
+/// libm's bits: msun's algorithms operation for operation, products and
+/// sums rounded separately.
+#[derive(Debug, Clone, Copy)]
+pub struct Msun;
+
+/// Fused multiply-adds throughout and a division-free `exp`: each lane
+/// within 1 ulp of libm (tests), one rounding per `a·b + c`.
+#[derive(Debug, Clone, Copy)]
+pub struct Fused;
+
+impl Numerics for Msun {
+    #[inline(always)]
+    fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        exp(x, out)
+    }
+    #[inline(always)]
+    fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        ln(x, out)
+    }
+    #[inline(always)]
+    fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        asin(x, out)
+    }
+    #[inline(always)]
+    fn asin1(x: f64) -> f64 {
+        asin1(x)
+    }
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+}
+
+impl Numerics for Fused {
+    #[inline(always)]
+    fn exp<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        batch(x, out, exp_lane_fused, EXP_RANGE, libm::exp)
+    }
+    #[inline(always)]
+    fn ln<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        batch(x, out, ln_lane_fused, LN_RANGE, libm::log)
+    }
+    #[inline(always)]
+    fn asin<const N: usize>(x: &[f64; N], out: &mut [f64; N]) {
+        batch(x, out, asin_lane_fused, ASIN_RANGE, libm::asin)
+    }
+    #[inline(always)]
+    fn asin1(x: f64) -> f64 {
+        if x.abs() < 0.5 { asin_lane_fused(x) } else { libm::asin(x) }
+    }
+    #[inline(always)]
+    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
 }
 
 #[cfg(test)]
@@ -234,6 +420,117 @@ mod tests {
         }
     }
 
+    /// The fused batches as the AVX2 + FMA kernel builds them.
+    #[cfg(target_arch = "x86_64")]
+    mod avx2_fma {
+        use super::super::{Fused, Numerics};
+        #[target_feature(enable = "avx2,fma")]
+        pub fn exp(x: &[f64; 12], out: &mut [f64; 12]) {
+            Fused::exp(x, out)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        pub fn ln(x: &[f64; 12], out: &mut [f64; 12]) {
+            Fused::ln(x, out)
+        }
+        #[target_feature(enable = "avx2,fma")]
+        pub fn asin(x: &[f64; 12], out: &mut [f64; 12]) {
+            Fused::asin(x, out)
+        }
+    }
+
+    type Batch = fn(&[f64; 12], &mut [f64; 12]);
+
+    /// How many doubles apart `a` and `b` are (both finite, same sign).
+    fn ulps(a: f64, b: f64) -> u64 {
+        (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs()
+    }
+
+    /// The largest distance from `reference`, in ulp, of the fused batch on
+    /// `xs`, after holding its baseline build (software `fma` where the CPU
+    /// has none: here the C library's) and its AVX2 + FMA build to the
+    /// same bits.
+    fn fused_max_ulps(name: &str, xs: &[f64], pad: f64, reference: fn(f64) -> f64) -> u64 {
+        let baseline: Batch = match name {
+            "exp" => |x, o| Fused::exp(x, o),
+            "ln" => |x, o| Fused::ln(x, o),
+            _ => |x, o| Fused::asin(x, o),
+        };
+        #[cfg(target_arch = "x86_64")]
+        let wide: Option<Batch> =
+            (std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")).then(|| {
+                // SAFETY (each closure): the CPU has AVX2 and FMA, tested just above.
+                let f: Batch = match name {
+                    "exp" => |x, o| unsafe { avx2_fma::exp(x, o) },
+                    "ln" => |x, o| unsafe { avx2_fma::ln(x, o) },
+                    _ => |x, o| unsafe { avx2_fma::asin(x, o) },
+                };
+                f
+            });
+        #[cfg(not(target_arch = "x86_64"))]
+        let wide: Option<Batch> = None;
+        let mut worst = 0;
+        for chunk in xs.chunks(12) {
+            let mut x = [pad; 12];
+            x[..chunk.len()].copy_from_slice(chunk);
+            let (mut a, mut b) = ([0.0; 12], [0.0; 12]);
+            baseline(&x, &mut a);
+            if let Some(wide) = wide {
+                wide(&x, &mut b);
+                for i in 0..12 {
+                    assert!(
+                        a[i].to_bits() == b[i].to_bits() || (a[i].is_nan() && b[i].is_nan()),
+                        "{name}({:e}) builds",
+                        x[i]
+                    );
+                }
+            }
+            for i in 0..12 {
+                let want = reference(x[i]);
+                if want.is_nan() || a[i].is_nan() {
+                    assert!(want.is_nan() && a[i].is_nan(), "{name}({:e}) = {:e}, libm {want:e}", x[i], a[i]);
+                } else if want != a[i] {
+                    assert_eq!(want.is_sign_negative(), a[i].is_sign_negative(), "{name}({:e})", x[i]);
+                    worst = worst.max(ulps(want, a[i]));
+                }
+            }
+        }
+        worst
+    }
+
+    /// The fused numerics over the arguments the model produces and
+    /// beyond: within 1 ulp of libm everywhere (libm itself is within
+    /// 1 ulp of the true value), and bit-identical across builds.
+    #[test]
+    fn fused_lanes_are_within_one_ulp_of_libm_in_every_build() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut report = Vec::new();
+        for (lo, hi) in [(-10.0, 0.0), (-50.0, 1.0), (-708.0, 709.0), (-1e-6, 1e-6)] {
+            let mut xs: Vec<f64> = (0..1_000_000).map(|_| rng.random_range(lo..hi)).collect();
+            xs.extend([0.0, -0.0, EXP_MIN, EXP_MAX, EXP_MIN.next_down(), 709.78, -745.2, f64::NAN, f64::INFINITY]);
+            xs.extend([f64::NEG_INFINITY, 1e-300, -1e-300, 5e-324]);
+            report.push(("exp", lo, hi, fused_max_ulps("exp", &xs, 0.0, libm::exp)));
+        }
+        let sinkages: Vec<f64> = (0..1_000_000).map(|_| libm::exp(rng.random_range(-14.0..0.7))).collect();
+        report.push(("ln", 1e-6, 2.0, fused_max_ulps("ln", &sinkages, 1.0, libm::log)));
+        let mut any: Vec<f64> =
+            (0..1_000_000).map(|_| f64::from_bits(rng.random_range(1..0x7ff0_0000_0000_0000u64))).collect();
+        any.extend([1.0, 0.0, -0.0, -1.0, 5e-324, f64::MIN_POSITIVE, f64::MAX, f64::INFINITY, f64::NAN]);
+        any.extend([1.0f64.next_up(), 1.0f64.next_down(), std::f64::consts::SQRT_2]);
+        report.push(("ln", 0.0, f64::MAX, fused_max_ulps("ln", &any, 1.0, libm::log)));
+        let mut arcs: Vec<f64> = (0..1_000_000).map(|_| rng.random_range(-0.5..0.5)).collect();
+        arcs.extend([0.0, -0.0, 0.5, -0.5, 0.975, 1.5, f64::NAN, ASIN_TINY, 1e-300, 5e-324]);
+        report.push(("asin", -0.5, 0.5, fused_max_ulps("asin", &arcs, 0.0, libm::asin)));
+        for (name, lo, hi, worst) in &report {
+            eprintln!("fused {name} on [{lo:e}, {hi:e}]: at most {worst} ulp from libm");
+            assert!(*worst <= 1, "fused {name} on [{lo:e}, {hi:e}]: {worst} ulp from libm");
+        }
+        assert_eq!(Fused::asin1(0.3).to_bits(), {
+            let mut o = [0.0; 12];
+            Fused::asin(&[0.3; 12], &mut o);
+            o[0].to_bits()
+        });
+    }
+
     fn check_exp(xs: &[f64]) {
         check("exp", xs, 0.0, exp, libm::exp);
     }
@@ -251,7 +548,7 @@ mod tests {
         for _ in 0..50_000 {
             let x: [f64; 12] = std::array::from_fn(|_| rng.random_range(-20.0..1.0));
             let (mut e, mut l, mut a) = ([0.0; 12], [0.0; 12], [0.0; 12]);
-            batch(&x, &mut e, |v: f64| exp_lane(v.clamp(EXP_MIN, EXP_MAX)), EXP_RANGE, libm::exp);
+            batch(&x, &mut e, exp_lane, EXP_RANGE, libm::exp);
             let z = x.map(libm::exp);
             batch(&z, &mut l, ln_lane, LN_RANGE, libm::log);
             let s = x.map(|v| v / 40.0);

@@ -261,4 +261,7 @@ pub struct Scenario {
     pub tyre_soil: BekkerSoil,
     pub terrain: TerrainSpec,
     pub exciter: Option<Exciter>,
+    /// The soil kernel's arithmetic (`numerics = "fused"`, the default, or
+    /// `"msun"`, libm's bits, as recordings made before `fused` existed).
+    pub numerics: super::fastmath::NumericsKind,
 }

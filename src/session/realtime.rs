@@ -202,6 +202,14 @@ impl Session {
         scenario: &Scenario,
         opts: &RunOptions,
     ) -> Result<Self, RunError> {
+        let replayed;
+        let scenario = match opts.inputs.as_deref() {
+            Some(p) => {
+                replayed = in_recorded_numerics(scenario, p)?;
+                &replayed
+            }
+            None => scenario,
+        };
         let duration_s = opts.duration_s.or(launch.duration_s).unwrap_or(scenario.duration_s);
         if !(duration_s > 0.0 && duration_s.is_finite()) {
             return Err(RunError::Invalid("--duration must be positive".into()));
@@ -565,6 +573,16 @@ impl Wiring {
     }
 }
 
+/// `scenario` in the numerics the recording at `path` ran in: a re-run from
+/// its inputs reproduces its bits only in them.
+fn in_recorded_numerics(scenario: &Scenario, path: &std::path::Path) -> Result<Scenario, RunError> {
+    let numerics = crate::io::mcap_rec::read_numerics(path)?;
+    if numerics != scenario.numerics {
+        eprintln!("re-running in the recording's numerics, {}, as {} did", numerics.name(), path.display());
+    }
+    Ok(Scenario { numerics, ..scenario.clone() })
+}
+
 /// The recorder's files and queues, opened (and created) now so that a bad
 /// path fails before anything runs.
 #[allow(clippy::too_many_arguments)] // each is one distinct input of the recorder; grouping them would only rename them
@@ -605,10 +623,12 @@ fn recorder_part(
                 Some(r) => read_file(r)?,
                 None => crate::config::rig::EMBEDDED_RIG.to_string(),
             };
-            let attachments: [(&str, &[u8], &str); 3] = [
+            let model = crate::io::mcap_rec::model_attachment(scenario.numerics);
+            let attachments: [(&str, &[u8], &str); 4] = [
                 ("launch.toml", launch_text.as_bytes(), "application/toml"),
                 ("rig.toml", rig_text.as_bytes(), "application/toml"),
                 ("roller_hil.dbc", EMBEDDED_DBC.as_bytes(), "text/plain"),
+                (crate::io::mcap_rec::MODEL_ATTACHMENT, model.as_bytes(), "application/json"),
             ];
             Some(
                 Recorder::open(
