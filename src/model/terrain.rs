@@ -285,13 +285,22 @@ impl Terrain {
             let i = _mm256_add_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(i, zero), top));
             let i = _mm256_sub_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(i, top), top));
             // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
-            let at = _mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i));
+            let at: [i32; 4] = unsafe { std::mem::transmute(_mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i))) };
+            // One 32-byte load per node (a cell is four f64), transposed
+            // into the four columns: cheaper than a gather per column.
             // SAFETY: each lane's cell is in 0..n and `cells` holds n
-            // entries of four f64, so base + 4i + j (j < 4) is in bounds.
-            let c = |j: usize| unsafe { _mm256_i32gather_pd::<8>(base.add(j), at) };
+            // entries of four f64, so base + 4i .. base + 4i + 4 is in bounds.
+            let row = |j: usize| unsafe { _mm256_loadu_pd(base.add(at[j] as usize)) };
+            let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+            let (t0, t1) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
+            let (t2, t3) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
+            let c0 = _mm256_permute2f128_pd::<0x20>(t0, t2);
+            let c1 = _mm256_permute2f128_pd::<0x20>(t1, t3);
+            let c2 = _mm256_permute2f128_pd::<0x31>(t0, t2);
+            let c3 = _mm256_permute2f128_pd::<0x31>(t1, t3);
             let frac = _mm256_sub_pd(u, fl);
-            let left = _mm256_add_pd(c(0), _mm256_mul_pd(c(2), frac));
-            let right = _mm256_add_pd(c(1), _mm256_mul_pd(c(3), frac));
+            let left = _mm256_add_pd(c0, _mm256_mul_pd(c2, frac));
+            let right = _mm256_add_pd(c1, _mm256_mul_pd(c3, frac));
             // SAFETY: k + 4 ≤ N.
             unsafe {
                 _mm256_storeu_pd(out[0].as_mut_ptr().add(k), left);
