@@ -248,8 +248,9 @@ impl Terrain {
     /// the same subtraction, division, floor, wrap into the period and
     /// interpolation, so the same bits (no FMA: a separate multiply and
     /// add). As scalar loads, the table reads were most of the lookup's
-    /// instructions. An open profile, or a batch with a node 2^31 grid
-    /// steps away, goes to [`Terrain::elevations`].
+    /// instructions. A batch with a node 2^31 grid steps away goes to
+    /// [`Terrain::elevations`]; open profiles (a measured road file) and
+    /// periodic ones both stay here.
     ///
     /// # Safety
     /// The CPU must have AVX2.
@@ -259,9 +260,11 @@ impl Terrain {
     pub unsafe fn elevations_avx2<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
         use std::arch::x86_64::*;
         let n = self.points.len();
-        if !N.is_multiple_of(4) || !self.periodic || n >= i32::MAX as usize / 4 {
+        if !N.is_multiple_of(4) || n < 2 || n >= i32::MAX as usize / 4 {
             return self.elevations_out_of_line(s_m, out);
         }
+        let (one, last, first_of_last) =
+            (_mm256_set1_pd(1.0), _mm256_set1_pd((n - 1) as f64), _mm256_set1_pd((n - 2) as f64));
         let (s0, ds) = (_mm256_set1_pd(self.s0_m), _mm256_set1_pd(self.ds_m));
         let (zero, top, inv_n) = (_mm256_setzero_pd(), _mm256_set1_pd(n as f64), _mm256_set1_pd(1.0 / n as f64));
         let far = _mm256_set1_pd(WRAP_LANE_MAX);
@@ -277,14 +280,25 @@ impl Terrain {
                 // It rewrites every node, those stored so far included.
                 return self.elevations_out_of_line(s_m, out);
             }
-            // The cell is `fl` wrapped into the period, as `cell_index`'s
-            // `rem_euclid`: fl − n·floor(fl/n), exact in doubles for these
-            // integers; the estimate of floor(fl/n) may be one off near a
-            // multiple of n, which the two steps after it correct.
-            let i = _mm256_sub_pd(fl, _mm256_mul_pd(_mm256_floor_pd(_mm256_mul_pd(fl, inv_n)), top));
-            let i = _mm256_add_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(i, zero), top));
-            let i = _mm256_sub_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(i, top), top));
+            let frac = _mm256_sub_pd(u, fl);
+            let (i, frac) = if self.periodic {
+                // The cell is `fl` wrapped into the period, as `cell_index`'s
+                // `rem_euclid`: fl − n·floor(fl/n), exact in doubles for these
+                // integers; the estimate of floor(fl/n) may be one off near a
+                // multiple of n, which the two steps after it correct.
+                let i = _mm256_sub_pd(fl, _mm256_mul_pd(_mm256_floor_pd(_mm256_mul_pd(fl, inv_n)), top));
+                let i = _mm256_add_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(i, zero), top));
+                (_mm256_sub_pd(i, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(i, top), top)), frac)
+            } else {
+                // Off an open profile's ends, as `cell_index`: the first
+                // cell at fraction 0, the last at fraction 1.
+                let before = _mm256_cmp_pd::<_CMP_LT_OQ>(fl, zero);
+                let beyond = _mm256_cmp_pd::<_CMP_GE_OQ>(fl, last);
+                let i = _mm256_blendv_pd(_mm256_blendv_pd(fl, zero, before), first_of_last, beyond);
+                (i, _mm256_blendv_pd(_mm256_blendv_pd(frac, zero, before), one, beyond))
+            };
             // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
+            // SAFETY: an __m128i is four i32, any bits valid.
             let at: [i32; 4] = unsafe { std::mem::transmute(_mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i))) };
             // One 32-byte load per node (a cell is four f64), transposed
             // into the four columns: cheaper than a gather per column.
@@ -298,7 +312,6 @@ impl Terrain {
             let c1 = _mm256_permute2f128_pd::<0x20>(t1, t3);
             let c2 = _mm256_permute2f128_pd::<0x31>(t0, t2);
             let c3 = _mm256_permute2f128_pd::<0x31>(t1, t3);
-            let frac = _mm256_sub_pd(u, fl);
             let left = _mm256_add_pd(c0, _mm256_mul_pd(c2, frac));
             let right = _mm256_add_pd(c1, _mm256_mul_pd(c3, frac));
             // SAFETY: k + 4 ≤ N.
