@@ -80,23 +80,37 @@ fn exp_lane(x: f64) -> f64 {
     if ax >= TINY { scaled } else { 1.0 + x }
 }
 
-/// `ln(x)` for a positive normal finite `x`, as msun's `e_log.c`.
+/// msun's `e_log.c` reduction of a positive normal finite `x`:
+/// `x = 2^k·(1 + f)` with `√2/2 ≤ 1 + f < √2`, then `s = f/(2 + f)`.
+struct LnReduced {
+    dk: f64,
+    f: f64,
+    hfsq: f64,
+    s: f64,
+    z: f64,
+    w: f64,
+}
+
 #[inline(always)]
-fn ln_lane(x: f64) -> f64 {
+fn ln_reduce(x: f64) -> LnReduced {
     let ui = x.to_bits();
     let hx = ((ui >> 32) as u32).wrapping_add(0x3ff0_0000 - 0x3fe6_a09e);
     let k = ((hx >> 20) as i32) - 0x3ff;
     let hx = (hx & 0x000f_ffff) + 0x3fe6_a09e;
     let m = f64::from_bits(((hx as u64) << 32) | (ui & 0xffff_ffff));
     let f = m - 1.0;
-    let hfsq = 0.5 * f * f;
     let s = f / (2.0 + f);
     let z = s * s;
-    let w = z * z;
+    LnReduced { dk: k as f64, f, hfsq: 0.5 * f * f, s, z, w: z * z }
+}
+
+/// `ln(x)` for a positive normal finite `x`, as msun's `e_log.c`.
+#[inline(always)]
+fn ln_lane(x: f64) -> f64 {
+    let LnReduced { dk, f, hfsq, s, z, w } = ln_reduce(x);
     let t1 = w * (LG2 + w * (LG4 + w * LG6));
     let t2 = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7)));
     let r = t2 + t1;
-    let dk = k as f64;
     s * (hfsq + r) + dk * LN2_LO - hfsq + f + dk * LN2_HI
 }
 
@@ -234,19 +248,9 @@ fn exp_lane_fused(x: f64) -> f64 {
 /// polynomial (see [`ln_lane`]) with its products and sums fused.
 #[inline(always)]
 fn ln_lane_fused(x: f64) -> f64 {
-    let ui = x.to_bits();
-    let hx = ((ui >> 32) as u32).wrapping_add(0x3ff0_0000 - 0x3fe6_a09e);
-    let k = ((hx >> 20) as i32) - 0x3ff;
-    let hx = (hx & 0x000f_ffff) + 0x3fe6_a09e;
-    let m = f64::from_bits(((hx as u64) << 32) | (ui & 0xffff_ffff));
-    let f = m - 1.0;
-    let hfsq = 0.5 * f * f;
-    let s = f / (2.0 + f);
-    let z = s * s;
-    let w = z * z;
+    let LnReduced { dk, f, hfsq, s, z, w } = ln_reduce(x);
     let t1 = w * w.mul_add(w.mul_add(LG6, LG4), LG2);
     let t2 = z * w.mul_add(w.mul_add(w.mul_add(LG7, LG5), LG3), LG1);
-    let dk = k as f64;
     let lo = s.mul_add(hfsq + (t2 + t1), dk * LN2_LO);
     dk.mul_add(LN2_HI, (lo - hfsq) + f)
 }
