@@ -4,9 +4,11 @@
 //! Real-time safe: no allocation, fixed 12-point quadrature. The contact
 //! parts of one evaluation are one batch ([`Contacts`]): terrain at every
 //! node, then `fastmath`'s `ln`, `exp` and `asin` as vector lanes over all
-//! parts, stage by stage. Everything here is inlined into the model's soil
-//! kernel, which `dynamics` builds for baseline x86-64 and for AVX2; both
-//! give the bits the scalar libm code gave. Use `f64::sqrt` here, not
+//! parts, stage by stage, in the model's [`Numerics`] (`M`: its `exp`,
+//! `ln`, `asin` and whether `a·b + c` is fused). Everything here is inlined
+//! into the model's soil kernel, which `dynamics` builds per numerics for
+//! baseline x86-64 and for AVX2; both builds give the same bits (in
+//! `Msun`, those the scalar libm code gave). Use `f64::sqrt` here, not
 //! `libm::sqrt`: libm's is a legacy-SSE `sqrtsd` in inline assembly, and
 //! inside the AVX2 build it cost a third of the tick (the same bits, both
 //! being IEEE's correctly rounded root). Nothing here reads the terrain
