@@ -28,7 +28,7 @@ struct TerrainSurface<'a> {
     ramp: f64,
     track2_weight: Option<f64>,
     track: usize,
-    /// Whether the CPU has AVX2, for the gathered node lookups.
+    /// Whether the CPU has AVX2, for the vector node lookups.
     avx2: bool,
 }
 

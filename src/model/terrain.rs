@@ -71,7 +71,7 @@ fn floor_lane(u: f64) -> f64 {
     }
 }
 
-/// Below this `|floor(u)|` the gather lookup wraps `u` into the period
+/// Below this `|floor(u)|` the AVX2 lookup wraps `u` into the period
 /// itself: the cell arithmetic is exact and the index fits an `i32`.
 const WRAP_LANE_MAX: f64 = 2_147_483_648.0;
 
@@ -244,7 +244,7 @@ impl Terrain {
         self.elevations(s_m, out)
     }
 
-    /// [`Terrain::elevations`] with AVX2 gathers, four nodes per vector:
+    /// [`Terrain::elevations`] on AVX2, four nodes per vector (one 32-byte load per node's cell):
     /// the same subtraction, division, floor, wrap into the period and
     /// interpolation, so the same bits (no FMA: a separate multiply and
     /// add). As scalar loads, the table reads were most of the lookup's
@@ -593,7 +593,7 @@ mod tests {
         assert!(batch[0][5].is_nan() || t.elevation(f64::NAN)[0].to_bits() == batch[0][5].to_bits());
     }
 
-    /// [`Terrain::elevations`] and, where the CPU has AVX2, its gather
+    /// [`Terrain::elevations`] and, where the CPU has AVX2, its AVX2
     /// build: both bit for bit [`Terrain::elevation`] at every node.
     fn assert_batches_are_elevation(t: &Terrain, s: &[f64; 12]) {
         let same = |batch: &[[f64; 12]; 2], build: &str| {
@@ -607,10 +607,10 @@ mod tests {
         same(&batch, "baseline");
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
-            let mut gathered = [[0.0; 12]; 2];
+            let mut wide = [[0.0; 12]; 2];
             // SAFETY: the CPU has AVX2, tested just above.
-            unsafe { t.elevations_avx2(s, &mut gathered) };
-            same(&gathered, "avx2");
+            unsafe { t.elevations_avx2(s, &mut wide) };
+            same(&wide, "avx2");
         }
     }
 
