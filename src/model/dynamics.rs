@@ -61,8 +61,26 @@ impl bekker::Surface for TerrainSurface<'_> {
         }
         #[cfg(not(target_arch = "x86_64"))]
         self.terrain.elevations(&s, &mut q);
-        for k in 0..bekker::NODES {
-            out[k] = self.of([q[0][k], q[1][k]]);
+        // `of` per node, its `match` and track index hoisted out of the
+        // loop (a per-node branch and indexed load had kept it scalar).
+        match self.track2_weight {
+            Some(w2) => {
+                for k in 0..bekker::NODES {
+                    out[k] = self.ramp * (q[0][k] + w2 * (q[1][k] - q[0][k]));
+                }
+            }
+            // One loop per track: a reference picked at run time had become
+            // a conditional move of every node's address.
+            None if self.track == 0 => {
+                for k in 0..bekker::NODES {
+                    out[k] = self.ramp * q[0][k];
+                }
+            }
+            None => {
+                for k in 0..bekker::NODES {
+                    out[k] = self.ramp * q[1][k];
+                }
+            }
         }
     }
 }
@@ -404,8 +422,19 @@ impl Model {
     /// and the element states, as the phase switch needs them after a step.
     #[inline(always)]
     pub fn drum_half_state(&self, t_s: f64, x: &State, j: usize) -> HalfState {
+        self.half_state(x, j, self.drum_terrain(t_s)[j])
+    }
+
+    /// [`Model::drum_half_state`] of both halves, from one terrain read.
+    #[inline(always)]
+    pub fn drum_half_states(&self, t_s: f64, x: &State) -> [HalfState; 2] {
+        let terrain = self.drum_terrain(t_s);
+        [self.half_state(x, 0, terrain[0]), self.half_state(x, 1, terrain[1])]
+    }
+
+    #[inline(always)]
+    fn half_state(&self, x: &State, j: usize, (q, qd): (f64, f64)) -> HalfState {
         let ys = self.geometry.drum_half_y_m[j];
-        let (q, qd) = self.drum_terrain(t_s, j);
         HalfState {
             pen_m: x[slot::Q + Z_D] + ys * x[slot::Q + THETA_D] + q,
             v_m_s: x[slot::QD + Z_D] + ys * x[slot::QD + THETA_D] + qd,
@@ -414,15 +443,17 @@ impl Model {
         }
     }
 
-    /// Ramped terrain elevation under drum half `j` and its time rate.
+    /// Ramped terrain elevation under each drum half and its time rate:
+    /// both halves are at the drum's distance, so one table read serves them.
     #[inline(always)]
-    fn drum_terrain(&self, t_s: f64, j: usize) -> (f64, f64) {
+    fn drum_terrain(&self, t_s: f64) -> [(f64, f64); 2] {
         let (r, rd) = self.ramp(t_s);
         let p = self.terrain.sample(self.drum_distance_m(t_s));
-        let w2 = self.half_track2_weight[j];
-        let q = p.q_m[0] + w2 * (p.q_m[1] - p.q_m[0]);
-        let dq = p.dq_ds[0] + w2 * (p.dq_ds[1] - p.dq_ds[0]);
-        (r * q, r * dq * self.speed_m_s + rd * q)
+        self.half_track2_weight.map(|w2| {
+            let q = p.q_m[0] + w2 * (p.q_m[1] - p.q_m[0]);
+            let dq = p.dq_ds[0] + w2 * (p.dq_ds[1] - p.dq_ds[0]);
+            (r * q, r * dq * self.speed_m_s + rd * q)
+        })
     }
 
     /// Evaluates the state derivative `dx` and the element forces.
@@ -482,9 +513,8 @@ impl Model {
         match &self.ground {
             Ground::Bekker(_) => f.drum_soil_n = drum_bekker_n,
             Ground::AdamKopf(k) => {
-                for j in 0..2 {
-                    let hs = self.drum_half_state(t_s, x, j);
-                    let r = adam_kopf::rates(k, phase[j], &hs);
+                for (j, hs) in self.drum_half_states(t_s, x).iter().enumerate() {
+                    let r = adam_kopf::rates(k, phase[j], hs);
                     f.drum_soil_n[j] = r.force_n;
                     f.drum_pen_m[j] = hs.pen_m;
                     f.drum_pen_rate_m_s[j] = hs.v_m_s;

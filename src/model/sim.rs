@@ -198,10 +198,12 @@ impl Simulator {
     fn switch_phases(&mut self, t: f64) {
         match self.model.ground {
             Ground::AdamKopf(k) => {
-                for j in 0..2 {
-                    let s = self.model.drum_half_state(t, &self.x, j);
+                let states = self.model.drum_half_states(t, &self.x);
+                for (j, s) in states.iter().enumerate() {
+                    // A half's transition changes only its own `u`, which the
+                    // other half's state does not read: both states up front.
                     let mut u = self.x[slot::U + j];
-                    self.phase[j] = adam_kopf::transition(&k, self.phase[j], &s, &mut u);
+                    self.phase[j] = adam_kopf::transition(&k, self.phase[j], s, &mut u);
                     self.x[slot::U + j] = u;
                 }
             }

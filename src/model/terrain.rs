@@ -281,7 +281,13 @@ impl Terrain {
                 return self.elevations_out_of_line(s_m, out);
             }
             let frac = _mm256_sub_pd(u, fl);
-            let (i, frac) = if self.periodic {
+            let in_first_period =
+                _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
+            let (i, frac) = if self.periodic && _mm256_movemask_pd(in_first_period) == 0b1111 {
+                // Every node in the first period, cell `fl` itself, as
+                // `cell_index` (the wrap below would give `fl` too).
+                (fl, frac)
+            } else if self.periodic {
                 // The cell is `fl` wrapped into the period, as `cell_index`'s
                 // `rem_euclid`: fl − n·floor(fl/n), exact in doubles for these
                 // integers; the estimate of floor(fl/n) may be one off near a
