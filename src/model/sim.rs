@@ -247,25 +247,43 @@ impl Simulator {
 
 /// The first non-finite or out-of-bounds state slot.
 fn check(x: &State) -> Option<FaultKind> {
+    // One branch-free pass first (NaN fails `<=`), the slot search only
+    // after a failure: the search's per-slot branches were a sixth of a
+    // compaction tick's bookkeeping.
+    let mut fine = true;
+    for i in 0..slot::N {
+        fine &= x[i].abs() <= BOUNDS[i];
+    }
+    if fine {
+        return None;
+    }
     for (i, &v) in x.iter().enumerate() {
         if !v.is_finite() {
             return Some(FaultKind::NonFinite { slot: i });
         }
-        let bound = if (slot::QD..slot::W).contains(&i) {
-            MAX_RATE
-        } else if i < slot::QD && !IS_HEAVE[i] {
-            MAX_ANGLE_RAD
-        } else if (slot::WD..slot::ZG).contains(&i) {
-            MAX_RATE
-        } else {
-            MAX_DISPLACEMENT_M
-        };
-        if v.abs() > bound {
+        if v.abs() > BOUNDS[i] {
             return Some(FaultKind::Exploded { slot: i, value: v });
         }
     }
     None
 }
+
+/// The bound on `|x|` of every state slot: rates, angles, displacements.
+const BOUNDS: [f64; slot::N] = {
+    let mut b = [MAX_DISPLACEMENT_M; slot::N];
+    let mut i = 0;
+    while i < slot::N {
+        b[i] = if (slot::QD <= i && i < slot::W) || (slot::WD <= i && i < slot::ZG) {
+            MAX_RATE
+        } else if i < slot::QD && !IS_HEAVE[i] {
+            MAX_ANGLE_RAD
+        } else {
+            MAX_DISPLACEMENT_M
+        };
+        i += 1;
+    }
+    b
+};
 
 #[cfg(test)]
 mod tests {
