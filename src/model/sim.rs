@@ -291,6 +291,36 @@ mod tests {
     use crate::config::rig;
     use crate::model::{MountKind, Terrain};
 
+    #[test]
+    fn state_check_finds_the_first_bad_slot_of_each_kind() {
+        let fine = [0.0; slot::N];
+        assert_eq!(check(&fine), None);
+        for i in 0..slot::N {
+            // The bound as written per slot kind, independently of `BOUNDS`.
+            let bound = if (slot::QD..slot::W).contains(&i) || (slot::WD..slot::ZG).contains(&i) {
+                MAX_RATE
+            } else if i < slot::QD && !IS_HEAVE[i] {
+                MAX_ANGLE_RAD
+            } else {
+                MAX_DISPLACEMENT_M
+            };
+            let mut x = fine;
+            x[i] = -bound;
+            assert_eq!(check(&x), None, "slot {i} at its bound");
+            x[i] = -bound * (1.0 + f64::EPSILON);
+            assert_eq!(check(&x), Some(FaultKind::Exploded { slot: i, value: x[i] }), "slot {i}");
+            for v in [f64::NAN, f64::INFINITY] {
+                x[i] = v;
+                // A later slot out of bounds too: the first one is reported.
+                let mut y = x;
+                if i + 1 < slot::N {
+                    y[i + 1] = 1e9;
+                }
+                assert_eq!(check(&y), Some(FaultKind::NonFinite { slot: i }), "slot {i} = {v}");
+            }
+        }
+    }
+
     /// Steps a compaction run substep by substep and evaluates the soil
     /// force of each half just before and just after every phase switch, at
     /// the same state and time.
