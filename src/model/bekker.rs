@@ -341,7 +341,8 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         for a in 0..A {
             M::exp(&t[a], &mut e[a]);
         }
-        for (a, arc) in self.arc.iter().enumerate() {
+        for a in each::<A>() {
+            let arc = &self.arc[a];
             let (p, z) = (&mut v[Self::FLAT + a], &self.pressure[Self::FLAT + a].z);
             for k in 0..N {
                 // τ = (c + p·tanφ)(1 − e^(−j/K)).
@@ -353,6 +354,17 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
             }
         }
     }
+}
+
+/// `0..K`, with `K` hidden from the optimiser, for the loops over contact
+/// parts. Unrolled across parts, LLVM's SLP vectoriser put the same node
+/// of two or four parts into one vector, gathered element by element,
+/// rather than four nodes of one part, which are one load. A loop it
+/// cannot unroll keeps each vector within a part. Only the grouping of
+/// lanes changes, not the operations, so the bits are the same.
+#[inline(always)]
+fn each<const K: usize>() -> std::ops::Range<usize> {
+    0..std::hint::black_box(K)
 }
 
 impl ArcPart {
