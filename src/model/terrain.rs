@@ -274,16 +274,18 @@ impl Terrain {
             let s = unsafe { _mm256_loadu_pd(s_m.as_ptr().add(k)) };
             let u = _mm256_div_pd(_mm256_sub_pd(s, s0), ds);
             let fl = _mm256_floor_pd(u);
-            // |fl| < 2^31 on every lane; false for NaN (ordered compare).
+            // 0 ≤ fl < n on every lane (false for NaN: ordered compares),
+            // which implies the lane range below, since n < 2^29.
+            let in_table = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
+            let all_in_table = _mm256_movemask_pd(in_table) == 0b1111;
+            // |fl| < 2^31 on every lane; false for NaN.
             let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), fl);
-            if _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, far)) != 0b1111 {
+            if !all_in_table && _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, far)) != 0b1111 {
                 // It rewrites every node, those stored so far included.
                 return self.elevations_out_of_line(s_m, out);
             }
             let frac = _mm256_sub_pd(u, fl);
-            let in_first_period =
-                _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fl, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(fl, top));
-            let (i, frac) = if self.periodic && _mm256_movemask_pd(in_first_period) == 0b1111 {
+            let (i, frac) = if self.periodic && all_in_table {
                 // Every node in the first period, cell `fl` itself, as
                 // `cell_index` (the wrap below would give `fl` too).
                 (fl, frac)
