@@ -58,9 +58,10 @@ const SCALE_BIAS: f64 = f64::from_bits(0x4330_0000_0000_03ff); // 45035996273715
 fn exp_lane(x: f64) -> f64 {
     let ax = x.abs();
     let half = if x < 0.0 { -0.5 } else { 0.5 };
-    // Truncation toward zero, as C's cast. `batch` clamps |x| ≤ 709 but
-    // lets NaN through (its lane is redone with libm), so the saturating
-    // cast, not `to_int_unchecked`, whose NaN is undefined behaviour.
+    // Truncation toward zero, as C's cast. `batch` passes every argument,
+    // NaN and those beyond ±709 included (their lanes are redone with
+    // libm), so the saturating cast, not `to_int_unchecked`, which is
+    // undefined behaviour for NaN and for values beyond `i32`.
     let k_far = (INV_LN2 * x + half) as i32 as f64;
     let kf = if ax >= FAR {
         k_far
@@ -124,17 +125,16 @@ fn batch<const N: usize>(
     (lo, hi): (f64, f64),
     slow: fn(f64) -> f64,
 ) {
-    // Outside the range iff `x − clamp(x)` is not ±0 (two distinct doubles
-    // never subtract to 0; NaN stays NaN): its bits without the sign,
-    // OR-ed over the batch. An integer OR reduces in vector lanes, where
-    // a `bool` AND had become one scalar compare and branch per element.
+    // Whether any element is outside the range (NaN fails both compares),
+    // as an integer OR, which reduces in vector lanes, where a `bool` AND
+    // had become one scalar compare and branch per element.
     let mut outside = 0u64;
     for i in 0..N {
-        // The lane sees the clamped argument (in its range by construction);
-        // lanes where the clamp moved it are redone below.
-        let c = x[i].clamp(lo, hi);
-        out[i] = lane(c);
-        outside |= (x[i] - c).to_bits() << 1;
+        // A lane outside its range computes a value that is thrown away
+        // below (the lanes are plain float and wrapping integer arithmetic,
+        // defined for any input), so no clamp on the way in.
+        out[i] = lane(x[i]);
+        outside |= u64::from(!((x[i] >= lo) & (x[i] <= hi)));
     }
     if outside == 0 {
         return;
