@@ -305,9 +305,11 @@ impl Terrain {
                 let i = _mm256_blendv_pd(_mm256_blendv_pd(fl, zero, before), first_of_last, beyond);
                 (i, _mm256_blendv_pd(_mm256_blendv_pd(frac, zero, before), one, beyond))
             };
-            // Cell i's values start at f64 offset 4i < 2^31 (n checked above).
-            // SAFETY: an __m128i is four i32, any bits valid.
-            let at: [i32; 4] = unsafe { std::mem::transmute(_mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i))) };
+            // Cell i's values start at f64 offset 4i < 2^31 (n checked above),
+            // read as `u32`: 0 ≤ i, and a zero-extended index needs no
+            // sign extension per lane on the way to an address.
+            // SAFETY: an __m128i is four u32, any bits valid.
+            let at: [u32; 4] = unsafe { std::mem::transmute(_mm_slli_epi32::<2>(_mm256_cvttpd_epi32(i))) };
             // One 32-byte load per node (a cell is four f64), transposed
             // into the four columns: cheaper than a gather per column.
             // SAFETY: each lane's cell is in 0..n and `cells` holds n
