@@ -356,12 +356,13 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
     }
 }
 
-/// `0..K`, with `K` hidden from the optimiser, for the loops over contact
-/// parts. Unrolled across parts, LLVM's SLP vectoriser put the same node
-/// of two or four parts into one vector, gathered element by element,
-/// rather than four nodes of one part, which are one load. A loop it
-/// cannot unroll keeps each vector within a part. Only the grouping of
-/// lanes changes, not the operations, so the bits are the same.
+/// `0..K`, with `K` hidden from the optimiser, for the shear loop over
+/// arcs. Unrolled across arcs, LLVM's SLP vectoriser put the same node of
+/// two or four arcs into one vector, gathered element by element, rather
+/// than four nodes of one arc, which are one load. A loop it cannot unroll
+/// keeps each vector within an arc. Only the grouping of lanes changes,
+/// not the operations, so the bits are the same. The other part loops
+/// measured as fast or faster unrolled (callgrind), so they stay plain.
 #[inline(always)]
 fn each<const K: usize>() -> std::ops::Range<usize> {
     0..std::hint::black_box(K)

@@ -248,8 +248,8 @@ impl Simulator {
 /// The first non-finite or out-of-bounds state slot.
 fn check(x: &State) -> Option<FaultKind> {
     // One branch-free pass first (NaN fails `<=`), the slot search only
-    // after a failure: the search's per-slot branches were a sixth of a
-    // compaction tick's bookkeeping.
+    // after a failure: the search's per-slot branches ran after every
+    // substep and cost about 4 % of a compaction tick's instructions.
     let mut fine = true;
     for i in 0..slot::N {
         fine &= x[i].abs() <= BOUNDS[i];
