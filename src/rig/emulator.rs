@@ -187,8 +187,15 @@ pub const MAX_BACKLOG: usize = 64;
 /// 30 to 70 sets a run, and the closed-loop tests retook those runs.
 pub const MAX_STEPS_PER_TICK: usize = 8;
 
-/// Ticks without a set after which the servo free-runs on its own clock.
-pub const FREE_RUN_AFTER_TICKS: u64 = 3;
+/// Ticks without a set after which the servo free-runs on its own clock:
+/// the emulated rig controller's setpoint buffer, 10 ms at 1 kHz. Shorter
+/// silences are host stalls of the bridge (or of this process), and the
+/// plant waits for the stream through them. With 3 ticks, 5 ms stalls of
+/// both CPUs every 100 ms held the rig for 180 steps in 12 s (none longer
+/// than 6) and put the closed-loop floors 42 % over the model; CI failed
+/// the zenoh closed loop at +10 % with stalls up to 9 ms. A longer silence
+/// (a bridge that stopped, or a real stall) still holds and is counted.
+pub const FREE_RUN_AFTER_TICKS: u64 = 10;
 
 /// When the emulated servo steps: once per complete setpoint set (its
 /// clock follows the stream), and once per tick holding the last setpoint
@@ -450,17 +457,18 @@ mod tests {
             }
             clock.tick(tick, &mut a, |s| steps.push((tick, s.is_some())));
         }
-        // Ticks 50 and 51 wait for the stream; from the third silent tick on
+        // Ticks 50 to 58 wait for the stream; from the tenth silent tick on
         // it steps every tick.
-        assert_eq!(steps.len(), 198);
+        let wait = FREE_RUN_AFTER_TICKS - 1;
+        assert_eq!(steps.len() as u64, 200 - wait);
         let held: Vec<u64> = steps.iter().filter(|s| !s.1).map(|s| s.0).collect();
-        assert_eq!(held, (52..117).collect::<Vec<_>>(), "free-running from the third silent tick, every tick");
-        assert_eq!((clock.held_steps, clock.longest_hold_steps), (65, 65));
+        assert_eq!(held, (50 + wait..117).collect::<Vec<_>>(), "free-running from the tenth silent tick, every tick");
+        assert_eq!((clock.held_steps, clock.longest_hold_steps), (67 - wait, 67 - wait));
         // After the last set the holds are not a gap in the stream.
         for tick in 200..300 {
             clock.tick(tick, &mut a, |_| {});
         }
-        assert_eq!(clock.held_steps, 65);
+        assert_eq!(clock.held_steps, 67 - wait);
         // A backlog is followed set by set, a few per tick, and cut to the
         // newest MAX_BACKLOG.
         for k in 0..(MAX_BACKLOG + 10) {

@@ -426,6 +426,8 @@ impl Emulator {
             "rx_errors": io.rx_errors,
             "bus_off_send_errors": io.bus_off_errors,
             "overruns": self.overruns,
+            "skipped_ticks": self.skipped_ticks,
+            "lateness_us": {"p50": self.lateness.quantile_us(0.5), "p99": self.lateness.quantile_us(0.99), "max": self.lateness.max_us()},
             "stalls_over_10ms": self.seen.stalls,
             "faults": self.plan.fault_names,
             "fault_changes": self.seen.injected,

@@ -274,11 +274,12 @@ fn emulator(launch: &Path, dir: &Path, duration: f64, extra: &[&str]) -> Child {
 }
 
 /// Whether the emulator's report shows the rig disturbed by a stall: held
-/// through a setpoint gap, or dropped late sets (a jump), for more than 10
-/// ticks; the held and dropped counts.
+/// through setpoint gaps, or dropped late sets (a jump), for more than 10
+/// ticks in all; the held and dropped counts. In total, not the longest:
+/// many short holds ring the cab as much as one long one (5 ms stalls
+/// every 100 ms held for 180 steps, none longer than 6, floors +42 %).
 fn rig_held_or_jumped(emu: &serde_json::Value) -> (bool, u64, u64) {
-    let (hold, dropped) =
-        (emu["longest_hold_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
+    let (hold, dropped) = (emu["held_steps"].as_u64().unwrap_or(0), emu["setpoint_sets_skipped"].as_u64().unwrap_or(0));
     (hold > 10 || dropped > 10, hold, dropped)
 }
 
@@ -406,6 +407,16 @@ pub fn closed_loop(link: Link, name: &str) {
         // over the model. A stall of the whole guest holds nobody.
         // Dropping late sets to catch up is a jump in the setpoint, as bad.
         let emu = json(&dir.join("emulator.json"));
+        eprintln!(
+            "attempt {attempt}: bridge skipped {} lateness p99 {} us; emulator skipped {} lateness p99 {} us, held {} steps (longest {}), dropped {} sets",
+            st["skipped_ticks"],
+            st["lateness_us"]["p99"],
+            emu["skipped_ticks"],
+            emu["lateness_us"]["p99"],
+            emu["held_steps"],
+            emu["longest_hold_steps"],
+            emu["setpoint_sets_skipped"]
+        );
         let (disturbed, hold, dropped) = rig_held_or_jumped(&emu);
         if disturbed && attempt < ATTEMPTS {
             eprintln!(
