@@ -155,6 +155,28 @@ pub struct Forces {
     pub drum_pen_rate_m_s: [f64; 2],
 }
 
+/// The model's inputs at one instant that do not depend on the state: the
+/// start-up ramp, the exciter's sine and, on Adam–Kopf ground, the terrain
+/// under the drum halves. RK4's two mid stages share an instant, and its
+/// last stage shares one with the phase switch and mostly with the next
+/// substep's first, so the stepper computes each instant's once
+/// ([`Model::at_time`]); the values are those that `eval` computed inline
+/// at each stage, bit for bit. The soil kernel still takes `t_s` and
+/// computes its own ramp and distances: handed these, it compiled to about
+/// 70 instructions a travel tick more.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeInputs {
+    pub t_s: f64,
+    /// Ramp `r(t)` (MODEL.md §7).
+    pub ramp: f64,
+    /// `sin(2π f t)` of the exciter; 0 without one.
+    pub exciter_sin: f64,
+    /// Terrain height (m) and its rate (m/s) under each drum half, ramp
+    /// applied; zeros on Bekker ground, where the kernel reads the terrain
+    /// at its nodes instead.
+    pub drum_terrain: [(f64, f64); 2],
+}
+
 /// The assembled model: parameters, geometry, ground, terrain and exciter.
 #[derive(Debug, Clone)]
 pub struct Model {
@@ -422,13 +444,14 @@ impl Model {
     /// and the element states, as the phase switch needs them after a step.
     #[inline(always)]
     pub fn drum_half_state(&self, t_s: f64, x: &State, j: usize) -> HalfState {
-        self.half_state(x, j, self.drum_terrain(t_s)[j])
+        self.half_state(x, j, self.drum_terrain(self.ramp(t_s), self.drum_distance_m(t_s))[j])
     }
 
-    /// [`Model::drum_half_state`] of both halves, from one terrain read.
+    /// [`Model::drum_half_state`] of both halves, from the terrain read
+    /// once for the instant `at` (Adam–Kopf ground).
     #[inline(always)]
-    pub fn drum_half_states(&self, t_s: f64, x: &State) -> [HalfState; 2] {
-        let terrain = self.drum_terrain(t_s);
+    pub fn drum_half_states(&self, at: &TimeInputs, x: &State) -> [HalfState; 2] {
+        let terrain = at.drum_terrain;
         [self.half_state(x, 0, terrain[0]), self.half_state(x, 1, terrain[1])]
     }
 
@@ -446,9 +469,8 @@ impl Model {
     /// Ramped terrain elevation under each drum half and its time rate:
     /// both halves are at the drum's distance, so one table read serves them.
     #[inline(always)]
-    fn drum_terrain(&self, t_s: f64) -> [(f64, f64); 2] {
-        let (r, rd) = self.ramp(t_s);
-        let p = self.terrain.sample(self.drum_distance_m(t_s));
+    fn drum_terrain(&self, (r, rd): (f64, f64), drum_distance_m: f64) -> [(f64, f64); 2] {
+        let p = self.terrain.sample(drum_distance_m);
         self.half_track2_weight.map(|w2| {
             let q = p.q_m[0] + w2 * (p.q_m[1] - p.q_m[0]);
             let dq = p.dq_ds[0] + w2 * (p.dq_ds[1] - p.dq_ds[0]);
@@ -456,15 +478,32 @@ impl Model {
         })
     }
 
+    /// The inputs at `t_s` that do not depend on the state.
+    #[inline(always)]
+    pub fn at_time(&self, t_s: f64) -> TimeInputs {
+        let ramp = self.ramp(t_s);
+        let exciter_sin = self.exciter.as_ref().map_or(0.0, |e| libm::sin(2.0 * PI * e.frequency_hz * t_s));
+        let drum_terrain = match self.ground {
+            Ground::AdamKopf(_) => self.drum_terrain(ramp, self.drum_distance_m(t_s)),
+            Ground::Bekker(_) => [(0.0, 0.0); 2],
+        };
+        TimeInputs { t_s, ramp: ramp.0, exciter_sin, drum_terrain }
+    }
+
     /// Evaluates the state derivative `dx` and the element forces.
     /// Real-time safe.
+    pub fn eval(&self, t_s: f64, x: &State, phase: &[Phase; 2], dx: &mut State) -> Forces {
+        self.eval_at(&self.at_time(t_s), x, phase, dx)
+    }
+
+    /// [`Model::eval`] at an instant whose inputs are computed already.
     // Long by design: the relative motions, element forces and equations of
     // motion (MODEL.md §3–§5) as one set, in the contract's order.
-    pub fn eval(&self, t_s: f64, x: &State, phase: &[Phase; 2], dx: &mut State) -> Forces {
+    pub fn eval_at(&self, at: &TimeInputs, x: &State, phase: &[Phase; 2], dx: &mut State) -> Forces {
         let p = &self.params;
         let g = &self.geometry;
         let (qo, vo) = (slot::Q, slot::QD);
-        let mut f = Forces { ramp: self.ramp(t_s).0, ..Forces::default() };
+        let mut f = Forces { ramp: at.ramp, ..Forces::default() };
         *dx = [0.0; slot::N];
 
         // Seat (4.1).
@@ -501,7 +540,7 @@ impl Model {
 
         // Rear tyres through massless contact nodes on Bekker soil (4.6),
         // and the drum halves on Bekker soil (4.7): one kernel.
-        let (tyre_n, drum_bekker_n) = self.bekker_forces(t_s, x);
+        let (tyre_n, drum_bekker_n) = self.bekker_forces(at.t_s, x);
         for j in 0..2 {
             let (zh, zhd) = self.hub(x, j);
             let delta = zh - x[slot::ZG + j];
@@ -513,7 +552,7 @@ impl Model {
         match &self.ground {
             Ground::Bekker(_) => f.drum_soil_n = drum_bekker_n,
             Ground::AdamKopf(k) => {
-                for (j, hs) in self.drum_half_states(t_s, x).iter().enumerate() {
+                for (j, hs) in self.drum_half_states(at, x).iter().enumerate() {
                     let r = adam_kopf::rates(k, phase[j], hs);
                     f.drum_soil_n[j] = r.force_n;
                     f.drum_pen_m[j] = hs.pen_m;
@@ -526,7 +565,7 @@ impl Model {
 
         // Exciter (4.9).
         if let Some(e) = &self.exciter {
-            f.exciter_n = f.ramp * e.amplitude_n * libm::sin(2.0 * PI * e.frequency_hz * t_s);
+            f.exciter_n = f.ramp * e.amplitude_n * at.exciter_sin;
         }
 
         // Generalised forces (§5).

@@ -8,7 +8,7 @@
 
 use super::adam_kopf::{self, Phase};
 use super::dof::*;
-use super::dynamics::{Forces, Ground, Model};
+use super::dynamics::{Forces, Ground, Model, TimeInputs};
 use super::equilibrium::{self, Equilibrium, EquilibriumError};
 
 /// Bounds beyond which the state is called exploded. They are far outside
@@ -91,6 +91,8 @@ pub struct Simulator {
     health: Health,
     k: [State; 4],
     tmp: State,
+    /// The inputs of the last instant computed (see [`TimeInputs`]).
+    last_inputs: TimeInputs,
 }
 
 impl Simulator {
@@ -98,7 +100,9 @@ impl Simulator {
     pub fn new(model: Model, dt_tick_s: f64, substeps: u32) -> Result<Self, EquilibriumError> {
         let eq = equilibrium::solve(&model)?;
         let x = eq.state;
+        let last_inputs = model.at_time(0.0);
         Ok(Self {
+            last_inputs,
             model,
             eq,
             x,
@@ -176,29 +180,44 @@ impl Simulator {
     fn rk4(&mut self, t: f64, h: f64) -> Forces {
         let n = slot::N;
         let ph = self.phase;
-        let forces = self.model.eval(t, &self.x, &ph, &mut self.k[0]);
+        let start = self.inputs_at(t);
+        let forces = self.model.eval_at(&start, &self.x, &ph, &mut self.k[0]);
         for i in 0..n {
             self.tmp[i] = self.x[i] + 0.5 * h * self.k[0][i];
         }
-        self.model.eval(t + 0.5 * h, &self.tmp, &ph, &mut self.k[1]);
+        let mid = self.model.at_time(t + 0.5 * h);
+        self.model.eval_at(&mid, &self.tmp, &ph, &mut self.k[1]);
         for i in 0..n {
             self.tmp[i] = self.x[i] + 0.5 * h * self.k[1][i];
         }
-        self.model.eval(t + 0.5 * h, &self.tmp, &ph, &mut self.k[2]);
+        self.model.eval_at(&mid, &self.tmp, &ph, &mut self.k[2]);
         for i in 0..n {
             self.tmp[i] = self.x[i] + h * self.k[2][i];
         }
-        self.model.eval(t + h, &self.tmp, &ph, &mut self.k[3]);
+        let end = self.inputs_at(t + h);
+        self.model.eval_at(&end, &self.tmp, &ph, &mut self.k[3]);
         for i in 0..n {
             self.x[i] += h / 6.0 * (self.k[0][i] + 2.0 * self.k[1][i] + 2.0 * self.k[2][i] + self.k[3][i]);
         }
         forces
     }
 
+    /// The inputs at `t`: the last instant's when `t` is the same number
+    /// (the last stage's instant is the phase switch's, and the next
+    /// substep's first whenever the tick arithmetic lands on it).
+    #[inline(always)]
+    fn inputs_at(&mut self, t: f64) -> TimeInputs {
+        if self.last_inputs.t_s.to_bits() != t.to_bits() {
+            self.last_inputs = self.model.at_time(t);
+        }
+        self.last_inputs
+    }
+
     fn switch_phases(&mut self, t: f64) {
         match self.model.ground {
             Ground::AdamKopf(k) => {
-                let states = self.model.drum_half_states(t, &self.x);
+                let at = self.inputs_at(t);
+                let states = self.model.drum_half_states(&at, &self.x);
                 for (j, s) in states.iter().enumerate() {
                     // A half's transition changes only its own `u`, which the
                     // other half's state does not read: both states up front.
@@ -290,6 +309,47 @@ mod tests {
     use super::*;
     use crate::config::rig;
     use crate::model::{MountKind, Terrain};
+
+    /// The stepper computes each instant's [`TimeInputs`] once and reuses
+    /// them across stages and substeps; a stale reuse (another instant's
+    /// ramp, exciter sine or drum terrain) would change the bits. Checked
+    /// against RK4 written with a plain `eval` per stage, on compaction
+    /// (exciter, Adam–Kopf drum, 4 substeps) through the end of the ramp.
+    #[test]
+    fn cached_instant_inputs_step_bit_for_bit_as_a_plain_eval_per_stage() {
+        let (p, _, sc) = rig::embedded("compact-28").unwrap();
+        let terrain = Terrain::synthetic(&sc.terrain, 1).unwrap();
+        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
+        let mut sim = Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap();
+        let mut reference = sim.clone();
+        let (m, n, s) = (reference.model.clone(), slot::N, sim.substeps);
+        let h = sim.dt_tick_s / s as f64;
+        let ticks = ((sim.model.ramp_s + 0.05) / sim.dt_tick_s) as u64;
+        for tick in 0..ticks {
+            sim.step_tick().unwrap();
+            for sub in 0..s {
+                let t = (tick as f64 + sub as f64 / s as f64) * sim.dt_tick_s;
+                let (x, ph, mut k) = (reference.x, reference.phase, [[0.0; slot::N]; 4]);
+                m.eval(t, &x, &ph, &mut k[0]);
+                let at = |c: f64, k: &State| std::array::from_fn::<f64, { slot::N }, _>(|i| x[i] + c * h * k[i]);
+                m.eval(t + 0.5 * h, &at(0.5, &k[0]), &ph, &mut k[1]);
+                m.eval(t + 0.5 * h, &at(0.5, &k[1]), &ph, &mut k[2]);
+                m.eval(t + h, &at(1.0, &k[2]), &ph, &mut k[3]);
+                for i in 0..n {
+                    reference.x[i] += h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                }
+                let Ground::AdamKopf(ak) = m.ground else { panic!("compaction uses Adam–Kopf") };
+                for j in 0..2 {
+                    let hs = m.drum_half_state(t + h, &reference.x, j);
+                    let mut u = reference.x[slot::U + j];
+                    reference.phase[j] = adam_kopf::transition(&ak, reference.phase[j], &hs, &mut u);
+                    reference.x[slot::U + j] = u;
+                }
+            }
+            let same = sim.x.iter().zip(&reference.x).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same && sim.phase == reference.phase, "tick {tick}: the stepper departs from plain RK4");
+        }
+    }
 
     #[test]
     fn state_check_finds_the_first_bad_slot_of_each_kind() {
