@@ -54,8 +54,15 @@ impl bekker::Surface for TerrainSurface<'_> {
         let mut q = [[0.0; bekker::NODES]; 2];
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
+            use super::terrain::{BOTH_TRACKS, TRACK_1, TRACK_2};
             // SAFETY: `avx2` is `Gl12`'s CPU test.
-            unsafe { self.terrain.elevations_avx2(&s, &mut q) };
+            unsafe {
+                match (self.track2_weight, self.track) {
+                    (Some(_), _) => self.terrain.elevations_avx2::<_, BOTH_TRACKS>(&s, &mut q),
+                    (None, 0) => self.terrain.elevations_avx2::<_, TRACK_1>(&s, &mut q),
+                    (None, _) => self.terrain.elevations_avx2::<_, TRACK_2>(&s, &mut q),
+                }
+            };
         } else {
             self.terrain.elevations_out_of_line(&s, &mut q);
         }

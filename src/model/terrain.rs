@@ -75,6 +75,11 @@ fn floor_lane(u: f64) -> f64 {
 /// itself: the cell arithmetic is exact and the index fits an `i32`.
 const WRAP_LANE_MAX: f64 = 2_147_483_648.0;
 
+/// The tracks that [`Terrain::elevations_avx2`] computes (bit mask).
+pub const TRACK_1: u8 = 1;
+pub const TRACK_2: u8 = 2;
+pub const BOTH_TRACKS: u8 = TRACK_1 | TRACK_2;
+
 /// One tabulated point: elevations and slopes of both tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Point {
@@ -244,7 +249,11 @@ impl Terrain {
         self.elevations(s_m, out)
     }
 
-    /// [`Terrain::elevations`] on AVX2, four nodes per vector (one 32-byte load per node's cell):
+    /// [`Terrain::elevations`] on AVX2, four nodes per vector (one 32-byte load per node's cell),
+    /// of the tracks in `TRACKS` ([`TRACK_1`], [`TRACK_2`] or [`BOTH_TRACKS`];
+    /// the other track's row of `out` is left as it was, except on the
+    /// fallback, which writes both). A tyre reads one track, and computing
+    /// the other was 1.5-2 % of a tick:
     /// the same subtraction, division, floor, wrap into the period and
     /// interpolation, so the same bits (no FMA: a separate multiply and
     /// add). As scalar loads, the table reads were most of the lookup's
@@ -257,7 +266,7 @@ impl Terrain {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub unsafe fn elevations_avx2<const N: usize>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
+    pub unsafe fn elevations_avx2<const N: usize, const TRACKS: u8>(&self, s_m: &[f64; N], out: &mut [[f64; N]; 2]) {
         use std::arch::x86_64::*;
         let n = self.points.len();
         if !N.is_multiple_of(4) || n < 2 || n >= i32::MAX as usize / 4 {
@@ -322,12 +331,14 @@ impl Terrain {
             let c1 = _mm256_permute2f128_pd::<0x20>(t1, t3);
             let c2 = _mm256_permute2f128_pd::<0x31>(t0, t2);
             let c3 = _mm256_permute2f128_pd::<0x31>(t1, t3);
-            let left = _mm256_add_pd(c0, _mm256_mul_pd(c2, frac));
-            let right = _mm256_add_pd(c1, _mm256_mul_pd(c3, frac));
-            // SAFETY: k + 4 ≤ N.
-            unsafe {
-                _mm256_storeu_pd(out[0].as_mut_ptr().add(k), left);
-                _mm256_storeu_pd(out[1].as_mut_ptr().add(k), right);
+            // SAFETY (both stores): k + 4 ≤ N.
+            if TRACKS & TRACK_1 != 0 {
+                let left = _mm256_add_pd(c0, _mm256_mul_pd(c2, frac));
+                unsafe { _mm256_storeu_pd(out[0].as_mut_ptr().add(k), left) };
+            }
+            if TRACKS & TRACK_2 != 0 {
+                let right = _mm256_add_pd(c1, _mm256_mul_pd(c3, frac));
+                unsafe { _mm256_storeu_pd(out[1].as_mut_ptr().add(k), right) };
             }
         }
     }
@@ -619,8 +630,16 @@ mod tests {
         if std::arch::is_x86_feature_detected!("avx2") {
             let mut wide = [[0.0; 12]; 2];
             // SAFETY: the CPU has AVX2, tested just above.
-            unsafe { t.elevations_avx2(s, &mut wide) };
+            unsafe { t.elevations_avx2::<12, BOTH_TRACKS>(s, &mut wide) };
             same(&wide, "avx2");
+            // One track alone: the same bits, the other row untouched.
+            let (mut one, mut two) = ([[7.0; 12]; 2], [[7.0; 12]; 2]);
+            // SAFETY: as above.
+            unsafe { t.elevations_avx2::<12, TRACK_1>(s, &mut one) };
+            unsafe { t.elevations_avx2::<12, TRACK_2>(s, &mut two) };
+            let fell_back = one[1] != [7.0; 12];
+            assert!(fell_back || (two[0] == [7.0; 12]), "avx2: only the asked track is written");
+            same(&[one[0], two[1]], "avx2, one track at a time");
         }
     }
 
