@@ -310,6 +310,14 @@ mod tests {
     use crate::config::rig;
     use crate::model::{MountKind, Terrain};
 
+    /// compact-28 on rubber mounts, terrain seed 1, at its equilibrium.
+    fn compaction_rubber() -> Simulator {
+        let (p, _, sc) = rig::embedded("compact-28").unwrap();
+        let terrain = Terrain::synthetic(&sc.terrain, 1).unwrap();
+        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
+        Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap()
+    }
+
     /// The stepper computes each instant's [`TimeInputs`] once and reuses
     /// them across stages and substeps; a stale reuse (another instant's
     /// ramp, exciter sine or drum terrain) would change the bits. Checked
@@ -317,10 +325,7 @@ mod tests {
     /// (exciter, Adam–Kopf drum, 4 substeps) through the end of the ramp.
     #[test]
     fn cached_instant_inputs_step_bit_for_bit_as_a_plain_eval_per_stage() {
-        let (p, _, sc) = rig::embedded("compact-28").unwrap();
-        let terrain = Terrain::synthetic(&sc.terrain, 1).unwrap();
-        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
-        let mut sim = Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap();
+        let mut sim = compaction_rubber();
         let mut reference = sim.clone();
         let (m, n, s) = (reference.model.clone(), slot::N, sim.substeps);
         let h = sim.dt_tick_s / s as f64;
@@ -386,10 +391,7 @@ mod tests {
     /// the same state and time.
     #[test]
     fn adam_kopf_switches_keep_the_soil_force_continuous() {
-        let (p, _, sc) = rig::embedded("compact-28").unwrap();
-        let terrain = Terrain::synthetic(&sc.terrain, 1).unwrap();
-        let model = Model::new(p, &sc, MountKind::Rubber, terrain);
-        let mut sim = Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap();
+        let mut sim = compaction_rubber();
         let h = sim.dt_tick_s / sim.substeps as f64;
         let mut dx = [0.0; slot::N];
         let Ground::AdamKopf(k) = sim.model.ground else { panic!("compaction uses Adam–Kopf") };
