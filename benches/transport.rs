@@ -182,6 +182,74 @@ fn bridge_path_latency(seconds: u64) -> serde_json::Value {
     r
 }
 
+/// What any socket transport costs on this host at 1 kHz, zenoh left out:
+/// a thread sleeps to absolute 1 ms deadlines and writes its clock stamp
+/// (with the zenoh sample's 40 bytes) to a `TCP_NODELAY` loopback socket;
+/// a second thread, blocked in `read`, times its arrival. One kernel
+/// wake-up and the loopback TCP path: the floor under `zenoh_latency`,
+/// measured in the same run.
+fn tcp_loopback_floor(seconds: u64) -> serde_json::Value {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let n = (seconds * 1000) as usize;
+    let receiver = std::thread::spawn(move || {
+        let (mut c, _) = listener.accept().unwrap();
+        let mut h = Histogram::new(20_000);
+        let mut buf = [0u8; 40];
+        while c.read_exact(&mut buf).is_ok() {
+            let sent = u64::from_le_bytes(buf[..8].try_into().unwrap());
+            h.record(clock::now_ns().saturating_sub(sent));
+        }
+        h
+    });
+    let mut tx = std::net::TcpStream::connect(addr).unwrap();
+    tx.set_nodelay(true).unwrap();
+    let start = clock::now_ns() + 10_000_000;
+    for k in 0..n as u64 {
+        clock::sleep_until(start + k * 1_000_000);
+        let mut payload = [0u8; 40];
+        payload[..8].copy_from_slice(&clock::now_ns().to_le_bytes());
+        tx.write_all(&payload).unwrap();
+    }
+    drop(tx);
+    let h = receiver.join().unwrap();
+    let r = serde_json::json!({"samples": h.count(), "sent": n, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99), "max_us": h.max_us()});
+    println!("TCP loopback floor at 1 kHz (no zenoh): {r}");
+    r
+}
+
+/// The cost of waking a parked thread at 1 kHz, as the loop wakes the
+/// bridge's publisher (`rt::ring`'s `notify`, an `unpark`): a thread sleeps
+/// to absolute 1 ms deadlines, stamps and pushes the stamp, and notifies;
+/// the consumer, parked on the ring, times it when it wakes.
+fn handoff_floor(seconds: u64) -> serde_json::Value {
+    let n = (seconds * 1000) as usize;
+    let (mut tx, mut rx) = roller_hil::rt::ring::ring::<u64>(1024);
+    let consumer = std::thread::spawn(move || {
+        let mut h = Histogram::new(20_000);
+        rx.register();
+        while h.count() < n as u64 {
+            match rx.pop() {
+                Some(sent) => h.record(clock::now_ns().saturating_sub(sent)),
+                None => rx.wait(Duration::from_millis(100)),
+            }
+        }
+        h
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    let start = clock::now_ns() + 10_000_000;
+    for k in 0..n as u64 {
+        clock::sleep_until(start + k * 1_000_000);
+        tx.push(clock::now_ns()).unwrap();
+        tx.notify();
+    }
+    let h = consumer.join().unwrap();
+    let r = serde_json::json!({"samples": h.count(), "sent": n, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99), "max_us": h.max_us()});
+    println!("thread hand-off floor at 1 kHz (ring + unpark): {r}");
+    r
+}
+
 fn recorder_throughput() -> serde_json::Value {
     let path = std::env::temp_dir().join("roller-hil-bench.mcap");
     let mut rec = Recorder::create(&path, &[("launch.toml", b"x", "text/plain")]).unwrap();
@@ -235,6 +303,8 @@ fn main() {
     let runtime = std::env::var("ZENOH_RUNTIME").unwrap_or_default();
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let rec = recorder_throughput();
+    let tcp = tcp_loopback_floor(seconds.min(20));
+    let handoff = handoff_floor(seconds.min(20));
     let z = zenoh_latency(seconds.min(20));
     let cz = can_over_zenoh_latency(seconds.min(20));
     let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
@@ -255,6 +325,7 @@ fn main() {
         "can_over_zenoh_vs_raw_p50_ratio": ratio, "bridge_path": bp,
         "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl,
             "can_over_zenoh_vs_raw_p50_ratio": ratio_l, "bridge_path": bpl},
+        "floors": {"tcp_loopback": tcp, "thread_handoff": handoff},
         "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);
