@@ -24,8 +24,10 @@ use roller_hil::rt::setup::{self, RtSettings};
 use roller_hil::session::{self, TerrainSource};
 
 const PRIORITY: i32 = 80;
+/// The spinning run's `spin_ns`.
+const SPIN_NS: u64 = 50_000;
 
-fn loop_run(seconds: u64) -> serde_json::Value {
+fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
     let (p, _, s) = rig::embedded("travel").unwrap();
     let mut sim =
         session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
@@ -49,6 +51,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
         status_every_ticks: 1000,
         start_delay_ns: 50_000_000,
         fast: false,
+        spin_ns,
     };
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
@@ -61,7 +64,7 @@ fn loop_run(seconds: u64) -> serde_json::Value {
     let _ = txt.join();
     let (l, c) = (&report.lateness, &report.compute);
     serde_json::json!({
-        "seconds": seconds, "ticks": report.ticks, "overruns": report.overruns, "skipped_ticks": report.skipped_ticks,
+        "seconds": seconds, "spin_us": spin_ns as f64 / 1e3, "ticks": report.ticks, "overruns": report.overruns, "skipped_ticks": report.skipped_ticks,
         "lateness_us": {"p50": l.quantile_us(0.5), "p99": l.quantile_us(0.99), "max": l.max_us(), "mean": l.mean_us()},
         "compute_us": {"p50": c.quantile_us(0.5), "p99": c.quantile_us(0.99), "max": c.max_us()},
         "tx_frames": counters.tx_frames.load(std::sync::atomic::Ordering::Relaxed),
@@ -181,8 +184,12 @@ fn main() {
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let codec = codec_ns_per_frame();
     println!("loop: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
-    let ours = loop_run(seconds);
+    let ours = loop_run(seconds, 0);
     println!("loop: {ours}");
+    // The same loop spinning the last 50 µs before each deadline (`[loop] spin_us = 50`).
+    println!("loop, spin 50 µs: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
+    let spinning = loop_run(seconds, SPIN_NS);
+    println!("loop, spin 50 µs: {spinning}");
     println!("cyclictest: {seconds} s at 1 kHz, priority {PRIORITY} ...");
     let ct = cyclictest(seconds);
     println!("cyclictest: {ct}");
@@ -191,7 +198,7 @@ fn main() {
     let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| {
         s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
     });
-    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
+    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

@@ -49,6 +49,36 @@ fn tick_stats(scenario: &str, mount: MountKind) -> TickStats {
     TickStats { median_us: q(0.5), p99_us: q(0.99), max_us: q(1.0), mean_us: mean / 1e3 }
 }
 
+/// Median travel/rubber tick, µs, as the 1 kHz loop runs it: after a 1 ms
+/// absolute sleep (`rehearse`: with the loop's `[loop] spin_us` rehearsal
+/// in a 50 µs window before the deadline), against back to back above.
+/// A tick right after a sleep finds its caches and predictors cold.
+fn after_sleep_median_us(rehearse: bool) -> f64 {
+    use roller_hil::rt::clock;
+    let mut sim = build("travel", MountKind::Rubber, 30.0);
+    for _ in 0..WARMUP_TICKS {
+        sim.step_tick().expect("no fault");
+    }
+    let n = 5_000;
+    let mut ns = Vec::with_capacity(n);
+    let mut deadline = clock::now_ns();
+    for _ in 0..n {
+        deadline += 1_000_000;
+        if rehearse {
+            clock::sleep_until(deadline - 50_000);
+            sim.rehearse_tick();
+            clock::spin_until(deadline);
+        } else {
+            clock::sleep_until(deadline);
+        }
+        let t0 = Instant::now();
+        std::hint::black_box(sim.step_tick().expect("no fault"));
+        ns.push(t0.elapsed().as_nanos() as f64);
+    }
+    ns.sort_by(f64::total_cmp);
+    ns[n / 2] / 1e3
+}
+
 /// Wall time of a whole offline run including CSV formatting (no disk).
 fn offline_rtf(scenario: &str, mount: MountKind, duration_s: f64) -> f64 {
     let t0 = Instant::now();
@@ -132,6 +162,10 @@ fn main() {
         rtf.push(serde_json::json!({"scenario": sc, "mount": "rubber", "duration_s": 55.0, "real_time_factor": f,
             "simulate_cli_real_time_factor": cli}));
     }
+    let (cold, rehearsed) = (after_sleep_median_us(false), after_sleep_median_us(true));
+    println!(
+        "    travel    rubber: tick median after a 1 ms sleep {cold:.2} µs, rehearsed before the deadline {rehearsed:.2} µs"
+    );
     let last = tick_stats("travel", MountKind::Rubber);
     let drift = last.median_us / first.median_us - 1.0;
     println!(
@@ -148,6 +182,8 @@ fn main() {
         "measured_ticks": MEASURED_TICKS,
         "ticks": rows,
         "offline": rtf,
+        "after_sleep": {"scenario": "travel", "mount": "rubber", "sleep_ms": 1.0, "median_us": cold,
+                        "rehearsed_median_us": rehearsed, "rehearse_window_us": 50.0},
         "noise": {"travel_rubber_median_start_us": first.median_us, "travel_rubber_median_end_us": last.median_us, "relative_drift": drift},
         // Issue 13's targets, for the reader; the bench asserts none.
         "targets": {"travel_median_us": 3.0, "travel_p99_us": 6.0, "compaction_median_us": 8.0,

@@ -146,6 +146,8 @@ mod loop_thread {
             status_every_ticks: 100,
             start_delay_ns: 0,
             fast: false,
+            // The spinning wake-up is on the checked path too.
+            spin_ns: 50_000,
         };
         let stop = AtomicBool::new(false);
         let feeding2 = Arc::clone(&feeding);

@@ -107,6 +107,7 @@ fn arm_start_stop_by_command_ends_the_run_idle() {
         status_every_ticks: 1000,
         start_delay_ns: 0,
         fast: false,
+        spin_ns: 0,
     };
     let stop = AtomicBool::new(false);
     let r = runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop);

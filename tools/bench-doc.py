@@ -174,6 +174,15 @@ def tick_section():
             ],
         )
     )
+    a = d.get("after_sleep")
+    if a:
+        s.append("")
+        s.append(
+            f"As the 1 kHz loop runs it, after a {a['sleep_ms']:g} ms sleep, a {a['scenario']} / {a['mount']} tick "
+            f"took {us(a['median_us'])} (median), against back to back above: its caches and branch "
+            f"predictors had gone cold. Rehearsed in a {a['rehearse_window_us']:g} µs window before the "
+            f"deadline (`[loop] spin_us`), it took {us(a['rehearsed_median_us'])}."
+        )
     n = d.get("noise")
     if n:
         s.append("")
@@ -183,6 +192,17 @@ def tick_section():
             f"({100 * n['relative_drift']:.2f} %)."
         )
     return "\n".join(s) + "\n"
+
+
+def spin_rows(sp):
+    """The loop run with `[loop] spin_us`: its lateness and compute rows."""
+    if not sp:
+        return []
+    lat, comp, w = sp.get("lateness_us", {}), sp.get("compute_us", {}), sp.get("spin_us")
+    return [
+        [f"loop wake-up lateness, spin_us = {w:g}", us(lat.get("p50")), us(lat.get("p99")), us(lat.get("max"))],
+        [f"tick compute, spin_us = {w:g} (tick rehearsed)", us(comp.get("p50")), us(comp.get("p99")), us(comp.get("max"))],
+    ]
 
 
 def loop_section():
@@ -211,7 +231,8 @@ def loop_section():
                 ["loop wake-up lateness", us(lat.get("p50")), us(lat.get("p99")), us(lat.get("max"))],
                 ["cyclictest", us(ct.get("p50_us")), us(ct.get("p99_us")), us(ct.get("max_us"))],
                 ["tick compute (codec and ring pushes included)", us(comp.get("p50")), us(comp.get("p99")), us(comp.get("max"))],
-            ],
+            ]
+            + spin_rows(d.get("loop_spin", {})),
         )
     )
     s.append("")
@@ -224,6 +245,15 @@ def loop_section():
     s.append(
         f"- The maxima are the shared VM's hypervisor stalls, which cyclictest sees too."
     )
+    sp = d.get("loop_spin")
+    if sp:
+        s.append(
+            f"- The `spin_us = {sp.get('spin_us', 0):g}` rows are a second run of the same loop, right after the "
+            f"first: it wakes that long before each deadline, rehearses the tick and spins to the deadline "
+            f"({sp.get('overruns', '?')} overruns, {sp.get('skipped_ticks', '?')} skipped ticks). Compute "
+            "includes the codec and the TX thread's wake-up (`notify`, a futex wake), which stay cold or cost "
+            "a system call either way."
+        )
     s.append(
         f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "
         f"{lp.get('overruns', '?')} overruns, {lp.get('skipped_ticks', '?')} skipped ticks, "
@@ -304,6 +334,19 @@ def transport_section():
     if rows:
         s.append(table(["loopback latency at 1 kHz", "p50", "p99", "max", "received"], rows))
         s.append("")
+    fl = d.get("floors", {})
+    if fl:
+        t, h = fl.get("tcp_loopback", {}), fl.get("thread_handoff", {})
+        s.append(table(["floor at 1 kHz, same run", "p50", "p99", "max", "samples"], [
+            ["TCP loopback, one write to a blocked read (no zenoh)", us(t.get("p50_us")), us(t.get("p99_us")),
+             us(t.get("max_us")), group(t.get("samples", 0))],
+            ["thread hand-off, ring push and unpark to the woken consumer", us(h.get("p50_us")), us(h.get("p99_us")),
+             us(h.get("max_us")), group(h.get("samples", 0))],
+        ]))
+        s.append("")
+        s.append("- The floors bound what any socket transport can do here: a sample sent at 1 kHz wakes a "
+                 "sleeping reader (TCP row), and the bridge's publisher is a thread the loop wakes (hand-off "
+                 "row). The bridge path crosses both.")
     r = d.get("can_over_zenoh_vs_raw_p50_ratio")
     if r is not None:
         s.append(f"- CAN over zenoh at p50: {r:.2f} × raw zenoh, same run.")

@@ -17,6 +17,7 @@
 //! sched_fifo_priority = 80       # optional
 //! mlockall = true                # optional
 //! cpu = 1                        # optional
+//! spin_us = 0                    # optional: spin this long before each deadline (CPU per tick)
 //!
 //! [can]                          # optional: no section, no bus
 //! interface = "vcan0"            # or "null"
@@ -145,6 +146,9 @@ pub struct Launch {
     pub rate_hz: f64,
     pub policy: OverrunPolicy,
     pub rt: RtSettings,
+    /// How long the loop spins before each deadline instead of sleeping,
+    /// ns (`[loop] spin_us`, at most half a period; 0: it sleeps).
+    pub spin_ns: u64,
     pub can: Option<CanSettings>,
     pub zenoh: Option<ZenohSettings>,
     pub shaker: Option<ShakerSettings>,
@@ -193,7 +197,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
     let rig = s.opt_string("rig")?.map(path);
     s.finish()?;
 
-    let (mut rate_hz, mut policy, mut rt) = (1000.0, OverrunPolicy::Skip, RtSettings::default());
+    let (mut rate_hz, mut policy, mut rt, mut spin_ns) = (1000.0, OverrunPolicy::Skip, RtSettings::default(), 0);
     if root.has("loop") {
         let l = root.table("loop")?;
         if l.has("rate_hz") {
@@ -228,6 +232,10 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         }
         if l.has("cpu") {
             rt.cpu = Some(l.number("cpu")? as usize);
+        }
+        if l.has("spin_us") {
+            let half_period_us = 0.5e6 / rate_hz;
+            spin_ns = (l.checked("spin_us", "µs", Check::Within(0.0, half_period_us))? * 1e3).round() as u64;
         }
         l.finish()?;
     }
@@ -322,6 +330,7 @@ pub fn parse_launch(file: &Path, text: &str) -> Result<Launch, ConfigError> {
         rate_hz,
         policy,
         rt,
+        spin_ns,
         can,
         zenoh,
         shaker,
@@ -345,6 +354,19 @@ mod tests {
             let l = parse_launch(&p, &text).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(l.rate_hz, 1000.0);
         }
+    }
+
+    #[test]
+    fn spin_us_is_read_in_ns_and_held_to_half_a_period() {
+        let p = Path::new("/x/l.toml");
+        let head = "[session]\nscenario = \"travel\"\nmount = \"rubber\"\n[loop]\n";
+        assert_eq!(parse_launch(p, head).unwrap().spin_ns, 0);
+        assert_eq!(parse_launch(p, &format!("{head}spin_us = 50\n")).unwrap().spin_ns, 50_000);
+        let e = parse_launch(p, &format!("{head}spin_us = 600\n")).unwrap_err().to_string();
+        assert!(e.contains("loop.spin_us") && e.contains("600"), "{e}");
+        let e = parse_launch(p, &format!("{head}rate_hz = 5000\nspin_us = 150\n")).unwrap_err().to_string();
+        assert!(e.contains("loop.spin_us"), "{e}");
+        assert!(parse_launch(p, &format!("{head}spin_us = -1\n")).is_err());
     }
 
     #[test]

@@ -176,6 +176,21 @@ impl Simulator {
         Ok(out)
     }
 
+    /// Runs the next tick and forgets it: the state, phases, tick count,
+    /// health and input cache are restored, so the next
+    /// [`Simulator::step_tick`] gives the same bits as without it. Why: a
+    /// tick right after the loop's 1 ms sleep took about twice its
+    /// back-to-back time here (caches and branch predictors gone cold), and
+    /// the loop rehearses it just before the deadline (`[loop] spin_us`).
+    /// Real-time safe, as `step_tick`.
+    pub fn rehearse_tick(&mut self) {
+        let kept = (self.x, self.phase, self.tick, self.health, self.last_inputs);
+        // The result is thrown away with the state: a fault comes again
+        // from the real tick, which repeats this one exactly.
+        let _ = std::hint::black_box(self.step_tick());
+        (self.x, self.phase, self.tick, self.health, self.last_inputs) = kept;
+    }
+
     /// One classical RK4 step of length `h` from `t`; returns the forces of `k1`.
     fn rk4(&mut self, t: f64, h: f64) -> Forces {
         let n = slot::N;
@@ -353,6 +368,27 @@ mod tests {
             }
             let same = sim.x.iter().zip(&reference.x).all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same && sim.phase == reference.phase, "tick {tick}: the stepper departs from plain RK4");
+        }
+    }
+
+    /// A rehearsed tick leaves no trace: with a rehearsal before every
+    /// tick, compaction (4 substeps, Adam–Kopf phase switches) and travel
+    /// (Bekker) give the same bits as without, through the ramp.
+    #[test]
+    fn a_rehearsed_tick_changes_no_bit_of_the_run() {
+        let travel = {
+            let (p, _, sc) = rig::embedded("travel").unwrap();
+            let model = Model::new(p, &sc, MountKind::Hydraulic, Terrain::synthetic(&sc.terrain, 2).unwrap());
+            Simulator::new(model, sc.dt_tick_s, sc.substeps).unwrap()
+        };
+        for mut plain in [compaction_rubber(), travel] {
+            let mut rehearsed = plain.clone();
+            for _ in 0..1500 {
+                rehearsed.rehearse_tick();
+                let (a, b) = (plain.step_tick().unwrap(), rehearsed.step_tick().unwrap());
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "tick {}", plain.tick());
+            }
+            assert_eq!(plain.state().map(f64::to_bits), rehearsed.state().map(f64::to_bits));
         }
     }
 

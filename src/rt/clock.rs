@@ -27,3 +27,33 @@ pub fn sleep_until(deadline_ns: u64) {
         }
     }
 }
+
+/// Spins on the clock until the absolute time `deadline_ns` (returns at
+/// once if it has passed).
+///
+/// Why: a thread woken from a sleep starts late by the kernel's timer and
+/// wake-up path and, on a virtual machine, the vCPU's exit from idle (tens
+/// of µs here). The loop sleeps to a little before its deadline and spins
+/// the rest, so the tick starts within a clock read of it. Never blocks;
+/// no allocation, no lock.
+#[inline]
+pub fn spin_until(deadline_ns: u64) {
+    while now_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeping_then_spinning_never_returns_before_the_deadline() {
+        for spin_ns in [0, 1_000, 200_000, u64::MAX] {
+            let deadline = now_ns() + 300_000;
+            sleep_until(deadline.saturating_sub(spin_ns));
+            spin_until(deadline);
+            assert!(now_ns() >= deadline, "spin {spin_ns} ns");
+        }
+    }
+}

@@ -68,12 +68,35 @@ pub trait TickSource {
     fn finished(&self) -> bool {
         false
     }
+    /// Runs the next tick without keeping it, to warm the caches just
+    /// before the deadline; the next `step_tick` must give the same outputs.
+    fn rehearse(&mut self) {}
 }
 
 impl TickSource for Simulator {
     fn step_tick(&mut self) -> Result<TickOutputs, Fault> {
         Simulator::step_tick(self)
     }
+    fn rehearse(&mut self) {
+        self.rehearse_tick();
+    }
+}
+
+/// Waits until `deadline_ns`: sleeps to it, or, with `spin_ns > 0`, sleeps
+/// to `spin_ns` before it, rehearses the tick (`rehearse`: the model is not
+/// quarantined) and spins the rest, so that the tick starts on time with
+/// warm caches. A rehearsal longer than the window makes the tick late,
+/// and the loop counts it so.
+fn wait_for<S: TickSource + ?Sized>(deadline_ns: u64, spin_ns: u64, sim: &mut S, rehearse: bool) {
+    if spin_ns == 0 {
+        clock::sleep_until(deadline_ns);
+        return;
+    }
+    clock::sleep_until(deadline_ns.saturating_sub(spin_ns));
+    if rehearse {
+        sim.rehearse();
+    }
+    clock::spin_until(deadline_ns);
 }
 
 /// Longest wind-down after the loop wants to end, s (a rig that never
@@ -153,6 +176,10 @@ pub struct LoopConfig {
     pub start_delay_ns: u64,
     /// Faster than real time: no sleeping, ticks back to back (replays and batch checks).
     pub fast: bool,
+    /// Wake this long before each deadline, rehearse the tick
+    /// ([`TickSource::rehearse`]) and spin to the deadline
+    /// ([`clock::spin_until`]); 0 sleeps to the deadline. `[loop] spin_us`.
+    pub spin_ns: u64,
 }
 
 /// What the loop did.
@@ -211,7 +238,7 @@ pub fn run(
         let (wake, late) = if cfg.fast {
             (clock::now_ns(), 0)
         } else {
-            clock::sleep_until(deadline);
+            wait_for(deadline, cfg.spin_ns, sim, !status.model_faulted);
             let wake = clock::now_ns();
             (wake, wake.saturating_sub(deadline))
         };

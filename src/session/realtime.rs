@@ -311,6 +311,7 @@ impl Session {
             // Start-up work does not count as lateness.
             start_delay_ns: 20_000_000,
             fast: opts.fast,
+            spin_ns: launch.spin_ns,
         };
         Ok(Self {
             terrain_warnings,
