@@ -35,7 +35,9 @@ fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
     let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
     let counters = Arc::new(BusCounters::default());
-    let (tx, tx_rx) = roller_hil::io::bus::tx_ring(8192);
+    let (tx, mut tx_rx) = roller_hil::io::bus::tx_ring(8192);
+    // As the session wires it: the TX thread anticipates each tick's frames in the loop's window.
+    tx_rx.anticipate(1_000_000, spin_ns);
     let (_rx_producer, rx) = rtrb::RingBuffer::new(64);
     let stop_io = Arc::new(AtomicBool::new(false));
     let bus: Arc<dyn bus::Bus> = Arc::new(NullBus);

@@ -123,7 +123,7 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
 /// subscriber in a second session times each tick's seat sample against
 /// the tick's wake-up. Also reports the publisher's own publish lag
 /// (wake-up to the last put of a tick, without the network).
-fn bridge_path_latency(seconds: u64) -> serde_json::Value {
+fn bridge_path_latency(seconds: u64, window_ns: u64) -> serde_json::Value {
     use roller_hil::config::launch::ZenohSettings;
     use roller_hil::io::zenoh_io;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -148,7 +148,9 @@ fn bridge_path_latency(seconds: u64) -> serde_json::Value {
         })
         .wait()
         .unwrap();
-    let (mut ticks, ticks_rx) = roller_hil::rt::ring::ring(16_384);
+    let (mut ticks, mut ticks_rx) = roller_hil::rt::ring::ring(16_384);
+    // `[loop] spin_us`: the publisher anticipates each tick's push.
+    ticks_rx.anticipate(1_000_000, window_ns);
     let (ingest, _ingest_rx) = rtrb::RingBuffer::new(8);
     let (stop, counters) = (Arc::new(AtomicBool::new(false)), Arc::new(zenoh_io::ZenohCounters::default()));
     let ends = zenoh_io::ZenohEnds { ticks: ticks_rx, ingest, rig: None };
@@ -223,9 +225,10 @@ fn tcp_loopback_floor(seconds: u64) -> serde_json::Value {
 /// bridge's publisher (`rt::ring`'s `notify`, an `unpark`): a thread sleeps
 /// to absolute 1 ms deadlines, stamps and pushes the stamp, and notifies;
 /// the consumer, parked on the ring, times it when it wakes.
-fn handoff_floor(seconds: u64) -> serde_json::Value {
+fn handoff_floor(seconds: u64, window_ns: u64) -> serde_json::Value {
     let n = (seconds * 1000) as usize;
     let (mut tx, mut rx) = roller_hil::rt::ring::ring::<u64>(1024);
+    rx.anticipate(1_000_000, window_ns);
     let consumer = std::thread::spawn(move || {
         let mut h = Histogram::new(20_000);
         rx.register();
@@ -304,12 +307,15 @@ fn main() {
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let rec = recorder_throughput();
     let tcp = tcp_loopback_floor(seconds.min(20));
-    let handoff = handoff_floor(seconds.min(20));
+    let handoff = handoff_floor(seconds.min(20), 0);
+    let handoff_spin = handoff_floor(seconds.min(20), 50_000);
     let z = zenoh_latency(seconds.min(20));
     let cz = can_over_zenoh_latency(seconds.min(20));
     let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, same run: {ratio:.2}");
-    let bp = bridge_path_latency(seconds.min(20));
+    let bp = bridge_path_latency(seconds.min(20), 0);
+    println!("the same, the publisher anticipating each tick in a 50 µs window ([loop] spin_us = 50):");
+    let bp_spin = bridge_path_latency(seconds.min(20), 50_000);
     // The same two on zenoh's low-latency transport: the difference is the
     // hand-off from the sending thread to zenoh's TX task.
     LOW_LATENCY.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -318,14 +324,14 @@ fn main() {
     let czl = can_over_zenoh_latency(seconds.min(20));
     let ratio_l = czl["p50_us"].as_f64().unwrap_or(f64::NAN) / zl["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, low-latency transport, same run: {ratio_l:.2}");
-    let bpl = bridge_path_latency(seconds.min(20));
+    let bpl = bridge_path_latency(seconds.min(20), 0);
     let rp = replay_timing(seconds);
     let doc = serde_json::json!({"bench": "transport", "zenoh_runtime": runtime,
         "zenoh_latency": z, "can_over_zenoh_latency": cz,
-        "can_over_zenoh_vs_raw_p50_ratio": ratio, "bridge_path": bp,
+        "can_over_zenoh_vs_raw_p50_ratio": ratio, "bridge_path": bp, "bridge_path_anticipating": bp_spin,
         "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl,
             "can_over_zenoh_vs_raw_p50_ratio": ratio_l, "bridge_path": bpl},
-        "floors": {"tcp_loopback": tcp, "thread_handoff": handoff},
+        "floors": {"tcp_loopback": tcp, "thread_handoff": handoff, "thread_handoff_anticipating": handoff_spin},
         "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

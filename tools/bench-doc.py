@@ -317,12 +317,20 @@ def transport_section():
     for label, z, c, b in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {}), d.get("bridge_path", {})),
                            (" (low-latency transport)", ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}),
                             ll.get("bridge_path", {}))]:
+        if b and not label:
+            ba = d.get("bridge_path_anticipating", {})
+        else:
+            ba = {}
         if b:
             lag = b.get("publish_lag_us", {})
             rows.append([f"bridge path, tick wake-up to subscriber{label}", us(b.get("p50_us")), us(b.get("p99_us")),
                          us(b.get("max_us")), f"{group(b.get('samples', 0))} of {group(b.get('sent', 0))} ticks"])
             rows.append([f"of which wake-up to the tick's last put{label}", us(lag.get("p50")), us(lag.get("p99")),
                          us(lag.get("max")), "(publisher thread)"])
+        if ba:
+            rows.append(["bridge path, the publisher anticipating ticks in a 50 µs window", us(ba.get("p50_us")),
+                         us(ba.get("p99_us")), us(ba.get("max_us")),
+                         f"{group(ba.get('samples', 0))} of {group(ba.get('sent', 0))} ticks"])
         if z:
             rows.append([f"zenoh, one sample per tick{label}", us(z.get("p50_us")), us(z.get("p99_us")),
                          us(z.get("max_us")), f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
@@ -337,12 +345,14 @@ def transport_section():
     fl = d.get("floors", {})
     if fl:
         t, h = fl.get("tcp_loopback", {}), fl.get("thread_handoff", {})
+        ha = fl.get("thread_handoff_anticipating", {})
         s.append(table(["floor at 1 kHz, same run", "p50", "p99", "max", "samples"], [
             ["TCP loopback, one write to a blocked read (no zenoh)", us(t.get("p50_us")), us(t.get("p99_us")),
              us(t.get("max_us")), group(t.get("samples", 0))],
             ["thread hand-off, ring push and unpark to the woken consumer", us(h.get("p50_us")), us(h.get("p99_us")),
              us(h.get("max_us")), group(h.get("samples", 0))],
-        ]))
+        ] + ([["the same, the consumer anticipating in a 50 µs window", us(ha.get("p50_us")), us(ha.get("p99_us")),
+               us(ha.get("max_us")), group(ha.get("samples", 0))]] if ha else [])))
         s.append("")
         s.append("- The floors bound what any socket transport can do here: a sample sent at 1 kHz wakes a "
                  "sleeping reader (TCP row), and the bridge's publisher is a thread the loop wakes (hand-off "

@@ -14,10 +14,19 @@
 //! nobody waits on (the recorder's, drained on its own schedule) costs one
 //! atomic load per notify. `wait` takes a timeout: a wake-up that could
 //! not be delivered (the consumer not yet registered) is bounded by it.
+//!
+//! A consumer of a periodic producer may also anticipate it
+//! ([`Receiver::anticipate`], the loop's `[loop] spin_us`): it sleeps to a
+//! window before the next expected push and spins through the window, so
+//! it is awake when the push comes. The push is then seen within a clock
+//! read, and the producer's notify finds it awake: an atomic swap, not a
+//! futex wake (about 5 µs of the loop's tick, 11 µs of hand-off, here).
 
 use std::sync::{Arc, OnceLock};
 use std::thread::Thread;
 use std::time::Duration;
+
+use super::clock;
 
 /// The producer's end.
 pub struct Sender<T> {
@@ -29,13 +38,69 @@ pub struct Sender<T> {
 pub struct Receiver<T> {
     ring: rtrb::Consumer<T>,
     consumer: Arc<OnceLock<Thread>>,
+    anticipation: Option<Anticipation>,
+}
+
+/// A periodic producer's rhythm, as its consumer learns it: the period,
+/// the window spun through either side of the expected push, when the
+/// next push is expected and how late this thread's sleeps end (ns on the
+/// monotonic clock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Anticipation {
+    period_ns: u64,
+    window_ns: u64,
+    expected_ns: Option<u64>,
+    overshoot_ns: u64,
+}
+
+/// How a wait for a push ended, for [`Anticipation::learn`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Seen {
+    /// The push came while spinning: it arrived then.
+    Spinning,
+    /// It was already there when the sleep ended: it came earlier.
+    AfterSleep,
+    /// It woke the parked thread, or nothing came.
+    Parked { pushed: bool },
+}
+
+impl Anticipation {
+    /// Sleep until, and spin until, for the next push; `None` to park
+    /// instead: nothing seen yet, or the push is more than a window overdue
+    /// (the producer paused or skipped).
+    fn plan(&self, now_ns: u64) -> Option<(u64, u64)> {
+        let expected = self.expected_ns?;
+        let give_up = expected + self.window_ns;
+        (now_ns < give_up).then(|| (expected.saturating_sub(self.window_ns + self.overshoot_ns), give_up))
+    }
+
+    /// A sleep meant to end at `target_ns` ended at `woke_ns`: the
+    /// overshoot is a slowly decaying maximum of these (timer slack and
+    /// wake-up), which later sleeps end that much earlier to allow for.
+    fn slept(&mut self, target_ns: u64, woke_ns: u64) {
+        let late = woke_ns.saturating_sub(target_ns);
+        self.overshoot_ns = late.max(self.overshoot_ns - self.overshoot_ns / 8);
+    }
+
+    /// Moves the expectation on after a wait that ended at `now_ns`. A push
+    /// seen while spinning fixes the phase; one found after the sleep
+    /// arrived at some unknown earlier time, so the next is expected half a
+    /// window earlier than this one was, until a push is caught spinning.
+    fn learn(&mut self, seen: Seen, now_ns: u64) {
+        self.expected_ns = match (seen, self.expected_ns) {
+            (Seen::Spinning, _) | (Seen::Parked { pushed: true }, _) => Some(now_ns + self.period_ns),
+            (Seen::AfterSleep, Some(e)) => Some(e + self.period_ns - self.window_ns / 2),
+            (Seen::AfterSleep, None) => Some(now_ns + self.period_ns),
+            (Seen::Parked { pushed: false }, e) => e,
+        };
+    }
 }
 
 /// A ring of `capacity` items (allocated here, once).
 pub fn ring<T>(capacity: usize) -> (Sender<T>, Receiver<T>) {
     let (p, c) = rtrb::RingBuffer::new(capacity);
     let consumer = Arc::new(OnceLock::new());
-    (Sender { ring: p, consumer: Arc::clone(&consumer) }, Receiver { ring: c, consumer })
+    (Sender { ring: p, consumer: Arc::clone(&consumer) }, Receiver { ring: c, consumer, anticipation: None })
 }
 
 impl<T> Sender<T> {
@@ -79,11 +144,36 @@ impl<T> Receiver<T> {
     /// Sleeps until the producer notifies or `timeout` passes, whichever is
     /// first; returns at once if a notify came since the last wait. Call it
     /// only after finding the ring empty.
-    pub fn wait(&self, timeout: Duration) {
+    pub fn wait(&mut self, timeout: Duration) {
         self.register();
+        let plan = self.anticipation.and_then(|a| a.plan(clock::now_ns()));
+        let mut seen = None;
+        if let (Some((sleep_to, give_up)), Some(a)) = (plan, self.anticipation.as_mut()) {
+            if sleep_to > clock::now_ns() {
+                clock::sleep_until(sleep_to);
+                a.slept(sleep_to, clock::now_ns());
+            }
+            seen = (!self.ring.is_empty()).then_some(Seen::AfterSleep);
+            while seen.is_none() && clock::now_ns() < give_up {
+                std::hint::spin_loop();
+                seen = (!self.ring.is_empty()).then_some(Seen::Spinning);
+            }
+        }
         if self.ring.is_empty() {
             std::thread::park_timeout(timeout);
         }
+        if let Some(a) = self.anticipation.as_mut() {
+            a.learn(seen.unwrap_or(Seen::Parked { pushed: !self.ring.is_empty() }), clock::now_ns());
+        }
+    }
+
+    /// From now on, [`Receiver::wait`] expects a push every `period_ns`
+    /// and spins `window_ns` either side of it (see the module notes);
+    /// a window of 0 turns it off. It costs up to twice the window of CPU
+    /// per period, spent in this thread.
+    pub fn anticipate(&mut self, period_ns: u64, window_ns: u64) {
+        self.anticipation =
+            (window_ns > 0).then_some(Anticipation { period_ns, window_ns, expected_ns: None, overshoot_ns: 0 });
     }
 }
 
@@ -100,6 +190,67 @@ mod tests {
         assert_eq!(tx.slots(), 0);
         assert_eq!((rx.pop(), rx.pop(), rx.pop()), (Some(1), Some(2), None));
         assert!(rx.is_empty());
+    }
+
+    #[test]
+    fn the_plan_sleeps_to_a_window_and_the_overshoot_before_the_push_and_spins_a_window_past_it() {
+        let a =
+            Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: Some(11_000_000), overshoot_ns: 0 };
+        assert_eq!(a.plan(10_100_000), Some((10_950_000, 11_050_000)));
+        let late = Anticipation { overshoot_ns: 80_000, ..a };
+        assert_eq!(late.plan(10_100_000), Some((10_870_000, 11_050_000)));
+        // More than a window overdue, or nothing seen yet: park.
+        assert_eq!(a.plan(11_050_000), None);
+        assert_eq!(Anticipation { expected_ns: None, ..a }.plan(0), None);
+    }
+
+    /// The regression: sleeps that end later than the window made a push
+    /// found after the sleep set the phase, and the expectation drifted a
+    /// sleep's lateness later every period (the consumer saw pushes up to a
+    /// period late). Simulated here: pushes every 1 ms at 73 µs past the
+    /// ms, sleeps ending 80 µs late; the expectation must lock onto the
+    /// pushes, with every push caught while spinning from some period on.
+    #[test]
+    fn late_sleeps_do_not_drag_the_expected_push_later_every_period() {
+        let mut a = Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: None, overshoot_ns: 0 };
+        let push = |k: u64| k * 1_000_000 + 73_000;
+        a.learn(Seen::Parked { pushed: true }, push(0) + 11_000);
+        let mut caught = Vec::new();
+        for k in 1..40 {
+            let (sleep_to, give_up) = a.plan(push(k - 1) + 60_000).expect("a plan");
+            let woke = sleep_to + 80_000;
+            a.slept(sleep_to, woke);
+            let seen = if woke >= push(k) { Seen::AfterSleep } else { Seen::Spinning };
+            assert!(push(k) < give_up, "push {k} after the window");
+            a.learn(seen, woke.max(push(k)));
+            caught.push(seen == Seen::Spinning);
+        }
+        assert!(caught[5..].iter().all(|&c| c), "{caught:?}");
+    }
+
+    /// An anticipating consumer sees a periodic push within its window,
+    /// and one that stops coming does not keep it spinning.
+    #[test]
+    fn an_anticipating_consumer_sees_each_periodic_push() {
+        let (mut tx, mut rx) = ring::<u64>(16);
+        rx.anticipate(2_000_000, 200_000);
+        let consumer = std::thread::spawn(move || {
+            let mut got = 0;
+            while got < 20 {
+                match rx.pop() {
+                    Some(_) => got += 1,
+                    None => rx.wait(Duration::from_secs(60)),
+                }
+            }
+            rx.anticipation.and_then(|a| a.expected_ns).is_some()
+        });
+        let start = clock::now_ns() + 5_000_000;
+        for k in 0..20 {
+            clock::sleep_until(start + k * 2_000_000);
+            assert_eq!(tx.push(k), Ok(()));
+            tx.notify();
+        }
+        assert!(consumer.join().unwrap());
     }
 
     /// The consumer sleeps with a one-minute timeout; only the notify can

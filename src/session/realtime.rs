@@ -267,7 +267,7 @@ impl Session {
         let bus_name = bus.as_ref().map_or("none", |b| b.name()).to_string();
         let mut rings = vec![records_tx];
         if let Some(z) = zenoh.as_mut() {
-            rings.push(w.attach_zenoh(z, shaker.is_some()));
+            rings.push(w.attach_zenoh(z, shaker.is_some(), anticipation(&launch)));
         }
         w.attach_replay(opts.inputs.as_deref(), &db)?;
         let input_log = w.attach_input_log(launch.mcap.is_some());
@@ -470,6 +470,13 @@ pub fn load_dbc(file: Option<&std::path::Path>) -> Result<Database, RunError> {
 }
 
 /// The shaker rig a launch file's `[shaker_rig]` names, if it has one.
+/// The loop's period and `[loop] spin_us` window, ns: the CAN TX and zenoh
+/// threads anticipate each tick's push in the same window the loop spins
+/// in (`rt::ring::Receiver::anticipate`); no window, no anticipation.
+fn anticipation(launch: &Launch) -> (u64, u64) {
+    ((1e9 / launch.rate_hz).round() as u64, launch.spin_ns)
+}
+
 fn shaker_of(launch: &Launch) -> Result<Option<ShakerRig>, RunError> {
     Ok(match &launch.shaker {
         Some(s) => Some(load_shaker(s.file.as_deref())?),
@@ -505,7 +512,9 @@ impl Wiring {
                 launch.file.display()
             )));
         }
-        let (tx, tx_rx) = bus::tx_ring(8_192);
+        let (tx, mut tx_rx) = bus::tx_ring(8_192);
+        let (period_ns, window_ns) = anticipation(launch);
+        tx_rx.anticipate(period_ns, window_ns);
         let (rx_producer, rx_consumer) = rtrb::RingBuffer::<Decoded>::new(1_024);
         let sensors = kinematics::sensors_at(Geometry::new(params).floor_sensor_xy_m());
         let kin = FloorKinematics::new(sensors)?;
@@ -519,7 +528,12 @@ impl Wiring {
 
     /// Gives zenoh its ends (ticks, ingest, rig commands); returns the
     /// loop's producer of zenoh's tick ring.
-    fn attach_zenoh(&mut self, z: &mut ZenohPart, rig: bool) -> crate::rt::ring::Sender<TickRecord> {
+    fn attach_zenoh(
+        &mut self,
+        z: &mut ZenohPart,
+        rig: bool,
+        (period_ns, window_ns): (u64, u64),
+    ) -> crate::rt::ring::Sender<TickRecord> {
         let (ingest, ingest_rx) = rtrb::RingBuffer::<MeasuredSample>::new(1_024);
         self.with(|q| q.with_zenoh_ingest(ingest_rx));
         let rig = rig.then(|| {
@@ -528,7 +542,8 @@ impl Wiring {
             self.with(|q| q.with_zenoh_commands(commands_rx, acks_tx));
             RigZenoh { commands, acks, docs: Arc::clone(&z.docs) }
         });
-        let (zt, ticks) = crate::rt::ring::ring::<TickRecord>(16_384);
+        let (zt, mut ticks) = crate::rt::ring::ring::<TickRecord>(16_384);
+        ticks.anticipate(period_ns, window_ns);
         z.attach(super::zenoh_part::ZenohEnds { ticks, ingest, rig });
         zt
     }
