@@ -99,6 +99,12 @@ def not_measured(what, command):
 # ---------------------------------------------------------------- sections
 
 
+def paragraph(s, text):
+    """Appends a blank line and `text` to the lines `s`."""
+    s.append("")
+    s.append(text)
+
+
 def tick_section():
     d = load_json("tick.json")
     s = ["## Tick cost", ""]
@@ -176,20 +182,20 @@ def tick_section():
     )
     a = d.get("after_sleep")
     if a:
-        s.append("")
-        s.append(
+        paragraph(
+            s,
             f"As the 1 kHz loop runs it, after a {a['sleep_ms']:g} ms sleep, a {a['scenario']} / {a['mount']} tick "
             f"took {us(a['median_us'])} (median), against back to back above: its caches and branch "
             f"predictors had gone cold. Rehearsed in a {a['rehearse_window_us']:g} µs window before the "
-            f"deadline (`[loop] spin_us`), it took {us(a['rehearsed_median_us'])}."
+            f"deadline (`[loop] spin_us`), it took {us(a['rehearsed_median_us'])}.",
         )
     n = d.get("noise")
     if n:
-        s.append("")
-        s.append(
+        paragraph(
+            s,
             f"Drift: the travel/rubber median was {n['travel_rubber_median_start_us']} µs at the start "
             f"and {n['travel_rubber_median_end_us']} µs at the end "
-            f"({100 * n['relative_drift']:.2f} %)."
+            f"({100 * n['relative_drift']:.2f} %).",
         )
     return "\n".join(s) + "\n"
 
