@@ -256,9 +256,9 @@ def loop_section():
         s.append(
             f"- The `spin_us = {sp.get('spin_us', 0):g}` rows are a second run of the same loop, right after the "
             f"first: it wakes that long before each deadline, rehearses the tick and spins to the deadline "
-            f"({sp.get('overruns', '?')} overruns, {sp.get('skipped_ticks', '?')} skipped ticks). Compute "
-            "includes the codec and the TX thread's wake-up (`notify`, a futex wake), which stay cold or cost "
-            "a system call either way."
+            f"({sp.get('overruns', '?')} overruns, {sp.get('skipped_ticks', '?')} skipped ticks). Its TX thread "
+            "anticipates each tick in the same window (`rt::ring::Receiver::anticipate`), so the loop's `notify` "
+            "finds it awake: an atomic swap, not a futex wake. What compute keeps is mostly the codec, run cold."
         )
     s.append(
         f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "
