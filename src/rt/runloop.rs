@@ -5,8 +5,9 @@
 //! (`rtrb`). After start-up it allocates nothing, takes no lock and never
 //! blocks except in its own `clock_nanosleep` until the next deadline
 //! (with `spin_ns`, until shortly before it: it then rehearses the tick and
-//! spins to the deadline); a full ring is counted as a drop. Rings, not MPMC queues: an MPMC push or
-//! pop can spin on a slot another thread is halfway through, and on one
+//! spins to the deadline); a full ring is counted as a drop. Rings, not
+//! MPMC queues: an MPMC push or pop can spin on a slot another thread is
+//! halfway through, and on one
 //! CPU a lower-priority thread preempted there never finishes (a priority
 //! inversion that wedged the loop once, in the UML guest).
 
