@@ -7,9 +7,9 @@
 //! (with `spin_ns`, until shortly before it: it then rehearses the tick and
 //! spins to the deadline); a full ring is counted as a drop. Rings, not
 //! MPMC queues: an MPMC push or pop can spin on a slot another thread is
-//! halfway through, and on one
-//! CPU a lower-priority thread preempted there never finishes (a priority
-//! inversion that wedged the loop once, in the UML guest).
+//! halfway through, and on one CPU a lower-priority thread preempted there
+//! never finishes (a priority inversion that wedged the loop once, in the
+//! UML guest).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
