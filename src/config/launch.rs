@@ -17,7 +17,7 @@
 //! sched_fifo_priority = 80       # optional
 //! mlockall = true                # optional
 //! cpu = 1                        # optional
-//! spin_us = 0                    # optional: spin this long before each deadline (CPU per tick)
+//! spin_us = 0                    # optional: wake this long before each deadline, rehearse, spin
 //!
 //! [can]                          # optional: no section, no bus
 //! interface = "vcan0"            # or "null"
@@ -146,8 +146,9 @@ pub struct Launch {
     pub rate_hz: f64,
     pub policy: OverrunPolicy,
     pub rt: RtSettings,
-    /// How long the loop spins before each deadline instead of sleeping,
-    /// ns (`[loop] spin_us`, at most half a period; 0: it sleeps).
+    /// How long before each deadline the loop wakes, rehearses the tick
+    /// and spins, ns (`[loop] spin_us`, at most half a period; 0: it
+    /// sleeps to the deadline).
     pub spin_ns: u64,
     pub can: Option<CanSettings>,
     pub zenoh: Option<ZenohSettings>,

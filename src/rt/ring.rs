@@ -77,8 +77,12 @@ impl Anticipation {
     /// A sleep meant to end at `target_ns` ended at `woke_ns`: the
     /// overshoot is a slowly decaying maximum of these (timer slack and
     /// wake-up), which later sleeps end that much earlier to allow for.
+    /// A sample counts for at most one window: a host stall of several
+    /// periods would otherwise move every later sleep's end before the
+    /// time it starts, so the thread would never sleep again, and the
+    /// overshoot, which decays only after a sleep, would never fall.
     fn slept(&mut self, target_ns: u64, woke_ns: u64) {
-        let late = woke_ns.saturating_sub(target_ns);
+        let late = woke_ns.saturating_sub(target_ns).min(self.window_ns);
         self.overshoot_ns = late.max(self.overshoot_ns - self.overshoot_ns / 8);
     }
 
@@ -169,8 +173,9 @@ impl<T> Receiver<T> {
 
     /// From now on, [`Receiver::wait`] expects a push every `period_ns`
     /// and spins `window_ns` either side of it (see the module notes);
-    /// a window of 0 turns it off. It costs up to twice the window of CPU
-    /// per period, spent in this thread.
+    /// a window of 0 turns it off. It costs up to three windows of CPU
+    /// per period (the window either side, and at most one more for the
+    /// sleeps' learnt overshoot), spent in this thread.
     pub fn anticipate(&mut self, period_ns: u64, window_ns: u64) {
         self.anticipation =
             (window_ns > 0).then_some(Anticipation { period_ns, window_ns, expected_ns: None, overshoot_ns: 0 });
@@ -202,6 +207,20 @@ mod tests {
         // More than a window overdue, or nothing seen yet: park.
         assert_eq!(a.plan(11_050_000), None);
         assert_eq!(Anticipation { expected_ns: None, ..a }.plan(0), None);
+    }
+
+    /// The regression: one sleep that a host stall ended 9 ms late set the
+    /// overshoot to 9 ms, every later plan then ended its sleep before it
+    /// began, and the consumer spun through whole periods for good (the
+    /// overshoot decays only after a sleep).
+    #[test]
+    fn one_stalled_sleep_does_not_leave_the_consumer_spinning_for_good() {
+        let mut a =
+            Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: Some(11_000_000), overshoot_ns: 0 };
+        a.slept(10_950_000, 19_950_000);
+        let (sleep_to, give_up) = a.plan(10_100_000).expect("a plan");
+        assert!(sleep_to >= 11_000_000 - 2 * 50_000, "sleeps until {sleep_to}");
+        assert_eq!(give_up, 11_050_000);
     }
 
     /// The regression: sleeps that end later than the window made a push
