@@ -1,10 +1,11 @@
 //! Transport benchmark: zenoh publish-to-receive latency on loopback at
 //! 1 kHz (p50/p99), the same for CAN over zenoh (a tick's four setpoint
-//! frames as one batch, sent and received through `ZenohBus` as the TX and
-//! RX threads do), the bridge's own path (a tick's wake-up, the ring to
-//! the publisher thread, `zenoh_io::run`, to a subscriber), MCAP recorder
-//! throughput, and replay timing error over a
-//! long log. Writes `benches/results/transport.json`.
+//! frames as one batch, sent through `ZenohBus` as the TX thread does and
+//! received as the bus delivers to the session's RX sink, in zenoh's
+//! callback), the bridge's own path (a tick's wake-up, the ring to the
+//! publisher thread, `zenoh_io::run`, to a subscriber), MCAP recorder
+//! throughput, and replay timing error over a long log. Writes
+//! `benches/results/transport.json`.
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
 //! the zenoh and replay durations).
@@ -85,25 +86,24 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
     let b = ZenohBus::open(&sb, "roller/bench", "can0", Delivery::Lossy).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let n = seconds * 1000;
-    let rx = std::thread::spawn(move || {
-        // The batch's last frame carries the send time: latency of a whole set.
-        let mut hist = Histogram::new(20_000);
-        let (mut items, mut frames) = ([RxItem::Error { bus_off: false }; 32], 0u64);
-        let until = Instant::now() + Duration::from_secs(seconds + 2);
-        while frames < 4 * n && Instant::now() < until {
-            let k = b.recv_batch(Duration::from_millis(50), &mut items).unwrap();
-            for it in &items[..k] {
-                if let RxItem::Frame(f) = it {
-                    frames += 1;
-                    if f.id == 0x123 {
-                        let sent = u64::from_le_bytes(f.data[..8].try_into().unwrap());
-                        hist.record(clock::now_ns().saturating_sub(sent));
-                    }
+    // As the session wires a zenoh bus: the RX work runs in zenoh's
+    // callback (`Bus::deliver_to`), not in an RX thread woken per sample.
+    // The batch's last frame carries the send time: latency of a whole set.
+    let got = Arc::new(Mutex::new((Histogram::new(20_000), 0u64)));
+    let sink = Arc::clone(&got);
+    let handler: roller_hil::io::bus::RxHandler = Box::new(move |items: &[RxItem]| {
+        let now = clock::now_ns();
+        let mut g = sink.lock().unwrap();
+        for it in items {
+            if let RxItem::Frame(f) = it {
+                g.1 += 1;
+                if f.id == 0x123 {
+                    g.0.record(now.saturating_sub(u64::from_le_bytes(f.data[..8].try_into().unwrap())));
                 }
             }
         }
-        (hist, frames)
     });
+    assert!(b.deliver_to(handler).is_ok());
     let start = clock::now_ns() + 10_000_000;
     for k in 0..n {
         clock::sleep_until(start + k * 1_000_000);
@@ -111,7 +111,12 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
         let set: [Frame; 4] = std::array::from_fn(|i| Frame::new(0x120 + i as u32, false, false, &t));
         a.send_batch(&set).1.unwrap();
     }
-    let (h, frames) = rx.join().unwrap();
+    let until = Instant::now() + Duration::from_secs(2);
+    while got.lock().unwrap().1 < 4 * n && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    b.stop_delivery();
+    let (h, frames) = std::mem::replace(&mut *got.lock().unwrap(), (Histogram::new(1), 0));
     let r = serde_json::json!({"sets": h.count(), "sent_sets": n, "frames_received": frames, "p50_us": h.quantile_us(0.5), "p99_us": h.quantile_us(0.99), "max_us": h.max_us()});
     println!("CAN over zenoh, 4-frame sets at 1 kHz: {r}");
     r

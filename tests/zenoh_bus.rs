@@ -102,6 +102,52 @@ fn two_nodes_see_each_others_frames_in_order_and_never_their_own() {
     assert_eq!(b.recv_batch(Duration::ZERO, &mut one).unwrap(), 0);
 }
 
+/// `deliver_to` hands the items already queued and every later one to its
+/// handler, in order, on zenoh's thread (no RX thread); `stop_delivery`
+/// queues them for `recv_batch` again. Why: the bridge's RX work runs in
+/// zenoh's callback instead of a thread woken per sample.
+#[test]
+fn a_delivering_bus_hands_queued_and_later_frames_to_its_handler_in_order() {
+    // Ports of their own: the tests of this file run at once.
+    let port = 50_000 + (std::process::id() % 5_000) as u16 * 2;
+    let (sa, sb) = (common::zenoh_peer(Some(port), None), common::zenoh_peer(None, Some(port)));
+    let a = ZenohBus::open(&sa, "roller/bd", "can0", Delivery::Lossless).unwrap();
+    let b = ZenohBus::open(&sb, "roller/bd", "can0", Delivery::Lossy).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let frame = |k: u32| Frame::new(0x120 + k % 4, false, false, &k.to_le_bytes());
+    for chunk in (0..40).map(frame).collect::<Vec<_>>().chunks(4) {
+        assert_eq!(a.send_batch(chunk).0, chunk.len());
+    }
+    // Some or all of the first 40 are queued before the handler is set.
+    std::thread::sleep(Duration::from_millis(200));
+    let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink = std::sync::Arc::clone(&got);
+    let threads = std::sync::Arc::new(std::sync::Mutex::new(std::collections::HashSet::new()));
+    let seen = std::sync::Arc::clone(&threads);
+    let here = std::thread::current().id();
+    let handler: roller_hil::io::bus::RxHandler = Box::new(move |items| {
+        sink.lock().unwrap().extend_from_slice(items);
+        seen.lock().unwrap().insert(std::thread::current().id());
+    });
+    assert!(b.deliver_to(handler).is_ok(), "a zenoh bus delivers on its own thread");
+    assert_eq!(a.send_batch(&(40..100).map(frame).collect::<Vec<_>>()).0, 60);
+    let t0 = Instant::now();
+    // A liveness deadline, not a speed target.
+    while got.lock().unwrap().len() < 100 && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let want: Vec<RxItem> = (0..100).map(|k| RxItem::Frame(frame(k))).collect();
+    assert_eq!(*got.lock().unwrap(), want, "queued frames first, then the later ones, in order");
+    assert!(threads.lock().unwrap().iter().any(|t| *t != here), "later frames arrive on zenoh's thread");
+    let mut none = [RxItem::Error { bus_off: false }; 4];
+    assert_eq!(b.recv_batch(Duration::ZERO, &mut none).unwrap(), 0, "nothing is queued while delivering");
+
+    b.stop_delivery();
+    a.send(&frame(100)).unwrap();
+    assert_eq!(drain_n(&b, 1, 0.2), [RxItem::Frame(frame(100))], "queued again after stop_delivery");
+    assert_eq!(got.lock().unwrap().len(), 100, "the handler sees nothing after stop_delivery");
+}
+
 #[test]
 fn replay_puts_a_candump_log_on_the_zenoh_bus_in_order_at_its_recorded_pace() {
     let port = 40_001 + (std::process::id() % 5_000) as u16 * 2;

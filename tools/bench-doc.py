@@ -305,8 +305,9 @@ def transport_section():
     s.append(
         "`cargo bench --bench transport` measures zenoh publish-to-receive latency "
         "on loopback at 1 kHz (p50, p99), the same for CAN over zenoh (a tick's "
-        "four setpoint frames as one batch, sent and received through `ZenohBus` "
-        "as the TX and RX threads do), the bridge's own path (a 1 kHz producer "
+        "four setpoint frames as one batch, sent through `ZenohBus` as the TX "
+        "thread does and received as the bus delivers to the session's RX sink, "
+        "in zenoh's callback), the bridge's own path (a 1 kHz producer "
         "pushes tick records into the zenoh ring and notifies, as the loop does; "
         "the bridge's publisher thread, `zenoh_io::run`, publishes them; a "
         "subscriber times each tick's seat sample against the tick's wake-up), "

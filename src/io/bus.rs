@@ -3,9 +3,10 @@
 //!
 //! The loop pushes encoded frames into a bounded TX queue; the TX thread
 //! writes them, counting and surviving full buffers and a downed interface.
-//! The RX thread validates every received frame (E2E, length, ID) and hands
-//! only accepted ones to the loop. Both can log frames in `candump -L`
-//! format through a third queue.
+//! The RX sink validates every received frame (E2E, length, ID) and hands
+//! only accepted ones to the loop; the RX thread feeds it, or the bus's
+//! own thread where it has one ([`Bus::deliver_to`]). Both directions can
+//! log frames in `candump -L` format through a third queue.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -78,9 +79,24 @@ pub trait Bus: Send + Sync {
             "this transport cannot send error frames",
         )))
     }
+    /// Hands every item received from now on to `deliver`, on the
+    /// transport's own thread, instead of queueing it for `recv_batch`;
+    /// items already queued go to `deliver` first. Returns `deliver` back
+    /// if this bus has no thread of its own to run it on (then an RX
+    /// thread reads it). Why: an RX thread that a transport's thread
+    /// wakes per sample adds a thread hand-off to every received frame.
+    fn deliver_to(&self, deliver: RxHandler) -> Result<(), RxHandler> {
+        Err(deliver)
+    }
+    /// Stops a [`Bus::deliver_to`] delivery and drops its handler, once
+    /// any call running now has returned; later items are queued again.
+    fn stop_delivery(&self) {}
     /// A name for messages and logs (the interface).
     fn name(&self) -> &str;
 }
+
+/// What [`Bus::deliver_to`] calls with each batch of received items.
+pub type RxHandler = Box<dyn FnMut(&[RxItem]) + Send>;
 
 /// A bus that accepts everything and delivers nothing: for hosts without
 /// CAN, and for timing the loop without a transport.
@@ -269,43 +285,43 @@ pub fn tx_thread(
     }
 }
 
-/// Frames taken per receive system call at most.
-const RX_BATCH: usize = 32;
-
-/// RX thread body: validates frames and pushes accepted ones to `accepted`.
-pub fn rx_thread(
-    bus: Arc<dyn Bus>,
-    mut decoder: InputDecoder,
-    mut accepted: rtrb::Producer<Decoded>,
+/// Where received items go: validated (E2E, length, ID), logged, counted,
+/// and the accepted ones pushed to the loop's RX ring. The RX thread
+/// feeds it, or the transport's own thread ([`Bus::deliver_to`]).
+pub struct RxSink {
+    decoder: InputDecoder,
+    accepted: rtrb::Producer<Decoded>,
     log: Option<Arc<ArrayQueue<LogItem>>>,
     c: Arc<BusCounters>,
-    stop: Arc<AtomicBool>,
-) -> InputDecoder {
-    let mut items = [RxItem::Error { bus_off: false }; RX_BATCH];
-    while !stop.load(Ordering::Relaxed) {
-        let n = match bus.recv_batch(Duration::from_millis(50), &mut items) {
-            Ok(n) => n,
-            Err(_) => {
-                c.rx_errors.fetch_add(1, Ordering::Relaxed);
-                // Interface down: do not spin.
-                std::thread::sleep(Duration::from_millis(20));
-                continue;
-            }
-        };
-        for item in &items[..n] {
+}
+
+impl RxSink {
+    pub fn new(
+        decoder: InputDecoder,
+        accepted: rtrb::Producer<Decoded>,
+        log: Option<Arc<ArrayQueue<LogItem>>>,
+        c: Arc<BusCounters>,
+    ) -> Self {
+        Self { decoder, accepted, log, c }
+    }
+
+    /// Takes one batch of received items.
+    pub fn take(&mut self, items: &[RxItem]) {
+        let c = &self.c;
+        for item in items {
             match *item {
                 RxItem::Frame(f) => {
                     c.rx_frames.fetch_add(1, Ordering::Relaxed);
-                    if let Some(l) = &log
+                    if let Some(l) = &self.log
                         && l.push(LogItem { at: SystemTime::now(), frame: f, tx: false }).is_err()
                     {
                         c.log_dropped.fetch_add(1, Ordering::Relaxed);
                     }
-                    if let Ok(d) = decoder.accept(&f) {
+                    if let Ok(d) = self.decoder.accept(&f) {
                         c.rx_accepted.fetch_add(1, Ordering::Relaxed);
                         // Full means the loop is not draining: the frame is
                         // dropped and counted.
-                        if accepted.push(d).is_err() {
+                        if self.accepted.push(d).is_err() {
                             c.rx_queue_full.fetch_add(1, Ordering::Relaxed);
                         }
                     }
@@ -318,12 +334,35 @@ pub fn rx_thread(
                 }
             }
         }
-        if n > 0 {
-            c.set_rejects(&decoder.rejected, decoder.lost_frames());
-            c.rig_error_streak.store(u64::from(decoder.rig_error_streak()), Ordering::Relaxed);
+        if !items.is_empty() {
+            c.set_rejects(&self.decoder.rejected, self.decoder.lost_frames());
+            c.rig_error_streak.store(u64::from(self.decoder.rig_error_streak()), Ordering::Relaxed);
         }
     }
-    decoder
+
+    /// The input decoder (its last values and lost-frame count).
+    pub fn into_decoder(self) -> InputDecoder {
+        self.decoder
+    }
+}
+
+/// Frames taken per receive system call at most.
+const RX_BATCH: usize = 32;
+
+/// RX thread body: reads `bus` into `sink` until `stop`; returns the sink.
+pub fn rx_thread(bus: Arc<dyn Bus>, mut sink: RxSink, stop: Arc<AtomicBool>) -> RxSink {
+    let mut items = [RxItem::Error { bus_off: false }; RX_BATCH];
+    while !stop.load(Ordering::Relaxed) {
+        match bus.recv_batch(Duration::from_millis(50), &mut items) {
+            Ok(n) => sink.take(&items[..n]),
+            Err(_) => {
+                sink.c.rx_errors.fetch_add(1, Ordering::Relaxed);
+                // Interface down: do not spin.
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+    sink
 }
 
 /// Appends one `candump -L` line for `item` to `line`.

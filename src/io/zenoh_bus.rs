@@ -3,8 +3,10 @@
 //! Ethernet, the rig emulator on another host, or any machine without
 //! CAN. Like a CAN socket, a node receives every other node's frames but
 //! not its own. The frames are the DBC frames, E2E included, so the RX
-//! thread validates them exactly as frames from SocketCAN. It must not be
-//! used from the loop thread: sends and receives take locks.
+//! sink validates them exactly as frames from SocketCAN; the bus hands
+//! them to it in zenoh's subscriber callback (`Bus::deliver_to`), or
+//! queues them for `recv_batch`. It must not be used from the loop
+//! thread: sends and receives take locks.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -17,11 +19,11 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Locality;
 
-use super::bus::{Bus, BusError, RxItem};
+use super::bus::{Bus, BusError, RxHandler, RxItem};
 use crate::can::Frame;
 use crate::can::tunnel::{self, Record};
 
-/// Received items held for the RX thread at most; beyond that the oldest
+/// Received items queued for `recv_batch` at most; beyond that the oldest
 /// go (a receiver that far behind reads stale frames anyway; the E2E
 /// counters then report them as lost).
 const INBOX: usize = 8_192;
@@ -60,8 +62,55 @@ pub enum Delivery {
 struct Inbox {
     items: Mutex<VecDeque<RxItem>>,
     ready: Condvar,
+    /// Set by [`Bus::deliver_to`]: received items go here instead of `items`.
+    handler: Mutex<Option<RxHandler>>,
     overflowed: AtomicU64,
     bad_payloads: AtomicU64,
+}
+
+/// Items handed to a delivery handler per call at most.
+const DELIVER_BATCH: usize = 32;
+
+impl Inbox {
+    /// Files one sample's records: to the handler if one is set, else to
+    /// the queue for `recv_batch`. The handler's lock is held while the
+    /// records are decoded, so `deliver_to` and `stop_delivery` switch
+    /// between the two at a sample boundary.
+    fn file(&self, bytes: &[u8]) -> Result<usize, tunnel::TunnelError> {
+        let Ok(mut handler) = self.handler.lock() else { return Ok(0) };
+        let item = |rec| match rec {
+            Record::Frame(f) => RxItem::Frame(f),
+            Record::Error { bus_off } => RxItem::Error { bus_off },
+        };
+        if let Some(deliver) = handler.as_mut() {
+            let mut batch = [RxItem::Error { bus_off: false }; DELIVER_BATCH];
+            let mut n = 0;
+            let r = tunnel::decode(bytes, |rec| {
+                batch[n] = item(rec);
+                n += 1;
+                if n == DELIVER_BATCH {
+                    deliver(&batch);
+                    n = 0;
+                }
+            });
+            if n > 0 {
+                deliver(&batch[..n]);
+            }
+            return r;
+        }
+        drop(handler);
+        let Ok(mut q) = self.items.lock() else { return Ok(0) };
+        let r = tunnel::decode(bytes, |rec| {
+            if q.len() >= INBOX {
+                q.pop_front();
+                self.overflowed.fetch_add(1, Ordering::Relaxed);
+            }
+            q.push_back(item(rec));
+        });
+        drop(q);
+        self.ready.notify_one();
+        r
+    }
 }
 
 pub struct ZenohBus {
@@ -105,21 +154,7 @@ impl ZenohBus {
             // Not our own frames, as on a CAN socket.
             .allowed_origin(Locality::Remote)
             .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                let Ok(mut q) = ib.items.lock() else { return };
-                let r = tunnel::decode(&bytes, |rec| {
-                    if q.len() >= INBOX {
-                        q.pop_front();
-                        ib.overflowed.fetch_add(1, Ordering::Relaxed);
-                    }
-                    q.push_back(match rec {
-                        Record::Frame(f) => RxItem::Frame(f),
-                        Record::Error { bus_off } => RxItem::Error { bus_off },
-                    });
-                });
-                drop(q);
-                ib.ready.notify_one();
-                if let Err(why) = r {
+                if let Err(why) = ib.file(&sample.payload().to_bytes()) {
                     // Counted; the first few are named so a broken sender is easy to find.
                     if ib.bad_payloads.fetch_add(1, Ordering::Relaxed) < 5 {
                         eprintln!("zenoh bus {key2}: bad sample ({why}); the records before it were kept");
@@ -183,6 +218,27 @@ impl Bus for ZenohBus {
             *slot = item;
         }
         Ok(n)
+    }
+
+    /// Runs `deliver` in zenoh's callback, after the items queued so far.
+    fn deliver_to(&self, mut deliver: RxHandler) -> Result<(), RxHandler> {
+        let (Ok(mut handler), Ok(mut q)) = (self.inbox.handler.lock(), self.inbox.items.lock()) else {
+            return Err(deliver);
+        };
+        let queued: Vec<RxItem> = q.drain(..).collect();
+        drop(q);
+        for chunk in queued.chunks(DELIVER_BATCH) {
+            deliver(chunk);
+        }
+        *handler = Some(deliver);
+        Ok(())
+    }
+
+    fn stop_delivery(&self) {
+        // A poisoned lock means a handler panicked: nothing is delivered
+        // any more either way.
+        let stopped = self.inbox.handler.lock().map(|mut h| h.take());
+        drop(stopped);
     }
 
     /// An error report with the bus-off flag, as a CAN controller sends.

@@ -1,18 +1,19 @@
 //! The CAN side of a session: opening a bus by interface name (SocketCAN,
-//! CAN over zenoh, or the discarding null bus) and its TX and RX threads as
-//! one part with a start and a stop.
+//! CAN over zenoh, or the discarding null bus), its TX thread and its RX
+//! sink (fed by an RX thread, or by the bus's own thread where it has one:
+//! `Bus::deliver_to`) as one part with a start and a stop.
 //!
 //! It owns no queue the loop writes: the loop's TX ring and RX ring are
 //! made by the session and their far ends handed in here.
 
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crossbeam::queue::ArrayQueue;
 
 use crate::can::inputs::{Decoded, InputDecoder};
-use crate::io::bus::{self, Bus, BusCounters, BusError, LogItem, NullBus, TxReceiver};
+use crate::io::bus::{self, Bus, BusCounters, BusError, LogItem, NullBus, RxHandler, RxSink, TxReceiver};
 use crate::io::zenoh_bus::Delivery;
 use crate::rt::setup::{self, RtSettings};
 
@@ -61,7 +62,8 @@ pub fn open_bus(
     Err(OpenBusError::NoSocketCan { iface: iface.into() })
 }
 
-/// A bus with its TX and RX threads.
+/// A bus with its TX thread, and its RX thread or the transport's own
+/// thread delivering to the RX sink ([`Bus::deliver_to`]).
 pub struct BusPart {
     bus: Arc<dyn Bus>,
     pending: Option<(TxReceiver, rtrb::Producer<Decoded>, InputDecoder)>,
@@ -69,7 +71,14 @@ pub struct BusPart {
     counters: Arc<BusCounters>,
     stop: Arc<AtomicBool>,
     tx: Option<JoinHandle<()>>,
-    rx: Option<JoinHandle<InputDecoder>>,
+    rx: Option<Rx>,
+}
+
+/// Who feeds the RX sink.
+enum Rx {
+    Thread(JoinHandle<RxSink>),
+    /// The transport's thread, through a handler holding the sink.
+    Delivered(Arc<Mutex<Option<RxSink>>>),
 }
 
 impl BusPart {
@@ -91,10 +100,12 @@ impl BusPart {
         self.bus.name()
     }
 
-    /// Starts the TX and RX threads. With a real-time loop at `loop_fifo`
-    /// they run real-time too, just below it: the wire period is only as
-    /// steady as TX, and the rig's heartbeat and feedback must not starve
-    /// behind ordinary threads.
+    /// Starts the TX thread, and the RX thread unless the bus delivers to
+    /// the RX sink itself. With a real-time loop at `loop_fifo` the threads
+    /// run real-time too, just below it: the wire period is only as steady
+    /// as TX, and the rig's heartbeat and feedback must not starve behind
+    /// ordinary threads. (A zenoh bus delivers on zenoh's own thread, which
+    /// carries every sample before it anyway.)
     pub fn start(&mut self, loop_fifo: Option<i32>) -> std::io::Result<()> {
         let Some((txq, accepted, decoder)) = self.pending.take() else { return Ok(()) };
         let below =
@@ -106,13 +117,29 @@ impl BusPart {
             apply_noting("can-tx", &tx_rt);
             bus::tx_thread(b, txq, l, c, s)
         })?);
-        let (b, l, c, s) =
-            (Arc::clone(&self.bus), self.log.clone(), Arc::clone(&self.counters), Arc::clone(&self.stop));
+        let sink = RxSink::new(decoder, accepted, self.log.clone(), Arc::clone(&self.counters));
+        // A transport with a thread of its own (zenoh) runs the sink there:
+        // no RX thread to wake per sample.
+        let shared = Arc::new(Mutex::new(Some(sink)));
+        let held = Arc::clone(&shared);
+        let handler: RxHandler = Box::new(move |items| {
+            if let Ok(mut guard) = held.lock()
+                && let Some(sink) = guard.as_mut()
+            {
+                sink.take(items);
+            }
+        });
+        if self.bus.deliver_to(handler).is_ok() {
+            self.rx = Some(Rx::Delivered(shared));
+            return Ok(());
+        }
+        let sink = take_sink(&shared).ok_or_else(|| std::io::Error::other("the RX sink is gone"))?;
+        let (b, s) = (Arc::clone(&self.bus), Arc::clone(&self.stop));
         let rx_rt = below(8);
-        self.rx = Some(std::thread::Builder::new().name("can-rx".into()).spawn(move || {
+        self.rx = Some(Rx::Thread(std::thread::Builder::new().name("can-rx".into()).spawn(move || {
             apply_noting("can-rx", &rx_rt);
-            bus::rx_thread(b, decoder, accepted, l, c, s)
-        })?);
+            bus::rx_thread(b, sink, s)
+        })?));
         Ok(())
     }
 
@@ -125,8 +152,19 @@ impl BusPart {
         {
             eprintln!("roller-hil: the CAN TX thread panicked");
         }
-        self.rx.and_then(|h| h.join().ok())
+        match self.rx? {
+            Rx::Thread(h) => h.join().ok().map(RxSink::into_decoder),
+            Rx::Delivered(shared) => {
+                self.bus.stop_delivery();
+                take_sink(&shared).map(RxSink::into_decoder)
+            }
+        }
     }
+}
+
+/// The sink out of its shared slot (`None` if a handler panicked holding it).
+fn take_sink(shared: &Mutex<Option<RxSink>>) -> Option<RxSink> {
+    shared.lock().ok()?.take()
 }
 
 /// Applies real-time settings to the calling thread, saying what was refused.
