@@ -77,12 +77,16 @@ impl Anticipation {
     /// A sleep meant to end at `target_ns` ended at `woke_ns`: the
     /// overshoot is a slowly decaying maximum of these (timer slack and
     /// wake-up), which later sleeps end that much earlier to allow for.
-    /// A sample counts for at most one window: a host stall of several
-    /// periods would otherwise move every later sleep's end before the
-    /// time it starts, so the thread would never sleep again, and the
-    /// overshoot, which decays only after a sleep, would never fall.
+    /// A plan whose sleep would have ended before it began counts as a
+    /// sleep on time (`woke_ns = target_ns`), so the overshoot decays then
+    /// too. A sample counts for at most a quarter period: a host stall of
+    /// several periods would otherwise move every later sleep's end before
+    /// the time it starts, and the thread would spin through whole periods
+    /// until the overshoot had decayed. Not one window: an ordinary thread's
+    /// sleeps end up to 80 µs late here, often more than a window, and a
+    /// cap at one window woke it after the push every period.
     fn slept(&mut self, target_ns: u64, woke_ns: u64) {
-        let late = woke_ns.saturating_sub(target_ns).min(self.window_ns);
+        let late = woke_ns.saturating_sub(target_ns).min(self.period_ns / 4);
         self.overshoot_ns = late.max(self.overshoot_ns - self.overshoot_ns / 8);
     }
 
@@ -156,6 +160,8 @@ impl<T> Receiver<T> {
             if sleep_to > clock::now_ns() {
                 clock::sleep_until(sleep_to);
                 a.slept(sleep_to, clock::now_ns());
+            } else {
+                a.slept(sleep_to, sleep_to);
             }
             seen = (!self.ring.is_empty()).then_some(Seen::AfterSleep);
             while seen.is_none() && clock::now_ns() < give_up {
@@ -173,9 +179,10 @@ impl<T> Receiver<T> {
 
     /// From now on, [`Receiver::wait`] expects a push every `period_ns`
     /// and spins `window_ns` either side of it (see the module notes);
-    /// a window of 0 turns it off. It costs up to three windows of CPU
-    /// per period (the window either side, and at most one more for the
-    /// sleeps' learnt overshoot), spent in this thread.
+    /// a window of 0 turns it off. It costs up to two windows of CPU per
+    /// period (the window either side) and the sleeps' learnt overshoot
+    /// (at most a quarter period, decaying after a stall), spent in this
+    /// thread.
     pub fn anticipate(&mut self, period_ns: u64, window_ns: u64) {
         self.anticipation =
             (window_ns > 0).then_some(Anticipation { period_ns, window_ns, expected_ns: None, overshoot_ns: 0 });
@@ -219,8 +226,36 @@ mod tests {
             Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: Some(11_000_000), overshoot_ns: 0 };
         a.slept(10_950_000, 19_950_000);
         let (sleep_to, give_up) = a.plan(10_100_000).expect("a plan");
-        assert!(sleep_to >= 11_000_000 - 2 * 50_000, "sleeps until {sleep_to}");
+        assert!(sleep_to >= 11_000_000 - 50_000 - 250_000, "sleeps until {sleep_to}");
         assert_eq!(give_up, 11_050_000);
+        // Plans that cannot sleep decay it as sleeps on time do.
+        for _ in 0..20 {
+            a.slept(sleep_to, sleep_to);
+        }
+        assert!(a.overshoot_ns < a.window_ns, "overshoot {} ns after 20 periods", a.overshoot_ns);
+    }
+
+    /// The regression: sleeps of an ordinary thread end up to 80 µs late
+    /// here, more than a 50 µs window; with the learnt overshoot capped at
+    /// one window, every sleep ended after the push and no push was caught
+    /// while spinning (the hand-off was as slow as a parked wake-up).
+    /// Simulated: pushes every 1 ms, sleeps ending 120 µs late.
+    #[test]
+    fn sleeps_later_than_a_window_still_end_before_the_push() {
+        let mut a = Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: None, overshoot_ns: 0 };
+        let push = |k: u64| k * 1_000_000 + 73_000;
+        a.learn(Seen::Parked { pushed: true }, push(0) + 11_000);
+        let mut caught = Vec::new();
+        for k in 1..40 {
+            let (sleep_to, give_up) = a.plan(push(k - 1) + 60_000).expect("a plan");
+            let woke = sleep_to + 120_000;
+            a.slept(sleep_to, woke);
+            let seen = if woke >= push(k) { Seen::AfterSleep } else { Seen::Spinning };
+            assert!(push(k) < give_up, "push {k} after the window");
+            a.learn(seen, woke.max(push(k)));
+            caught.push(seen == Seen::Spinning);
+        }
+        assert!(caught[5..].iter().all(|&c| c), "{caught:?}");
     }
 
     /// The regression: sleeps that end later than the window made a push
