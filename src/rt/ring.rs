@@ -235,20 +235,17 @@ mod tests {
         assert!(a.overshoot_ns < a.window_ns, "overshoot {} ns after 20 periods", a.overshoot_ns);
     }
 
-    /// The regression: sleeps of an ordinary thread end up to 80 µs late
-    /// here, more than a 50 µs window; with the learnt overshoot capped at
-    /// one window, every sleep ended after the push and no push was caught
-    /// while spinning (the hand-off was as slow as a parked wake-up).
-    /// Simulated: pushes every 1 ms, sleeps ending 120 µs late.
-    #[test]
-    fn sleeps_later_than_a_window_still_end_before_the_push() {
+    /// Pushes every 1 ms at 73 µs past the ms, each sleep ending `late_ns`
+    /// after its target: the expectation must lock onto the pushes, with
+    /// every push caught while spinning from some period on.
+    fn assert_pushes_are_caught_spinning_with_sleeps_late_by(late_ns: u64) {
         let mut a = Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: None, overshoot_ns: 0 };
         let push = |k: u64| k * 1_000_000 + 73_000;
         a.learn(Seen::Parked { pushed: true }, push(0) + 11_000);
         let mut caught = Vec::new();
         for k in 1..40 {
             let (sleep_to, give_up) = a.plan(push(k - 1) + 60_000).expect("a plan");
-            let woke = sleep_to + 120_000;
+            let woke = sleep_to + late_ns;
             a.slept(sleep_to, woke);
             let seen = if woke >= push(k) { Seen::AfterSleep } else { Seen::Spinning };
             assert!(push(k) < give_up, "push {k} after the window");
@@ -258,28 +255,23 @@ mod tests {
         assert!(caught[5..].iter().all(|&c| c), "{caught:?}");
     }
 
+    /// The regression: sleeps of an ordinary thread end up to 80 µs late
+    /// here, more than a 50 µs window; with the learnt overshoot capped at
+    /// one window, every sleep ended after the push and no push was caught
+    /// while spinning (the hand-off was as slow as a parked wake-up).
+    /// Simulated: pushes every 1 ms, sleeps ending 120 µs late.
+    #[test]
+    fn sleeps_later_than_a_window_still_end_before_the_push() {
+        assert_pushes_are_caught_spinning_with_sleeps_late_by(120_000);
+    }
+
     /// The regression: sleeps that end later than the window made a push
     /// found after the sleep set the phase, and the expectation drifted a
     /// sleep's lateness later every period (the consumer saw pushes up to a
-    /// period late). Simulated here: pushes every 1 ms at 73 µs past the
-    /// ms, sleeps ending 80 µs late; the expectation must lock onto the
-    /// pushes, with every push caught while spinning from some period on.
+    /// period late). Simulated: sleeps ending 80 µs late.
     #[test]
     fn late_sleeps_do_not_drag_the_expected_push_later_every_period() {
-        let mut a = Anticipation { period_ns: 1_000_000, window_ns: 50_000, expected_ns: None, overshoot_ns: 0 };
-        let push = |k: u64| k * 1_000_000 + 73_000;
-        a.learn(Seen::Parked { pushed: true }, push(0) + 11_000);
-        let mut caught = Vec::new();
-        for k in 1..40 {
-            let (sleep_to, give_up) = a.plan(push(k - 1) + 60_000).expect("a plan");
-            let woke = sleep_to + 80_000;
-            a.slept(sleep_to, woke);
-            let seen = if woke >= push(k) { Seen::AfterSleep } else { Seen::Spinning };
-            assert!(push(k) < give_up, "push {k} after the window");
-            a.learn(seen, woke.max(push(k)));
-            caught.push(seen == Seen::Spinning);
-        }
-        assert!(caught[5..].iter().all(|&c| c), "{caught:?}");
+        assert_pushes_are_caught_spinning_with_sleeps_late_by(80_000);
     }
 
     /// An anticipating consumer sees a periodic push within its window,
