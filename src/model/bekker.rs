@@ -184,6 +184,30 @@ pub struct Contacts<const P: usize, const A: usize> {
     arc: [ArcPart; A],
 }
 
+/// `T` tyres on Bekker soil for [`Contacts::set_rolls`]: the soil and
+/// `tan` of its friction angle, the tyre, each contact node's depth `z_g`
+/// (positive down), deflection `δ = z_h − z_g`, and terrain `q` (elevation,
+/// positive up, ramp applied, as a function of the distance ahead of the
+/// contact centre).
+pub struct Tyres<'a, S, const T: usize> {
+    pub soil: (&'a BekkerSoil, f64),
+    pub roll: &'a Roll,
+    pub z_g: [f64; T],
+    pub delta: [f64; T],
+    pub q: [S; T],
+}
+
+/// `D` drum halves of width `B_d/2` on Bekker soil for
+/// [`Contacts::set_rolls`]: the soil and `tan φ`, the drum, each half's
+/// bottom depth `Z_j` (positive down) and terrain `q`. With `D = 0` the
+/// soil and drum are not read.
+pub struct DrumHalves<'a, S, const D: usize> {
+    pub soil: (&'a BekkerSoil, f64),
+    pub roll: &'a Roll,
+    pub depth: [f64; D],
+    pub q: [S; D],
+}
+
 impl<const P: usize, const A: usize> Default for Contacts<P, A> {
     fn default() -> Self {
         Self { pressure: [PressurePart::default(); P], arc: [ArcPart::default(); A] }
@@ -193,95 +217,146 @@ impl<const P: usize, const A: usize> Default for Contacts<P, A> {
 impl<const P: usize, const A: usize> Contacts<P, A> {
     const FLAT: usize = P - A;
 
-    /// Sets the parts of one tyre (MODEL.md §4.6): flat part `flat`, arc `arc`.
+    /// Sets the parts of `T` tyres (MODEL.md §4.6: flat parts `0..T`, arcs
+    /// `0..T`) and of `D` drum halves (§4.7: arcs `T..T + D`); `T + D = A`.
     ///
-    /// `z_g`: contact-node depth (positive down), `delta`: tyre deflection
-    /// `z_h − z_g`, `q`: terrain elevation (positive up, ramp applied) as a
-    /// function of the distance ahead of the contact centre; `tan_phi`:
-    /// `tan` of the soil's friction angle.
-    #[allow(clippy::too_many_arguments)] // the §4.6 inputs, each a quantity
+    /// Stage by stage across parts, not part after part: each part's setup
+    /// is a serial chain (a terrain read, a root, the extent, the nodes'
+    /// terrain), longer than the reorder window, so one part after another
+    /// ran their chains one after another. Staged, the chains of all parts
+    /// are in flight together. Each part's values come from the same
+    /// operations in the same order as a part set alone, so the same bits.
     #[inline(always)]
-    pub fn set_tyre<M: Numerics>(
+    pub fn set_rolls<M: Numerics, ST: Surface, SD: Surface, const T: usize, const D: usize>(
         &mut self,
-        (flat, arc): (usize, usize),
         gl: &Gl12,
-        (soil, tan_phi): (&BekkerSoil, f64),
-        tyre: &Roll,
-        z_g: f64,
-        delta: f64,
-        mut q: impl Surface,
+        mut tyres: Tyres<'_, ST, T>,
+        mut drums: DrumHalves<'_, SD, D>,
     ) {
-        let r = tyre.radius_m;
-        let d = delta.clamp(0.0, 0.5 * r);
-        let a = (2.0 * r * d - d * d).sqrt();
+        debug_assert!(T + D == A && T <= Self::FLAT);
+        let (r, rd) = (tyres.roll.radius_m, drums.roll.radius_m);
+        // Tyre patch half-lengths `a` from the deflections.
+        let (mut d, mut a) = ([0.0; T], [0.0; T]);
+        for j in 0..T {
+            d[j] = tyres.delta[j].clamp(0.0, 0.5 * r);
+            a[j] = (2.0 * r * d[j] - d[j] * d[j]).sqrt();
+        }
+        // The terrain at the head of every chain: each tyre patch's front
+        // edge, each drum half's contact centre.
+        let (mut q_edge, mut q_centre) = ([0.0; T], [0.0; D]);
+        for j in 0..T {
+            q_edge[j] = tyres.q[j].at(a[j]);
+        }
+        for j in 0..D {
+            q_centre[j] = drums.q[j].at(0.0);
+        }
+        // Tyre arcs: from the patch edge to where the tyre leaves the soil.
+        let (mut x_e, mut l2, mut span) = ([0.0; T], [0.0; T], [0.0; T]);
+        for j in 0..T {
+            let s_e = (tyres.z_g[j] + q_edge[j]).max(0.0);
+            let h = (r - d[j] - s_e).clamp(0.0, r);
+            x_e[j] = (r * r - h * h).sqrt().max(a[j]);
+            l2[j] = x_e[j] - a[j];
+            span[j] = (1.15 * l2[j]).min(0.999 * r - a[j]);
+        }
+        // Drum halves: contact length from the sinkage at x = 0.
+        let mut l0 = [0.0; D];
+        for j in 0..D {
+            let sink0 = (drums.depth[j] + q_centre[j]).clamp(0.0, rd);
+            l0[j] = (rd * rd - (rd - sink0) * (rd - sink0)).sqrt();
+        }
+        for j in 0..T {
+            self.set_flat::<M, _, T>(j, gl, &mut tyres, a[j]);
+            self.set_tyre_arc::<M, _, T>(j, gl, &mut tyres, (d[j], a[j]), (x_e[j], l2[j], span[j]));
+        }
+        for j in 0..D {
+            self.set_drum_half::<M, _, D>(T + j, gl, &mut drums, j, l0[j]);
+        }
+    }
 
-        // Flat part: both halves of the flattened patch, 2·B·(k_c/b + k_φ)∫₀^a z^n.
-        self.pressure[flat] = PressurePart::default();
+    /// Tyre `j`'s flat part: both halves of the flattened patch of
+    /// half-length `a`, `2·B·(k_c/b + k_φ)∫₀^a z^n`.
+    #[inline(always)]
+    fn set_flat<M: Numerics, S: Surface, const T: usize>(
+        &mut self,
+        j: usize,
+        gl: &Gl12,
+        tyres: &mut Tyres<'_, S, T>,
+        a: f64,
+    ) {
+        self.pressure[j] = PressurePart::default();
         if a > MIN_LENGTH_M {
+            let (soil, tyre) = (tyres.soil.0, tyres.roll);
             let b = tyre.width_m.min(2.0 * a);
             let (x, h) = nodes::<M>(gl, 0.0, a);
             let mut z = [0.0; N];
-            q.at_nodes(&x, &mut z);
+            tyres.q[j].at_nodes(&x, &mut z);
+            let z_g = tyres.z_g[j];
             let z = z.map(|q| z_g + q);
             let kk = soil.k_c / b + soil.k_phi;
-            self.pressure[flat] = PressurePart { z, h, kk, n: soil.n, scale: 2.0 * tyre.width_m };
+            self.pressure[j] = PressurePart { z, h, kk, n: soil.n, scale: 2.0 * tyre.width_m };
         }
+    }
 
-        // Front arc from the patch edge to where the tyre leaves the soil.
-        let s_e = (z_g + q.at(a)).max(0.0);
-        let h = (r - d - s_e).clamp(0.0, r);
-        let x_e = (r * r - h * h).sqrt().max(a);
-        let l2 = x_e - a;
-        let span = (1.15 * l2).min(0.999 * r - a);
-        let p = Self::FLAT + arc;
+    /// Tyre `j`'s front arc (arc `j`), from the patch edge `a` over `span`
+    /// (`x_e`: where the tyre leaves the soil, `l2 = x_e − a`).
+    #[inline(always)]
+    fn set_tyre_arc<M: Numerics, S: Surface, const T: usize>(
+        &mut self,
+        j: usize,
+        gl: &Gl12,
+        tyres: &mut Tyres<'_, S, T>,
+        (d, a): (f64, f64),
+        (x_e, l2, span): (f64, f64, f64),
+    ) {
+        let p = Self::FLAT + j;
         self.pressure[p] = PressurePart::default();
-        self.arc[arc] = ArcPart::default();
+        self.arc[j] = ArcPart::default();
         if l2 > MIN_LENGTH_M && span > MIN_LENGTH_M {
+            let ((soil, tan_phi), tyre) = (tyres.soil, tyres.roll);
+            let r = tyre.radius_m;
             let b = tyre.width_m.min(l2);
             let (x, h) = nodes::<M>(gl, a, a + span);
             let root = x.map(|x| M::mul_add(-x, x, r * r).sqrt());
             let mut z = [0.0; N];
-            q.at_nodes(&x, &mut z);
+            tyres.q[j].at_nodes(&x, &mut z);
+            let z_g = tyres.z_g[j];
             for k in 0..N {
                 z[k] = z_g + z[k] - ((r - d) - root[k]).max(0.0);
             }
             let kk = soil.k_c / b + soil.k_phi;
             self.pressure[p] = PressurePart { z, h, kk, n: soil.n, scale: tyre.width_m };
-            self.arc[arc] = ArcPart::of(soil, tan_phi, r, M::asin1(x_e / r), r * tyre.slip, x, root);
+            self.arc[j] = ArcPart::of(soil, tan_phi, r, M::asin1(x_e / r), r * tyre.slip, x, root);
         }
     }
 
-    /// Sets arc `arc` to one drum half of width `B_d/2` (MODEL.md §4.7).
-    ///
-    /// `depth`: drum-half bottom depth `Z_j` (positive down); `q`: that
-    /// half's terrain elevation as a function of the distance ahead of the
-    /// contact; `tan_phi`: `tan` of the soil's friction angle.
+    /// Drum half `j` as arc `arc`, of width `B_d/2` and contact length
+    /// `l0` (MODEL.md §4.7).
     #[inline(always)]
-    pub fn set_drum_half<M: Numerics>(
+    fn set_drum_half<M: Numerics, S: Surface, const D: usize>(
         &mut self,
         arc: usize,
         gl: &Gl12,
-        (soil, tan_phi): (&BekkerSoil, f64),
-        drum: &Roll,
-        depth: f64,
-        mut q: impl Surface,
+        drums: &mut DrumHalves<'_, S, D>,
+        j: usize,
+        l0: f64,
     ) {
         let p = Self::FLAT + arc;
         self.pressure[p] = PressurePart::default();
         self.arc[arc] = ArcPart::default();
-        let r = drum.radius_m;
-        let half_w = 0.5 * drum.width_m;
-        let sink0 = (depth + q.at(0.0)).clamp(0.0, r);
-        let l0 = (r * r - (r - sink0) * (r - sink0)).sqrt();
         if l0 <= MIN_LENGTH_M {
             return;
         }
+        let ((soil, tan_phi), drum) = (drums.soil, drums.roll);
+        let r = drum.radius_m;
+        let half_w = 0.5 * drum.width_m;
         let end = (1.15 * l0).min(0.999 * r);
         let b = half_w.min(l0);
         let (x, h) = nodes::<M>(gl, 0.0, end);
         let root = x.map(|x| M::mul_add(-x, x, r * r).sqrt());
         let mut z = [0.0; N];
-        q.at_nodes(&x, &mut z);
+        drums.q[j].at_nodes(&x, &mut z);
+        let depth = drums.depth[j];
         for k in 0..N {
             z[k] = depth + z[k] - (r - root[k]);
         }
@@ -376,8 +451,8 @@ impl ArcPart {
     }
 }
 
-/// Soil force under one tyre, N (positive = supporting): [`Contacts::set_tyre`]
-/// alone.
+/// Soil force under one tyre, N (positive = supporting): [`Contacts::set_rolls`]
+/// with that tyre alone.
 #[inline(always)]
 pub fn tyre_force<M: Numerics>(
     gl: &Gl12,
@@ -389,12 +464,15 @@ pub fn tyre_force<M: Numerics>(
     q: impl Surface,
 ) -> f64 {
     let mut c = Contacts::<2, 1>::default();
-    c.set_tyre::<M>((0, 0), gl, (soil, tan_phi), tyre, z_g, delta, q);
+    let tyres = Tyres { soil: (soil, tan_phi), roll: tyre, z_g: [z_g], delta: [delta], q: [q] };
+    let none = DrumHalves::<fn(f64) -> f64, 0> { soil: (soil, tan_phi), roll: tyre, depth: [], q: [] };
+    c.set_rolls::<M, _, _, 1, 0>(gl, tyres, none);
     let [flat, arc] = c.integrate::<M>(gl);
     flat + arc
 }
 
-/// Soil force under one drum half of width `B_d/2`, N: [`Contacts::set_drum_half`] alone.
+/// Soil force under one drum half of width `B_d/2`, N: [`Contacts::set_rolls`]
+/// with that half alone.
 #[inline(always)]
 pub fn drum_half_force<M: Numerics>(
     gl: &Gl12,
@@ -405,7 +483,9 @@ pub fn drum_half_force<M: Numerics>(
     q: impl Surface,
 ) -> f64 {
     let mut c = Contacts::<1, 1>::default();
-    c.set_drum_half::<M>(0, gl, (soil, tan_phi), drum, depth, q);
+    let none = Tyres::<fn(f64) -> f64, 0> { soil: (soil, tan_phi), roll: drum, z_g: [], delta: [], q: [] };
+    let drums = DrumHalves { soil: (soil, tan_phi), roll: drum, depth: [depth], q: [q] };
+    c.set_rolls::<M, _, _, 0, 1>(gl, none, drums);
     c.integrate::<M>(gl)[0]
 }
 

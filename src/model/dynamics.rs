@@ -413,37 +413,43 @@ impl Model {
             // Two tyres (flat + arc each) and two drum-half arcs.
             Ground::Bekker(soil) => {
                 let mut c = bekker::Contacts::<6, 4>::default();
-                self.set_tyres::<M, 6, 4>(&mut c, t_s, x);
-                let drum = (soil, self.tan_phi.drum);
-                for j in 0..2 {
-                    let depth = x[slot::Q + Z_D] + self.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
-                    c.set_drum_half::<M>(2 + j, &self.gl, drum, &self.params.drum, depth, self.drum_surface(t_s, j));
-                }
+                let depth = |j: usize| x[slot::Q + Z_D] + self.geometry.drum_half_y_m[j] * x[slot::Q + THETA_D];
+                let drums = bekker::DrumHalves {
+                    soil: (soil, self.tan_phi.drum),
+                    roll: &self.params.drum,
+                    depth: [depth(0), depth(1)],
+                    q: [self.drum_surface(t_s, 0), self.drum_surface(t_s, 1)],
+                };
+                c.set_rolls::<M, _, _, 2, 2>(&self.gl, self.tyres(t_s, x), drums);
                 let f = c.integrate::<M>(&self.gl);
                 ([f[0] + f[2], f[1] + f[3]], [f[4], f[5]])
             }
             Ground::AdamKopf(_) => {
                 let mut c = bekker::Contacts::<4, 2>::default();
-                self.set_tyres::<M, 4, 2>(&mut c, t_s, x);
+                let none = bekker::DrumHalves::<TerrainSurface<'_>, 0> {
+                    soil: (&self.tyre_soil, self.tan_phi.tyre),
+                    roll: &self.params.drum,
+                    depth: [],
+                    q: [],
+                };
+                c.set_rolls::<M, _, _, 2, 0>(&self.gl, self.tyres(t_s, x), none);
                 let f = c.integrate::<M>(&self.gl);
                 ([f[0] + f[2], f[1] + f[3]], [0.0; 2])
             }
         }
     }
 
-    /// Sets both tyres' parts: flat parts 0 and 1, arcs 0 and 1.
+    /// Both tyres' contact inputs at `t_s`.
     #[inline(always)]
-    fn set_tyres<M: Numerics, const P: usize, const A: usize>(
-        &self,
-        c: &mut bekker::Contacts<P, A>,
-        t_s: f64,
-        x: &State,
-    ) {
-        for j in 0..2 {
-            let (zh, _) = self.hub(x, j);
-            let zg = x[slot::ZG + j];
-            let soil = (&self.tyre_soil, self.tan_phi.tyre);
-            c.set_tyre::<M>((j, j), &self.gl, soil, &self.params.tyre, zg, zh - zg, self.tyre_surface(t_s, j));
+    fn tyres(&self, t_s: f64, x: &State) -> bekker::Tyres<'_, TerrainSurface<'_>, 2> {
+        let z_g = [x[slot::ZG], x[slot::ZG + 1]];
+        let delta = [self.hub(x, 0).0 - z_g[0], self.hub(x, 1).0 - z_g[1]];
+        bekker::Tyres {
+            soil: (&self.tyre_soil, self.tan_phi.tyre),
+            roll: &self.params.tyre,
+            z_g,
+            delta,
+            q: [self.tyre_surface(t_s, 0), self.tyre_surface(t_s, 1)],
         }
     }
 
