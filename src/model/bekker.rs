@@ -218,7 +218,8 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
     const FLAT: usize = P - A;
 
     /// Sets the parts of `T` tyres (MODEL.md §4.6: flat parts `0..T`, arcs
-    /// `0..T`) and of `D` drum halves (§4.7: arcs `T..T + D`); `T + D = A`.
+    /// `0..T`) and of `D` drum halves (§4.7: arcs `T..T + D`): every part,
+    /// so `T = P − A` and `T + D = A`.
     ///
     /// Stage by stage across parts, not part after part: each part's setup
     /// is a serial chain (a terrain read, a root, the extent, the nodes'
@@ -233,7 +234,7 @@ impl<const P: usize, const A: usize> Contacts<P, A> {
         mut tyres: Tyres<'_, ST, T>,
         mut drums: DrumHalves<'_, SD, D>,
     ) {
-        debug_assert!(T + D == A && T <= Self::FLAT);
+        debug_assert!(T + D == A && T == Self::FLAT);
         let (r, rd) = (tyres.roll.radius_m, drums.roll.radius_m);
         // Tyre patch half-lengths `a` from the deflections.
         let (mut d, mut a) = ([0.0; T], [0.0; T]);
