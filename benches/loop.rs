@@ -26,6 +26,10 @@ use roller_hil::session::{self, TerrainSource};
 const PRIORITY: i32 = 80;
 /// The spinning run's `spin_ns`.
 const SPIN_NS: u64 = 50_000;
+/// The third run's `spin_ns`: the loop and its TX thread spin through half
+/// of each 1 ms period, the most `[loop] spin_us` allows, as a rig PC with
+/// a core of its own per thread could afford.
+const POLL_NS: u64 = 500_000;
 
 fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
     let (p, _, s) = rig::embedded("travel").unwrap();
@@ -192,6 +196,12 @@ fn main() {
     println!("loop, spin 50 µs: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
     let spinning = loop_run(seconds, SPIN_NS);
     println!("loop, spin 50 µs: {spinning}");
+    // Half a period spun: on this VM a sleeping core gives the next tick
+    // back slower, the shorter the sleep the less, so this run shows how
+    // much of the compute the sleeps cost.
+    println!("loop, spin 500 µs: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
+    let polling = loop_run(seconds, POLL_NS);
+    println!("loop, spin 500 µs: {polling}");
     println!("cyclictest: {seconds} s at 1 kHz, priority {PRIORITY} ...");
     let ct = cyclictest(seconds);
     println!("cyclictest: {ct}");
@@ -200,7 +210,7 @@ fn main() {
     let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| {
         s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
     });
-    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
+    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "loop_poll": polling, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

@@ -238,7 +238,8 @@ def loop_section():
                 ["cyclictest", us(ct.get("p50_us")), us(ct.get("p99_us")), us(ct.get("max_us"))],
                 ["tick compute (codec and ring pushes included)", us(comp.get("p50")), us(comp.get("p99")), us(comp.get("max"))],
             ]
-            + spin_rows(d.get("loop_spin", {})),
+            + spin_rows(d.get("loop_spin", {}))
+            + spin_rows(d.get("loop_poll", {})),
         )
     )
     s.append("")
@@ -259,6 +260,16 @@ def loop_section():
             f"({sp.get('overruns', '?')} overruns, {sp.get('skipped_ticks', '?')} skipped ticks). Its TX thread "
             "anticipates each tick in the same window (`rt::ring::Receiver::anticipate`), so the loop's `notify` "
             "finds it awake: an atomic swap, not a futex wake. What compute keeps is mostly the codec, run cold."
+        )
+    po = d.get("loop_poll")
+    if po:
+        s.append(
+            f"- The `spin_us = {po.get('spin_us', 0):g}` rows are a third run, spinning through half of each "
+            f"period, the most `spin_us` allows ({po.get('overruns', '?')} overruns). On this VM the tick after a "
+            "sleep runs slower the longer the sleep was: in one probe run the model step took 3.9 µs when the "
+            "threads never slept, 4.5 µs after 0.2 ms of sleep, 5.6 µs after 0.5 ms, 6.8 µs after 0.8 ms and 8.0 µs after a whole "
+            "period, and a sleeping TX thread cost the loop a futex wake of about 5 µs. Spinning costs the "
+            "cores it spins on; it suits a rig PC with a core of its own for each thread."
         )
     s.append(
         f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "

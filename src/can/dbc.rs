@@ -50,6 +50,63 @@ pub struct SignalDef {
     /// The same layout as runs of value bits inside one byte, so packing
     /// works a byte at a time rather than a bit at a time.
     segments: Vec<Segment>,
+    /// The same layout as one field of an 8-byte window, where it is one
+    /// (any signal of up to 57 bits): packing is then one read-modify-write.
+    window: Option<Window>,
+}
+
+/// A signal whose value bits are the contiguous bits `shift ..` of the
+/// 64-bit word that frame bytes `byte .. byte + 8` form, little-endian for
+/// an Intel signal and big-endian for a Motorola one (whose bits run down
+/// a byte and on to the top of the next: up the big-endian word).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Window {
+    byte: u8,
+    shift: u8,
+    big_endian: bool,
+    /// The value bits, before the shift.
+    mask: u64,
+}
+
+/// The [`Window`] of a signal whose value bits (LSB first) sit at frame
+/// bits `bits`: the lowest window start at which they are contiguous.
+fn window_of(bits: &[u16], big_endian: bool) -> Option<Window> {
+    let n = bits.len() as u32;
+    if n == 0 || n > 57 {
+        return None;
+    }
+    (0..=56u16).find_map(|byte| {
+        let at = |p: u16| {
+            let (j, k) = (u32::from(p / 8), u32::from(p % 8));
+            let j = j.checked_sub(u32::from(byte)).filter(|&j| j < 8)?;
+            Some(if big_endian { 8 * (7 - j) + k } else { 8 * j + k })
+        };
+        let shift = at(bits[0])?;
+        let contiguous = bits.iter().zip(shift..).all(|(&p, w)| at(p) == Some(w));
+        let mask = (1u64 << n) - 1;
+        contiguous.then_some(Window { byte: byte as u8, shift: shift as u8, big_endian, mask })
+    })
+}
+
+/// `x.round()` (half away from zero) without the libm call that baseline
+/// x86-64 (no SSE4.1 `roundsd`) makes of it, once per signal per frame:
+/// truncation through `i64` and the exact fractional part. Beyond 2^52
+/// every double is an integer; NaN and infinities return as they are.
+#[inline]
+fn round_half_away(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x;
+    }
+    let t = x as i64 as f64;
+    // Exact: below 2^52 a double's fractional part is a double.
+    let frac = x - t;
+    if frac >= 0.5 {
+        t + 1.0
+    } else if frac <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    }
 }
 
 /// `nbits` value bits starting at value bit `value_shift`, stored in `byte`
@@ -107,7 +164,7 @@ impl SignalDef {
             v = v.clamp(self.min, self.max);
             clamped = true;
         }
-        let raw = ((v - self.offset) / self.factor).round();
+        let raw = round_half_away((v - self.offset) / self.factor);
         let (lo, hi) = self.raw_range();
         let (raw, clamped) = if raw < lo as f64 || raw > hi as f64 {
             (raw.clamp(lo as f64, hi as f64) as i64, true)
@@ -148,6 +205,14 @@ impl SignalDef {
     #[inline]
     fn put(&self, data: &mut [u8], raw: i64) {
         let u = raw as u64;
+        if let Some(w) = self.window
+            && let Some(c) = data.get_mut(w.byte as usize..).and_then(|d| d.first_chunk_mut::<8>())
+        {
+            let word = if w.big_endian { u64::from_be_bytes(*c) } else { u64::from_le_bytes(*c) };
+            let word = (word & !(w.mask << w.shift)) | ((u & w.mask) << w.shift);
+            *c = if w.big_endian { word.to_be_bytes() } else { word.to_le_bytes() };
+            return;
+        }
         for s in &self.segments {
             let mask = ((1u16 << s.nbits) - 1) as u8;
             let v = ((u >> s.value_shift) as u8) & mask;
@@ -159,9 +224,16 @@ impl SignalDef {
     #[inline]
     fn get(&self, data: &[u8]) -> i64 {
         let mut u = 0u64;
-        for s in &self.segments {
-            let mask = ((1u16 << s.nbits) - 1) as u8;
-            u |= u64::from((data[s.byte as usize] >> s.bit_lo) & mask) << s.value_shift;
+        if let Some(w) = self.window
+            && let Some(c) = data.get(w.byte as usize..).and_then(|d| d.first_chunk::<8>())
+        {
+            let word = if w.big_endian { u64::from_be_bytes(*c) } else { u64::from_le_bytes(*c) };
+            u = (word >> w.shift) & w.mask;
+        } else {
+            for s in &self.segments {
+                let mask = ((1u16 << s.nbits) - 1) as u8;
+                u |= u64::from((data[s.byte as usize] >> s.bit_lo) & mask) << s.value_shift;
+            }
         }
         if self.signed && self.size < 64 && (u >> (self.size - 1)) & 1 == 1 {
             (u | (!0u64 << self.size)) as i64
@@ -342,6 +414,7 @@ impl Database {
                     }
                     used[b as usize] = Some(k);
                 }
+                let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
                 signals.push(SignalDef {
                     name: s.name.clone(),
                     unit: s.unit.clone(),
@@ -357,8 +430,9 @@ impl Database {
                         .value_descriptions_for_signal(m.id, &s.name)
                         .and_then(|v| v.iter().find(|d| d.description == "SNA"))
                         .map(|d| d.id),
-                    segments: segments_of(&pos.iter().map(|&b| b as u16).collect::<Vec<_>>()),
-                    bits: pos.iter().map(|&b| b as u16).collect(),
+                    segments: segments_of(&bits),
+                    window: window_of(&bits, big),
+                    bits,
                 });
             }
             let crc = signals.iter().position(|s| s.name == format!("{}_CRC", m.name));
@@ -475,44 +549,73 @@ mod tests {
     }
 
     #[test]
-    fn byte_segments_pack_exactly_like_single_bits() {
-        // Every size and start, both byte orders: segment packing equals the
-        // bit-by-bit definition.
-        for big in [false, true] {
-            for size in 1..=32u32 {
-                for start in 0..64u32 {
-                    let pos = bit_positions(start, size, big);
-                    if pos.iter().any(|&b| b >= 64) {
-                        continue;
+    fn byte_segments_and_windows_pack_exactly_like_single_bits() {
+        // Every size and start, both byte orders, in a classic and an FD
+        // payload: segment packing and, where the signal has one, window
+        // packing equal the bit-by-bit definition, and so do their reads.
+        let mut windows = 0;
+        for len in [8usize, 64] {
+            for big in [false, true] {
+                for size in (1..=33u32).chain([48, 56, 57, 58, 64]) {
+                    for start in 0..8 * len as u32 {
+                        let pos = bit_positions(start, size, big);
+                        if pos.iter().any(|&b| b >= 8 * len as u32) {
+                            continue;
+                        }
+                        let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
+                        let mut s = SignalDef {
+                            name: "s".into(),
+                            unit: String::new(),
+                            size,
+                            signed: false,
+                            big_endian: big,
+                            start_bit: start,
+                            factor: 1.0,
+                            offset: 0.0,
+                            min: 0.0,
+                            max: 0.0,
+                            sna_raw: None,
+                            segments: segments_of(&bits),
+                            window: window_of(&bits, big),
+                            bits: bits.clone(),
+                        };
+                        assert_eq!(s.window.is_some(), size <= 57, "start {start} size {size} big {big}");
+                        windows += usize::from(s.window.is_some());
+                        let raw = (0x9E37_79B9_7F4A_7C15u64 & if size == 64 { !0 } else { (1u64 << size) - 1 }) as i64;
+                        let mut want = vec![0xC3u8; len];
+                        for (i, &p) in bits.iter().enumerate() {
+                            let (byte, bit) = ((p / 8) as usize, p % 8);
+                            if (raw >> i) & 1 == 1 { want[byte] |= 1 << bit } else { want[byte] &= !(1 << bit) }
+                        }
+                        for path in ["window", "segments"] {
+                            let mut a = vec![0xC3u8; len];
+                            s.put(&mut a, raw);
+                            assert_eq!(a, want, "{path}: start {start} size {size} big {big} len {len}");
+                            assert_eq!(s.get(&a), raw, "{path}: start {start} size {size} big {big} len {len}");
+                            s.window = None;
+                        }
                     }
-                    let bits: Vec<u16> = pos.iter().map(|&b| b as u16).collect();
-                    let s = SignalDef {
-                        name: "s".into(),
-                        unit: String::new(),
-                        size,
-                        signed: false,
-                        big_endian: big,
-                        start_bit: start,
-                        factor: 1.0,
-                        offset: 0.0,
-                        min: 0.0,
-                        max: 0.0,
-                        sna_raw: None,
-                        segments: segments_of(&bits),
-                        bits: bits.clone(),
-                    };
-                    let raw = 0x5A5A_5A5Au64 as i64 & ((1i64 << size) - 1);
-                    let mut a = [0xC3u8; 8];
-                    s.put(&mut a, raw);
-                    let mut b = [0xC3u8; 8];
-                    for (i, &p) in bits.iter().enumerate() {
-                        let (byte, bit) = ((p / 8) as usize, p % 8);
-                        if (raw >> i) & 1 == 1 { b[byte] |= 1 << bit } else { b[byte] &= !(1 << bit) }
-                    }
-                    assert_eq!(a, b, "start {start} size {size} big {big}");
-                    assert_eq!(s.get(&a), raw);
                 }
             }
+        }
+        assert!(windows > 10_000, "{windows} layouts had a window");
+    }
+
+    /// `round_half_away` is `f64::round`, ties and edges included.
+    #[test]
+    fn the_inline_round_is_round_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut xs = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, 0.49999999999999994, -0.49999999999999994];
+        xs.extend([4_503_599_627_370_495.5, -4_503_599_627_370_495.5, 4_503_599_627_370_496.0, 1e300, -1e300]);
+        xs.extend([f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 5e-324, f64::MAX, 9.223_372_036_854_776e18]);
+        xs.extend((0..200_000).map(|_| rng.random_range(-70_000.0..70_000.0)));
+        xs.extend((0..200_000).map(|_| (rng.random_range(-1_000_000i64..1_000_000) as f64) * 0.5));
+        xs.extend((0..100_000).map(|_| f64::from_bits(rng.random_range(0..u64::MAX))));
+        for x in xs {
+            let (a, b) = (round_half_away(x), x.round());
+            // ±0 differ in sign only (−0.3 → +0 here); the caller casts to an integer.
+            assert!(a == b || (a.is_nan() && b.is_nan()), "round({x:e}) = {a:e}, not {b:e}");
         }
     }
 

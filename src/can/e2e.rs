@@ -6,43 +6,25 @@
 //! identifier, two bytes low byte first for an 11-bit ID and four bytes for
 //! a 29-bit ID, then over every data byte except byte 0, in order. Pure.
 
-const POLY: u8 = 0x1D;
-
-const TABLE: [u8; 256] = {
-    let mut t = [0u8; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u8;
-        let mut b = 0;
-        while b < 8 {
-            c = if c & 0x80 != 0 { (c << 1) ^ POLY } else { c << 1 };
-            b += 1;
-        }
-        t[i] = c;
-        i += 1;
-    }
-    t
-};
+/// CRC-8/SAE-J1850 from the `crc` crate's catalogue, sliced by 16: sixteen
+/// 256-byte tables, so that a 64-byte FD payload is four chains of table
+/// reads rather than one chain of 63 (a byte-at-a-time table was a sixth
+/// of encoding a tick's frames).
+const J1850: crc::Crc<u8, crc::Table<16>> = crc::Crc::<u8, crc::Table<16>>::new(&crc::CRC_8_SAE_J1850);
 
 /// CRC-8/SAE-J1850 of `bytes` (check value of "123456789" is 0x4B).
 pub fn crc8_j1850(bytes: &[u8]) -> u8 {
-    crc_update(0xFF, bytes) ^ 0xFF
-}
-
-#[inline]
-fn crc_update(mut crc: u8, bytes: &[u8]) -> u8 {
-    for &b in bytes {
-        crc = TABLE[(crc ^ b) as usize];
-    }
-    crc
+    J1850.checksum(bytes)
 }
 
 /// The protection CRC of a frame's payload (byte 0 excluded).
 pub fn frame_crc(id: u32, extended: bool, payload: &[u8]) -> u8 {
     let idb = id.to_le_bytes();
     let n = if extended { 4 } else { 2 };
-    let crc = crc_update(0xFF, &idb[..n]);
-    crc_update(crc, payload.get(1..).unwrap_or(&[])) ^ 0xFF
+    let mut d = J1850.digest();
+    d.update(&idb[..n]);
+    d.update(payload.get(1..).unwrap_or(&[]));
+    d.finalize()
 }
 
 /// Writes the counter and then the CRC into `payload` (at least 2 bytes).
@@ -107,6 +89,35 @@ mod tests {
         assert_eq!(crc8_j1850(b"123456789"), 0x4B);
         assert_eq!(crc8_j1850(&[0x00, 0x00, 0x00, 0x00]), 0x59);
         assert_eq!(crc8_j1850(&[0xF2, 0x01, 0x83]), 0x37);
+    }
+
+    /// The sliced CRC against the definition, a bit at a time (poly 0x1D,
+    /// init 0xFF, xor-out 0xFF, not reflected), at every length a classic
+    /// or FD payload has and between.
+    #[test]
+    fn the_sliced_crc_is_the_bitwise_definition() {
+        use rand::{RngExt, SeedableRng};
+        let bitwise = |bytes: &[u8]| {
+            let mut c = 0xFFu8;
+            for &b in bytes {
+                c ^= b;
+                for _ in 0..8 {
+                    c = if c & 0x80 != 0 { (c << 1) ^ 0x1D } else { c << 1 };
+                }
+            }
+            c ^ 0xFF
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        for len in 0..=80 {
+            for _ in 0..50 {
+                let bytes: Vec<u8> = (0..len).map(|_| rng.random_range(0..=255u8)).collect();
+                assert_eq!(crc8_j1850(&bytes), bitwise(&bytes), "{bytes:02x?}");
+                let id = rng.random_range(0..0x2000_0000u32);
+                let mut with_id = id.to_le_bytes()[..4].to_vec();
+                with_id.extend(bytes.get(1..).unwrap_or(&[]));
+                assert_eq!(frame_crc(id, true, &bytes), bitwise(&with_id));
+            }
+        }
     }
 
     #[test]
