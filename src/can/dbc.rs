@@ -68,6 +68,20 @@ struct Window {
     mask: u64,
 }
 
+impl Window {
+    /// The window's word from its eight bytes, in the signal's byte order.
+    #[inline]
+    fn load(self, bytes: &[u8; 8]) -> u64 {
+        if self.big_endian { u64::from_be_bytes(*bytes) } else { u64::from_le_bytes(*bytes) }
+    }
+
+    /// [`Window::load`] reversed.
+    #[inline]
+    fn store(self, bytes: &mut [u8; 8], word: u64) {
+        *bytes = if self.big_endian { word.to_be_bytes() } else { word.to_le_bytes() };
+    }
+}
+
 /// The [`Window`] of a signal whose value bits (LSB first) sit at frame
 /// bits `bits`: the lowest window start at which they are contiguous.
 fn window_of(bits: &[u16], big_endian: bool) -> Option<Window> {
@@ -208,9 +222,8 @@ impl SignalDef {
         if let Some(w) = self.window
             && let Some(c) = data.get_mut(w.byte as usize..).and_then(|d| d.first_chunk_mut::<8>())
         {
-            let word = if w.big_endian { u64::from_be_bytes(*c) } else { u64::from_le_bytes(*c) };
-            let word = (word & !(w.mask << w.shift)) | ((u & w.mask) << w.shift);
-            *c = if w.big_endian { word.to_be_bytes() } else { word.to_le_bytes() };
+            let word = (w.load(c) & !(w.mask << w.shift)) | ((u & w.mask) << w.shift);
+            w.store(c, word);
             return;
         }
         for s in &self.segments {
@@ -227,8 +240,7 @@ impl SignalDef {
         if let Some(w) = self.window
             && let Some(c) = data.get(w.byte as usize..).and_then(|d| d.first_chunk::<8>())
         {
-            let word = if w.big_endian { u64::from_be_bytes(*c) } else { u64::from_le_bytes(*c) };
-            u = (word >> w.shift) & w.mask;
+            u = (w.load(c) >> w.shift) & w.mask;
         } else {
             for s in &self.segments {
                 let mask = ((1u16 << s.nbits) - 1) as u8;
