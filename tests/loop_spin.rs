@@ -39,5 +39,12 @@ fn a_spinning_loop_sends_and_records_the_same_bits_as_a_sleeping_one() {
     assert!(csv_a.len() > 100_000 && csv_a == csv_b, "the CSVs differ ({} and {} bytes)", csv_a.len(), csv_b.len());
     // Four 1 kHz messages for 1.5 s (the status message is not listed).
     assert_eq!(frames_a.len(), 6_000, "{:?}", &frames_a[..frames_a.len().min(3)]);
-    assert!(frames_a == frames_b, "the CAN frames differ");
+    let first = frames_a.iter().zip(&frames_b).position(|(a, b)| a != b);
+    assert!(
+        frames_a == frames_b,
+        "the CAN frames differ: {} and {} frames, first difference at {first:?}: {:?}",
+        frames_a.len(),
+        frames_b.len(),
+        first.map(|k| (&frames_a[k], &frames_b[k]))
+    );
 }

@@ -94,6 +94,14 @@ impl LoopCounters {
     }
 }
 
+/// Free TX slots an unpaced loop waits for before a tick: more than one
+/// tick writes (its messages, the status, the rig's acks).
+const TICK_FRAMES_HEADROOM: usize = 256;
+
+/// Free input-log slots an unpaced loop waits for: more than the inputs
+/// one tick consumes (the RX ring holds 1024).
+const TICK_INPUTS_HEADROOM: usize = 1_024;
+
 /// Queues a frame for the TX thread; a full ring is counted, not waited on.
 fn push_counted(tx: &mut TxSender, c: &LoopCounters, f: Frame) {
     if tx.push(f).is_err() {
@@ -442,6 +450,11 @@ impl TickIo for QueueIo {
 
     fn rx_rejected(&self) -> u64 {
         self.counters.rx_rejected.load(Ordering::Relaxed)
+    }
+
+    fn has_room(&self) -> bool {
+        self.tx.has_room(TICK_FRAMES_HEADROOM)
+            && self.input_log.as_ref().is_none_or(|l| l.is_abandoned() || l.slots() >= TICK_INPUTS_HEADROOM)
     }
 
     fn io_errors(&self) -> u64 {

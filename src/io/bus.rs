@@ -233,7 +233,10 @@ pub fn tx_thread(
             }
         }
         if n == 0 {
-            if stop.load(Ordering::Relaxed) {
+            // The flag, then the queue again: a frame queued before the
+            // flag was raised is seen, not left behind (the pop above may
+            // have run before the loop's last push).
+            if stop.load(Ordering::Acquire) && queue.is_empty() {
                 return;
             }
             // Producers notify; the timeout only bounds a missed wake-up.

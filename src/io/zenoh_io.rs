@@ -475,7 +475,13 @@ pub fn run(
             put_doc(&pubs.status, &doc, &c);
         }
         if !any {
-            if stop.load(Ordering::Relaxed) && ticks.is_empty() {
+            // The flag first: whatever was queued before it was raised is
+            // then seen by the emptiness checks.
+            if stop.load(Ordering::Acquire)
+                && ticks.is_empty()
+                && statuses.is_empty()
+                && docs.as_ref().is_none_or(|d| d.is_empty())
+            {
                 break;
             }
             // The loop notifies after each tick's pushes; the timeout

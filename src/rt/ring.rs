@@ -129,6 +129,12 @@ impl<T> Sender<T> {
     pub fn slots(&self) -> usize {
         self.ring.slots()
     }
+
+    /// Whether `n` more items fit, or nobody will ever pop them (the
+    /// consumer is gone): what an unpaced producer waits for.
+    pub fn has_room(&self, n: usize) -> bool {
+        self.ring.is_abandoned() || self.ring.slots() >= n
+    }
 }
 
 impl<T> Receiver<T> {

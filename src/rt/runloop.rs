@@ -5,7 +5,9 @@
 //! (`rtrb`). After start-up it allocates nothing, takes no lock and never
 //! blocks except in its own `clock_nanosleep` until the next deadline
 //! (with `spin_ns`, until shortly before it: it then rehearses the tick and
-//! spins to the deadline); a full ring is counted as a drop. Rings, not
+//! spins to the deadline); a full ring is counted as a drop. An unpaced
+//! loop (`fast`) has no deadline to keep: it sleeps instead while a
+//! consumer is behind, so that it drops nothing. Rings, not
 //! MPMC queues: an MPMC push or pop can spin on a slot another thread is
 //! halfway through, and on one CPU a lower-priority thread preempted there
 //! never finishes (a priority inversion that wedged the loop once, in the
@@ -45,6 +47,11 @@ pub trait TickIo {
     /// The measured inputs as of this tick (after `read`).
     fn measured(&self) -> Measured {
         Measured::default()
+    }
+    /// Whether the output queues can take one more tick's writes. Only an
+    /// unpaced loop (`LoopConfig::fast`) asks, and waits for it.
+    fn has_room(&self) -> bool {
+        true
     }
     /// The shaker-rig side as of this tick (after `write`), when there is a rig.
     fn rig(&self) -> Option<RigTick> {
@@ -198,6 +205,22 @@ pub struct LoopReport {
     pub wall_s: f64,
 }
 
+/// How long an unpaced loop waits for its consumers per tick before it
+/// drops (and counts) what does not fit: a consumer that stalls this long
+/// is stuck, and waiting longer would hang the run.
+const FAST_ROOM_WAIT_NS: u64 = 1_000_000_000;
+
+/// An unpaced loop's backpressure: it waits (sleeping, not spinning) until
+/// every queue it writes can take a tick, so that a fast run loses nothing
+/// to a consumer that is slower than the model or was descheduled (a paced
+/// loop never waits: its deadline comes first, and a full queue is a drop).
+fn wait_for_room(io: &dyn TickIo, records: &[ring::Sender<TickRecord>]) {
+    let give_up = clock::now_ns() + FAST_ROOM_WAIT_NS;
+    while !(io.has_room() && records.iter().all(|q| q.has_room(1))) && clock::now_ns() < give_up {
+        clock::sleep_until(clock::now_ns() + 50_000);
+    }
+}
+
 /// Runs the loop until `max_ticks`, `stop`, a model fault or the overrun
 /// policy ends it.
 // Long by design: what runs per tick reads in one body, so that it can be
@@ -238,6 +261,7 @@ pub fn run(
         }
         let deadline = pacer.deadline_ns();
         let (wake, late) = if cfg.fast {
+            wait_for_room(io, records);
             (clock::now_ns(), 0)
         } else {
             wait_for(deadline, cfg.spin_ns, sim, !status.model_faulted);

@@ -5,8 +5,9 @@
 //! 2. [`Session::start`]: start the I/O threads (CAN TX/RX, zenoh, recorder).
 //! 3. [`Session::run`]: the 1 kHz loop on its own thread until its ticks are
 //!    done, a signal, a model fault or the overrun policy ends it.
-//! 4. [`Session::stop`]: stop the I/O threads, wait for each to drain and end
-//!    (no sleeps), write the status document, and return what happened.
+//! 4. [`Session::stop`]: stop the I/O threads in the order the data flows
+//!    (bus, recorder, zenoh), wait for each to drain and end (no sleeps),
+//!    write the status document, and return what happened.
 //!
 //! The parts (bus, zenoh, recorder) are small types of their own; this
 //! module only orders them. It prints nothing but warnings the parts
@@ -166,7 +167,7 @@ pub struct Session {
     shaker: Option<ShakerRig>,
     dt_tick_s: f64,
     stop_loop: Arc<AtomicBool>,
-    stop_io: Arc<AtomicBool>,
+    stops: IoStops,
     counters: Arc<BusCounters>,
     loop_counters: Arc<LoopCounters>,
     bus: Option<BusPart>,
@@ -227,7 +228,7 @@ impl Session {
         let sim = super::build(params, scenario, launch.mount, terrain, duration_s)?;
         let mut ticks = super::ticks_for(duration_s, scenario.dt_tick_s);
         let stop_loop = stop_on_signals()?;
-        let stop_io = Arc::new(AtomicBool::new(false));
+        let stops = IoStops::default();
         let counters = Arc::new(BusCounters::default());
         let db = load_dbc(launch.can.as_ref().and_then(|c| c.dbc.as_deref()))?;
         let shaker = shaker_of(&launch)?;
@@ -249,7 +250,7 @@ impl Session {
         let (mut w, ends) = Wiring::new(&launch, &db, params, scenario, &counters, shaker.as_ref(), opts)?;
         // One zenoh session serves the publisher thread and a CAN-over-zenoh bus.
         let mut zenoh = match &launch.zenoh {
-            Some(z) => Some(ZenohPart::open(z, Arc::clone(&stop_io))?),
+            Some(z) => Some(ZenohPart::open(z, Arc::clone(&stops.zenoh))?),
             None => None,
         };
         // The loop's record and status rings, to the recorder (and zenoh).
@@ -260,7 +261,7 @@ impl Session {
                 let b = open_bus(&can.interface, zenoh.as_ref().and_then(|z| z.bus_session()), Delivery::Lossy)?;
                 let log = (launch.mcap.is_some() || can.candump_log.is_some()).then(|| Arc::clone(&bus_log));
                 let decoder = InputDecoder::new(db.clone());
-                Some(BusPart::new(b, ends, decoder, log, Arc::clone(&counters), Arc::clone(&stop_io)))
+                Some(BusPart::new(b, ends, decoder, log, Arc::clone(&counters), Arc::clone(&stops.bus)))
             }
             None => None,
         };
@@ -293,7 +294,7 @@ impl Session {
             shaker.is_some().then_some(ticks),
             capture,
             Box::new(Silent),
-            Arc::clone(&stop_io),
+            Arc::clone(&stops.recorder),
             foxglove_tap,
         )?;
         let qio = w.qio.take().ok_or(RunError::Invalid("the loop's I/O was taken twice".into()))?;
@@ -323,7 +324,7 @@ impl Session {
             launch,
             shaker,
             stop_loop,
-            stop_io,
+            stops,
             counters,
             loop_counters,
             bus,
@@ -403,18 +404,30 @@ impl Session {
     }
 
     /// Stops the I/O threads, waits for each, writes the status document.
+    /// Each part stops only once every part feeding it has ended
+    /// ([`IoStops`]): the bus threads, then the recorder (it logs what they
+    /// sent and received), then zenoh (it publishes what the recorder
+    /// forwards).
     pub fn stop(mut self) -> Result<Outcome, RunError> {
         // Without run(), stop the loop's side unstarted.
         self.looped = None;
-        self.stop_io.store(true, Ordering::Relaxed);
+        self.stops.bus.store(true, Ordering::Release);
         let decoder = self.bus.take().and_then(BusPart::join);
-        let zenoh = self.zenoh.take().map(ZenohPart::join);
+        self.stops.recorder.store(true, Ordering::Release);
         let recorded = match self.recorder_thread.take() {
-            Some(h) => h.join().map_err(|_| RunError::Panicked("recorder"))??,
-            None => {
-                Recorded { history: Default::default(), candump_lines: 0, mcap: None, monitor: None, response: None }
-            }
+            Some(h) => h.join().map_err(|_| RunError::Panicked("recorder")).and_then(|r| r),
+            None => Ok(Recorded {
+                history: Default::default(),
+                candump_lines: 0,
+                mcap: None,
+                monitor: None,
+                response: None,
+            }),
         };
+        // zenoh ends whatever the recorder's result: no thread outlives stop.
+        self.stops.zenoh.store(true, Ordering::Release);
+        let zenoh = self.zenoh.take().map(ZenohPart::join);
+        let recorded = recorded?;
         let (report, rt_notes, rig_last) =
             self.finished.take().ok_or(RunError::Invalid("stop() before run()".into()))?;
         let foxglove = self.foxglove.take().map(|f| {
@@ -449,6 +462,17 @@ impl Session {
         }
         Ok(outcome)
     }
+}
+
+/// The I/O parts' stop flags, one per part, raised in [`Session::stop`] in
+/// the order the data flows. One shared flag lost frames: the recorder saw
+/// it with the bus log empty and finished while the TX thread was still
+/// sending its last batch, whose log lines then had no reader.
+#[derive(Default)]
+struct IoStops {
+    bus: Arc<AtomicBool>,
+    recorder: Arc<AtomicBool>,
+    zenoh: Arc<AtomicBool>,
 }
 
 /// A stop flag that SIGINT and SIGTERM raise: the loop winds down and the
@@ -677,4 +701,76 @@ fn recorder_part(
         rate_hz: launch.rate_hz,
         stop,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // tests fail loudly by design
+    use super::*;
+    use crate::can::Frame;
+    use crate::io::bus::{Bus, BusError, RxItem};
+    use std::time::Duration;
+
+    /// A bus that takes this long per frame: the TX thread falls behind
+    /// the loop.
+    struct LaggingBus(Duration);
+
+    impl Bus for LaggingBus {
+        fn send(&self, _: &Frame) -> Result<(), BusError> {
+            std::thread::sleep(self.0);
+            Ok(())
+        }
+        fn recv(&self, timeout: Duration) -> Result<Option<RxItem>, BusError> {
+            std::thread::sleep(timeout);
+            Ok(None)
+        }
+        fn name(&self) -> &str {
+            "lagging"
+        }
+    }
+
+    /// Runs `duration_s` of travel sending four 1 kHz messages over a bus
+    /// that takes `per_frame` per frame; returns the frames sent, the
+    /// candump lines the recorder counted and the lines in the file.
+    fn lagging_run(name: &str, duration_s: f64, per_frame: Duration, fast: bool) -> (u64, u64, u64) {
+        let dir = std::env::temp_dir().join(format!("roller-hil-unit-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("launch.toml");
+        let text = format!(
+            "[session]\nscenario = \"travel\"\nmount = \"rubber\"\nduration = {duration_s}\n\
+             [can]\ninterface = \"null\"\ncandump_log = \"frames.log\"\n\
+             send = [\"SEAT_ACCEL\", \"CAB_ANGULAR_ACCEL\", \"CAB_FLOOR_ACCEL_A\", \"CAB_FLOOR_ACCEL_B\"]\n"
+        );
+        let launch = crate::config::launch::parse_launch(&file, &text).unwrap();
+        let (params, _, scenario) = crate::config::rig::embedded("travel").unwrap();
+        let scenario = at_rate(scenario, launch.rate_hz);
+        let opts = RunOptions { fast, ..RunOptions::default() };
+        let mut s = Session::open(launch, &text, &params, &scenario, &opts).unwrap();
+        s.bus = s.bus.take().map(|b| b.over(Arc::new(LaggingBus(per_frame))));
+        s.start().unwrap();
+        s.run().unwrap();
+        let o = s.stop().unwrap();
+        let logged = std::fs::read_to_string(dir.join("frames.log")).unwrap().lines().count() as u64;
+        (o.counters.tx_frames.load(Ordering::Relaxed), o.recorded.candump_lines, logged)
+    }
+
+    /// The regression: the recorder shared the bus threads' stop flag, saw
+    /// it with the bus log empty and finished while the TX thread was still
+    /// sending; the frames it sent after that never reached the candump log
+    /// (CI, one core busy: a spinning and a sleeping run logged different
+    /// frames).
+    #[test]
+    fn frames_sent_after_the_loop_ended_still_reach_the_candump_log() {
+        // 1 ms a frame, four frames a tick: TX is still sending at stop.
+        assert_eq!(lagging_run("lagging-bus", 0.1, Duration::from_millis(1), false), (400, 400, 400));
+    }
+
+    /// The regression: an unpaced replay filled the 8192-frame TX ring
+    /// before a descheduled TX thread ran (four tests in parallel) and
+    /// dropped the rest: 8170 of 16 000 setpoint frames went out.
+    #[test]
+    fn a_fast_run_waits_for_a_slow_bus_instead_of_dropping_frames() {
+        // 2500 ticks of four frames: more than the ring, sent slower than the model.
+        assert_eq!(lagging_run("lagging-fast", 2.5, Duration::from_micros(20), true), (10_000, 10_000, 10_000));
+    }
 }

@@ -121,7 +121,7 @@ impl RecorderPart {
                 | self.drain_bus_log(&mut buf, &mut lines)?
                 | self.drain_statuses(&mut history)?;
             if !any {
-                if self.stop.load(Ordering::Relaxed) && self.all_empty() {
+                if self.stop.load(Ordering::Acquire) && self.all_empty() {
                     return self.finish(history, lines);
                 }
                 std::thread::sleep(std::time::Duration::from_millis(2));

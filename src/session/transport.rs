@@ -162,6 +162,15 @@ impl BusPart {
     }
 }
 
+#[cfg(test)]
+impl BusPart {
+    /// The same part over another bus (a test's misbehaving one).
+    pub(super) fn over(mut self, bus: Arc<dyn Bus>) -> Self {
+        self.bus = bus;
+        self
+    }
+}
+
 /// The sink out of its shared slot (`None` if a handler panicked holding it).
 fn take_sink(shared: &Mutex<Option<RxSink>>) -> Option<RxSink> {
     shared.lock().ok()?.take()
