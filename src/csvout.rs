@@ -57,63 +57,123 @@ fn push_exp(buf: &mut Vec<u8>, digits: &mut zmij::Buffer, v: f64) {
 /// `e`, exponent sign and three digits are 24 bytes.
 const EXP_TEXT_MAX: usize = 32;
 
+/// Room for zmij's text (at most 24 bytes) with the slack that lets the
+/// layout read and write fixed-length runs.
+const TEXT_PAD: usize = 48;
+
 /// Rewrites zmij's text into `{:e}` layout in `out`; returns its length.
 /// zmij writes `[-]iii.fff` for decimal exponents −5 ..= 15 (`1200.0`,
 /// `0.000012345`) and `[-]d[.ddd]e[+-]x` otherwise (`1.5e+300`), always
-/// with the shortest digits, so no trailing zero after the first digit.
+/// with the shortest digits.
+///
+/// In the fixed form the digits keep their places: `[-]iii.fff` becomes
+/// `[-]i.iifff` by moving the integer digits after the first one a place
+/// up, over the dot. The text is copied into a padded array, where the
+/// dot and the first non-zero digit are found eight bytes at a time and
+/// the digits move in fixed-length runs: the byte scans and copies of each
+/// part this replaced cost more than zmij's own digits.
 fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
-    let (mut m, t) = match text.split_first() {
-        Some((b'-', rest)) => (1, rest),
-        _ => (0, text),
-    };
+    // zmij's longest text is 24 bytes; the clamp keeps any text in bounds.
+    let len = text.len().min(EXP_TEXT_MAX - 4);
+    let mut t = [b'0'; TEXT_PAD];
+    // Eight bytes at a time, each a fixed-length copy (one move; a copy of
+    // the text's own length is a `memcpy` call), then the last few.
+    let words = len / 8;
+    for i in 0..words {
+        t[8 * i..8 * i + 8].copy_from_slice(&text[8 * i..8 * i + 8]);
+    }
+    t[8 * words..len].iter_mut().zip(&text[8 * words..len]).for_each(|(d, s)| *d = *s);
+    let m = usize::from(t[0] == b'-');
     out[0] = b'-';
-    if let Some(e) = t.iter().position(|&c| c == b'e') {
-        // Already `d[.ddd]`: copy it and the exponent, less any `+`.
-        let exp = &t[e + 1..];
-        let m = put(out, m, &t[..e + 1]);
-        return put(out, m, exp.strip_prefix(b"+").unwrap_or(exp));
+    let (dot, e) = (find(&t, len, b'.'), find(&t, len, b'e'));
+    if e < len {
+        return sci_layout(&t[m..e], &t[e + 1..len], out, m);
     }
-    let dot = t.iter().position(|&c| c == b'.').unwrap_or(t.len());
-    let (int, frac) = (&t[..dot], t.get(dot + 1..).unwrap_or_default());
-    let frac = without_trailing_zeros(frac);
-    // The significant digits are `int` then `frac` without the zeros at
-    // either end; the exponent is where the first of them sits.
-    let (first, rest, exp): (u8, [&[u8]; 2], i64) = match int {
-        [b'0'] => {
-            let lz = frac.iter().take_while(|&&c| c == b'0').count();
-            match frac.get(lz) {
-                Some(&d) => (d, [&[], &frac[lz + 1..]], -(lz as i64) - 1),
-                None => (b'0', [&[], &[]], 0), // not reached: v ≠ 0
-            }
+    let dot = dot.min(len);
+    let (first, exp) = if t[m] != b'0' {
+        out[..EXP_TEXT_MAX].copy_from_slice(&t[..EXP_TEXT_MAX]);
+        // [-]iii.fff → [-]i.iifff: the digits after the first integer one
+        // move up over the dot, the fraction's stay where they are.
+        for i in (m + 1..dot).rev() {
+            out[i + 1] = t[i];
         }
-        [d, tail @ ..] if frac.is_empty() => (*d, [without_trailing_zeros(tail), &[]], int.len() as i64 - 1),
-        [d, tail @ ..] => (*d, [tail, frac], int.len() as i64 - 1),
-        [] => (b'0', [&[], &[]], 0), // not reached: zmij writes a digit before the dot
+        (m, dot as i64 - m as i64 - 1)
+    } else {
+        // [-]0.000ddd → [-]d.dd: the digits from the first non-zero one.
+        let f = first_nonzero(&t, dot + 1, len);
+        // At most 16 more digits; f + 1 + 17 ≤ len + 17 < TEXT_PAD.
+        out[m + 2..m + 19].copy_from_slice(&t[f + 1..f + 18]);
+        out[m] = t[f];
+        (f, -(f.saturating_sub(dot) as i64))
     };
-    out[m] = first;
-    m += 1;
-    if !rest[0].is_empty() || !rest[1].is_empty() {
-        out[m] = b'.';
-        m = put(out, m + 1, rest[0]);
-        m = put(out, m, rest[1]);
+    // The digits after the first run from out[m + 2]; the shortest digits
+    // end in a non-zero one except for a fixed form's `.0` and an
+    // integer's zeros (`1200.0`), which go.
+    let dots = usize::from(first < dot && dot < len);
+    let mut rest = len - first - 1 - dots;
+    while rest > 0 && out[m + 1 + rest] == b'0' {
+        rest -= 1;
     }
-    out[m] = b'e';
-    m + 1 + write_int(&mut out[m + 1..], exp)
+    let mut end = m + 1;
+    if rest > 0 {
+        out[m + 1] = b'.';
+        end = m + 2 + rest;
+    }
+    out[end] = b'e';
+    end + 1 + write_int(&mut out[end + 1..], exp)
 }
 
-/// Copies `bytes` into `out` at `m`; returns the end. A plain loop: an
-/// iterator chain or a variable-length `copy_from_slice` (a `memcpy`
-/// call) costs more than these few bytes.
-fn put(out: &mut [u8; EXP_TEXT_MAX], mut m: usize, bytes: &[u8]) -> usize {
-    for &c in bytes {
-        out[m] = c;
-        m += 1;
+/// zmij's scientific form `d[.ddd]` and exponent `[+-]x` as `{:e}`'s.
+fn sci_layout(digits: &[u8], exp: &[u8], out: &mut [u8; EXP_TEXT_MAX], m: usize) -> usize {
+    let mut at = m;
+    for &c in digits.iter().chain(b"e").chain(exp.strip_prefix(b"+").unwrap_or(exp)) {
+        out[at] = c;
+        at += 1;
     }
-    m
+    at
 }
 
-fn without_trailing_zeros(digits: &[u8]) -> &[u8] {
-    &digits[..digits.len() - digits.iter().rev().take_while(|&&c| c == b'0').count()]
+/// Every byte `0x7f`, and every byte's high bit.
+const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+const HIGH: u64 = 0x8080_8080_8080_8080;
+
+/// Bytes `8i .. 8i + 8` of `t` as one little-endian word.
+fn word(t: &[u8; TEXT_PAD], i: usize) -> u64 {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&t[8 * i..8 * i + 8]);
+    u64::from_le_bytes(b)
+}
+
+/// The high bit of every byte of `x` that is not zero: exact, as the sum
+/// of a byte's low seven bits and `0x7f` cannot carry into the next byte.
+fn nonzero_bytes(x: u64) -> u64 {
+    (((x & LOW7) + LOW7) | x) & HIGH
+}
+
+/// Where `c` first is in `t[..len]` (`len` when it is not), eight bytes
+/// at a time (zmij's text is at most 24 bytes).
+fn find(t: &[u8; TEXT_PAD], len: usize, c: u8) -> usize {
+    for i in 0..4 {
+        let hits = !nonzero_bytes(word(t, i) ^ (u64::from(c) * 0x0101_0101_0101_0101)) & HIGH;
+        if hits != 0 {
+            return (8 * i + hits.trailing_zeros() as usize / 8).min(len);
+        }
+    }
+    len
+}
+
+/// The first byte of `t[from..len]` other than `0` (`len − 1` if none).
+fn first_nonzero(t: &[u8; TEXT_PAD], from: usize, len: usize) -> usize {
+    for i in from / 8..4 {
+        let mut digits = nonzero_bytes(word(t, i) ^ 0x3030_3030_3030_3030);
+        if i == from / 8 {
+            digits &= !0u64 << (8 * (from % 8));
+        }
+        if digits != 0 {
+            return (8 * i + digits.trailing_zeros() as usize / 8).min(len.saturating_sub(1));
+        }
+    }
+    len.saturating_sub(1)
 }
 
 /// Appends `out[..m]`: one fixed-size copy into reserved room instead of
@@ -170,10 +230,44 @@ fn push_int(buf: &mut Vec<u8>, v: i64) {
     buf.extend_from_slice(&out[..n]);
 }
 
+/// `10^k` for `k = 0 ..= 9` ([`time_decimals`]'s range), exact in both types.
+const POW10: [u64; 10] = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000, 1_000_000_000];
+
+/// Appends `v` with `decimals` places, exactly as `{:.*}` writes it. A tick
+/// time `k·dt` at `time_decimals(dt)` places is within a rounding of an
+/// integer number `n` of units of the last place, and then std's rounding
+/// of `v`'s exact value is `n` too: `n` is written with integer arithmetic
+/// (std's exact-precision formatting was a tenth of the CSV writer's
+/// time). Anything else, or a negative or non-finite `v`, goes to std.
+fn push_decimals(buf: &mut Vec<u8>, v: f64, decimals: usize) {
+    let Some(&unit) = POW10.get(decimals) else {
+        return push_fmt(buf, format_args!("{v:.decimals$}"));
+    };
+    let scaled = v * unit as f64;
+    let n = scaled.round();
+    // |scaled − n| < 1/4 and scaled < 2^50 (its rounding error ≤ 2^-3):
+    // the exact v·10^decimals is within 3/8 of n, so it rounds to n.
+    if !(v.is_sign_positive() && scaled < (1u64 << 50) as f64 && (scaled - n).abs() < 0.25) {
+        return push_fmt(buf, format_args!("{v:.decimals$}"));
+    }
+    let n = n as u64;
+    push_int(buf, (n / unit) as i64);
+    if decimals > 0 {
+        let mut frac = [b'0'; 10];
+        frac[0] = b'.';
+        let mut rest = n % unit;
+        for d in frac[1..=decimals].iter_mut().rev() {
+            *d = b'0' + (rest % 10) as u8;
+            rest /= 10;
+        }
+        buf.extend_from_slice(&frac[..=decimals]);
+    }
+}
+
 /// Appends one record (with newline) to `buf`: ASCII text.
 pub fn push_row(buf: &mut Vec<u8>, o: &TickOutputs, t_decimals: usize) {
     let mut digits = zmij::Buffer::new();
-    push_fmt(buf, format_args!("{:.*}", t_decimals, o.t_s));
+    push_decimals(buf, o.t_s, t_decimals);
     let mut f = |buf: &mut Vec<u8>, v: f64| {
         buf.push(b',');
         push_exp(buf, &mut digits, v);
@@ -212,6 +306,34 @@ mod tests {
         assert!(row.starts_with("1.234,"));
         assert_eq!(time_decimals(1e-3), 3);
         assert_eq!(time_decimals(2.5e-4), 5);
+    }
+
+    /// `push_decimals` writes exactly what `{:.*}` writes: tick times at
+    /// every rate `time_decimals` allows, their neighbours, and values that
+    /// are not tick times (which std writes).
+    #[test]
+    fn tick_time_text_is_std_text() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut cases: Vec<(f64, usize)> = Vec::new();
+        for dt in [1e-3, 2.5e-4, 5e-4, 1e-4, 0.01, 0.1, 1.0, 1.0 / 1024.0, 2e-5, 1e-9] {
+            let d = time_decimals(dt);
+            for _ in 0..20_000 {
+                let k: u64 = rng.random_range(0..200_000_000);
+                let t = k as f64 * dt;
+                cases.extend([(t, d), (t.next_up(), d), (t.next_down(), d)]);
+            }
+        }
+        for d in 0..=10 {
+            cases.extend((0..5_000).map(|_| (rng.random_range(-1e6..1e6), d)));
+            cases.extend([0.5, 1.5, 2.5, 0.125, 1e15, 1e16, 0.0, -0.0, f64::NAN, f64::INFINITY].map(|v| (v, d)));
+        }
+        let mut got = Vec::new();
+        for (v, d) in cases {
+            got.clear();
+            push_decimals(&mut got, v, d);
+            assert_eq!(std::str::from_utf8(&got).unwrap(), format!("{v:.d$}"), "{v:e} at {d} places");
+        }
     }
 
     /// `push_exp` writes exactly what `{:e}` writes: random bit patterns
