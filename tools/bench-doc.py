@@ -5,6 +5,7 @@
     python3 tools/bench-doc.py --check    # exit 1 if docs/benchmarks.md is out of date
 
 Reads tick.json, loop.json and transport.json (written by `cargo bench`),
+instructions.json (written by `python3 benches/instructions.py`),
 chaos.md (written by `python3 benches/chaos.py`) and study-*.md (the
 `study.md` of `roller-hil study`). A missing file gives a "not measured"
 note instead of a table. The explanations come from the benches' `//!`
@@ -197,6 +198,30 @@ def tick_section():
             f"and {n['travel_rubber_median_end_us']} µs at the end "
             f"({100 * n['relative_drift']:.2f} %).",
         )
+    return "\n".join(s) + "\n"
+
+
+def instructions_section():
+    d = load_json("instructions.json")
+    s = ["## Instructions per tick", ""]
+    s.append(
+        "`python3 benches/instructions.py` counts the instructions of `roller-hil simulate` "
+        "with callgrind, split between the model thread and the CSV thread, per tick. A count "
+        "does not move with the load on the host, so it shows a change of 1 % that the timings "
+        "above cannot; it is not a time (a division counts as one instruction). "
+        "Results: `benches/results/instructions.json`."
+    )
+    s.append("")
+    if d is None:
+        return "\n".join(s) + "\n" + not_measured("instructions.json", "python3 benches/instructions.py")
+    rows = [
+        [r["scenario"], r["mount"], group(r["model_thread_instructions_per_tick"]),
+         group(r["csv_thread_instructions_per_tick"]), f"{r['duration_s']:g} s"]
+        for r in d.get("runs", [])
+    ]
+    s.append(table(["scenario", "mount", "model thread, instr/tick", "CSV thread, instr/tick", "span"], rows))
+    s.append("")
+    s.append(f"- Measured at commit `{d.get('commit', '?')}` with {d.get('tool', 'callgrind')}.")
     return "\n".join(s) + "\n"
 
 
@@ -522,6 +547,7 @@ def document():
             ["section", "command", "results file"],
             [
                 ["[Tick cost](#tick-cost)", "`cargo bench --bench tick`", "`tick.json`"],
+                ["[Instructions per tick](#instructions-per-tick)", "`python3 benches/instructions.py`", "`instructions.json`"],
                 ["[Loop timing](#loop-timing)", "`cargo bench --bench loop`", "`loop.json`"],
                 ["[Transport](#transport)", "`cargo bench --bench transport`", "`transport.json`"],
                 ["[Against the NumPy peer](#against-the-numpy-peer)", "`python3 benches/peer_ratio.py`", "`peer_ratio.json`"],
@@ -531,6 +557,7 @@ def document():
         ),
         "",
         tick_section(),
+        instructions_section(),
         loop_section(),
         transport_section(),
         peer_section(),
