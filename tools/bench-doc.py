@@ -106,19 +106,23 @@ def paragraph(s, text):
     s.append(text)
 
 
+def heading(title, text):
+    """A section's heading and its opening paragraph, as lines."""
+    return [f"## {title}", "", text, ""]
+
+
 def tick_section():
     d = load_json("tick.json")
-    s = ["## Tick cost", ""]
-    s.append(
+    s = heading(
+        "Tick cost",
         "`cargo bench --bench tick` measures the cost of one 1 ms control tick "
         "(median, p99, max) for each scenario × mount, the RK4 substeps included "
         "(4 per tick in compaction), and the real-time factor of a full 55 s "
         "offline run. Timing is per tick with a monotonic clock after a warm-up "
         "past the start-up ramp. Travel/rubber is measured first and again last, "
         "so the machine's drift during the run is visible in the same file. "
-        "Results: `benches/results/tick.json`."
+        "Results: `benches/results/tick.json`.",
     )
-    s.append("")
     if d is None:
         return "\n".join(s) + "\n" + not_measured("tick.json", "cargo bench --bench tick")
     t = d.get("targets", {})
@@ -203,15 +207,14 @@ def tick_section():
 
 def instructions_section():
     d = load_json("instructions.json")
-    s = ["## Instructions per tick", ""]
-    s.append(
+    s = heading(
+        "Instructions per tick",
         "`python3 benches/instructions.py` counts the instructions of `roller-hil simulate` "
         "with callgrind, split between the model thread and the CSV thread, per tick. A count "
         "does not move with the load on the host, so it shows a change of 1 % that the timings "
         "above cannot; it is not a time (a division counts as one instruction). "
-        "Results: `benches/results/instructions.json`."
+        "Results: `benches/results/instructions.json`.",
     )
-    s.append("")
     if d is None:
         return "\n".join(s) + "\n" + not_measured("instructions.json", "python3 benches/instructions.py")
     rows = [
@@ -476,16 +479,15 @@ def chaos_section():
 
 def peer_section():
     d = load_json("peer_ratio.json")
-    s = ["## Against the NumPy peer", ""]
-    s.append(
+    s = heading(
+        "Against the NumPy peer",
         "`python3 benches/peer_ratio.py` runs `simulate` and the independent "
         "NumPy implementation of MODEL.md travel (`benches/peer/`, written from "
         "the contract alone) on the same terrain file over the same span, and "
         "compares their CPU seconds (getrusage of each child; roller-hil's "
         "fastest of several runs) and their seat histories. Results: "
-        "`benches/results/peer_ratio.json`."
+        "`benches/results/peer_ratio.json`.",
     )
-    s.append("")
     if d is None:
         return "\n".join(s) + "\n" + not_measured("peer_ratio.json", "python3 benches/peer_ratio.py")
     s.append(
