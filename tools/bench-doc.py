@@ -93,8 +93,10 @@ def met(ok):
     return "met" if ok else "**not met**"
 
 
-def not_measured(what, command):
-    return f"_Not measured: `benches/results/{what}` is missing. Run `{command}`, then this script._\n"
+def not_measured(s, what, command):
+    """The section `s` (its lines so far) ending in a note that `what` is missing."""
+    note = f"_Not measured: `benches/results/{what}` is missing. Run `{command}`, then this script._\n"
+    return "\n".join(s) + "\n" + note
 
 
 # ---------------------------------------------------------------- sections
@@ -124,7 +126,7 @@ def tick_section():
         "Results: `benches/results/tick.json`.",
     )
     if d is None:
-        return "\n".join(s) + "\n" + not_measured("tick.json", "cargo bench --bench tick")
+        return not_measured(s, "tick.json", "cargo bench --bench tick")
     t = d.get("targets", {})
     ticks = d.get("ticks", [])
     travel = [r for r in ticks if r["scenario"] == "travel"]
@@ -216,7 +218,7 @@ def instructions_section():
         "Results: `benches/results/instructions.json`.",
     )
     if d is None:
-        return "\n".join(s) + "\n" + not_measured("instructions.json", "python3 benches/instructions.py")
+        return not_measured(s, "instructions.json", "python3 benches/instructions.py")
     rows = [
         [r["scenario"], r["mount"], group(r["model_thread_instructions_per_tick"]),
          group(r["csv_thread_instructions_per_tick"]), f"{r['duration_s']:g} s"]
@@ -255,7 +257,7 @@ def loop_section():
     )
     s.append("")
     if d is None:
-        return "\n".join(s) + "\n" + not_measured("loop.json", "cargo bench --bench loop")
+        return not_measured(s, "loop.json", "cargo bench --bench loop")
     lp, ct = d.get("loop", {}), d.get("cyclictest", {})
     lat, comp = lp.get("lateness_us", {}), lp.get("compute_us", {})
     s.append(
@@ -357,7 +359,7 @@ def transport_section():
     )
     s.append("")
     if d is None:
-        return "\n".join(s) + "\n" + not_measured("transport.json", "cargo bench --bench transport")
+        return not_measured(s, "transport.json", "cargo bench --bench transport")
     rows = []
     ll = d.get("low_latency_transport", {})
     for label, z, c, b in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {}), d.get("bridge_path", {})),
@@ -469,7 +471,7 @@ def chaos_section():
     )
     s.append("")
     if not os.path.exists(path):
-        return "\n".join(s) + "\n" + not_measured("chaos.md", "python3 benches/chaos.py")
+        return not_measured(s, "chaos.md", "python3 benches/chaos.py")
     body = read_text(path).strip().splitlines()
     if body and body[0].startswith("# "):
         body = body[1:]  # its own title; this section has one
@@ -489,7 +491,7 @@ def peer_section():
         "`benches/results/peer_ratio.json`.",
     )
     if d is None:
-        return "\n".join(s) + "\n" + not_measured("peer_ratio.json", "python3 benches/peer_ratio.py")
+        return not_measured(s, "peer_ratio.json", "python3 benches/peer_ratio.py")
     s.append(
         table(
             ["simulated", "roller-hil", "peer", "ratio", "seat agreement (nRMS, 5 s .. end)"],
@@ -520,7 +522,7 @@ def study_section():
     )
     s.append("")
     if not files:
-        return "\n".join(s) + "\n" + not_measured("study-*.md", "roller-hil study --scenario travel --seeds 16")
+        return not_measured(s, "study-*.md", "roller-hil study --scenario travel --seeds 16")
     for f in files:
         name = os.path.basename(f)[len("study-"):-len(".md")]
         m = re.fullmatch(r"(.+)-seeds(\d+)", name)
