@@ -62,3 +62,19 @@ fn replaying_a_recorded_rig_session_reproduces_every_setpoint_and_state() {
     let _g = serial();
     rig_peers::replay_reproduces_the_session(link(10), "crc-corrupt");
 }
+
+/// `tests/data/shaker-vm.toml` is the shipped rig with the guest's
+/// watchdogs and nothing else changed (comments aside): the helper that
+/// makes the hydraulic rig's guest copy makes the same file.
+#[test]
+fn the_guest_rig_file_is_the_shipped_one_with_wider_watchdogs_only() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let settings = |t: &str| -> Vec<String> {
+        t.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect()
+    };
+    let made = rig_peers::vm_rig_text(&root.join("rig/shaker-4post.toml"));
+    let fixture = std::fs::read_to_string(root.join("tests/data/shaker-vm.toml")).unwrap();
+    assert_eq!(settings(&made), settings(&fixture));
+    let shipped = std::fs::read_to_string(root.join("rig/shaker-4post.toml")).unwrap();
+    assert_ne!(settings(&made), settings(&shipped), "the watchdogs were widened");
+}

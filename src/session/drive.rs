@@ -211,7 +211,7 @@ impl ResponseCapture {
         if in_play(r.outputs.tick) && (g.state != RigState::Running || g.fade < 1.0 - 1e-12) {
             self.not_full_gain += 1;
             if g.state != RigState::Running && self.fault.is_none() {
-                self.fault = Some(format!("{:?} ({:?})", g.state, g.cause));
+                self.fault = Some(format!("{} ({})", g.state.name(), g.cause.map_or("no cause", FaultCause::name)));
             }
         }
         for f in &g.floor_samples[..usize::from(g.floor_sample_count).min(g.floor_samples.len())] {

@@ -760,6 +760,35 @@ pub fn replay_reproduces_the_session(link: Link, flag: &str) {
     }
 }
 
+/// The watchdog keys `tests/data/shaker-vm.toml` widens for the guest,
+/// with its values; every other line of a shipped rig file stays.
+pub const VM_WATCHDOGS: [(&str, &str); 3] =
+    [("heartbeat_timeout_s", "0.3"), ("feedback_timeout_s", "0.12"), ("max_consecutive_overruns", "200")];
+
+/// The shipped rig file `shipped` with the guest's watchdogs
+/// ([`VM_WATCHDOGS`]), as `tests/data/shaker-vm.toml` is of
+/// `rig/shaker-4post.toml`: text, so that nothing else can change.
+pub fn vm_rig_text(shipped: &Path) -> String {
+    let text = std::fs::read_to_string(shipped).unwrap();
+    let mut out = String::with_capacity(text.len());
+    let mut found = [0; VM_WATCHDOGS.len()];
+    for line in text.lines() {
+        let key = line.split('=').next().unwrap_or("").trim();
+        match VM_WATCHDOGS.iter().position(|(k, _)| *k == key) {
+            Some(i) => {
+                found[i] += 1;
+                out.push_str(&format!("{key} = {}\n", VM_WATCHDOGS[i].1));
+            }
+            None => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    assert_eq!(found, [1; VM_WATCHDOGS.len()], "{}: each watchdog key once", shipped.display());
+    out
+}
+
 /// Drive-file iteration on the servo-hydraulic rig: the emulator first,
 /// then `drive identify` (20 s of noise, 2.048 s segments) and three
 /// updates of `drive iterate` on a 4 s travel target (floors only). Light
@@ -767,34 +796,31 @@ pub fn replay_reproduces_the_session(link: Link, flag: &str) {
 /// frames and the coarse FRF smears the cab's modes: the workflow must
 /// finish without a fault and the worst channel's error fall to at most
 /// `fall` × its first value (measured here: 91 % -> 47 %).
+///
+/// The rig is the shipped hydraulic file with the guest's watchdogs
+/// ([`vm_rig_text`]): with the shipped 10 overruns in a row, one 10 ms
+/// stall of the guest beside a busy core faulted `identify` in CI. A step
+/// that a stall still spoils (killed at its limit, or a transient fault:
+/// the link's or the host's timing) is retaken once, and says so.
 pub fn drive_iteration(link: Link, name: &str, fall: f64) {
     let dir = common::tmpdir(name);
-    let rig = root().join("rig/shaker-4post-hydraulic.toml");
+    let rig = dir.join("shaker-hydraulic-vm.toml");
+    std::fs::write(&rig, vm_rig_text(&root().join("rig/shaker-4post-hydraulic.toml"))).unwrap();
     let launch = write_launch_with(&link, &dir, 10.0, true, "", &rig);
-    let emu = emulator(&launch, &dir, 150.0, &[]);
-    let run = |args: &[&str], what: &str, limit_s: f64| {
-        let o = bounded(limit_s).args(args).stdout(Stdio::null()).stderr(Stdio::piped()).output().unwrap();
-        eprintln!("--- {what} ({}):\n{}", o.status, String::from_utf8_lossy(&o.stderr));
-        o
-    };
+    let emu = emulator(&launch, &dir, 200.0, &[]);
     let (l, frf) = (launch.display().to_string(), dir.join("frf.json").display().to_string());
-    let o = run(
-        &["drive", "identify", &l, "--duration", "20", "--segment", "2.048", "--out", &frf, "-q"],
-        "identify",
-        60.0,
-    );
+    let identify = ["drive", "identify", &l, "--duration", "20", "--segment", "2.048", "--out", &frf, "-q"];
+    let o = play_retaken(&identify, "identify", 60.0, |_| None);
     assert!(o.status.success(), "identify");
     let sim = dir.join("sim.csv").display().to_string();
-    assert!(
-        run(&["simulate", "--scenario", "travel", "--duration", "4", "--out", &sim], "simulate", 30.0).status.success()
-    );
+    let simulate = ["simulate", "--scenario", "travel", "--duration", "4", "--out", &sim];
+    assert!(play_retaken(&simulate, "simulate", 30.0, |_| None).status.success());
     let target = dir.join("target.csv");
     common::floors_only(std::path::Path::new(&sim), &target);
-    let out = dir.join("iter").display().to_string();
-    let t = target.display().to_string();
+    let (out, t) = (dir.join("iter").display().to_string(), target.display().to_string());
     // No replays of lossy plays: here every play loses that many (the
     // replays took the iteration past its time limit beside a busy core).
-    let args = [
+    let iterate = [
         "drive",
         "iterate",
         &l,
@@ -811,9 +837,14 @@ pub fn drive_iteration(link: Link, name: &str, fall: f64) {
         "--out",
         &out,
     ];
-    let o = run(&args, "iterate", 90.0);
+    let summary = dir.join("iter/report/summary.json");
+    let stopped_by_a_stall = |_: &std::process::Output| {
+        let s = std::fs::read_to_string(&summary).ok()?;
+        transient_fault_in(serde_json::from_str::<serde_json::Value>(&s).ok()?["stopped"].as_str()?)
+    };
+    let o = play_retaken(&iterate, "iterate", 90.0, stopped_by_a_stall);
     stop_peer(emu, "emulator");
-    let s = json(&dir.join("iter/report/summary.json"));
+    let s = json(&summary);
     let worst: Vec<f64> = s["iterations"]
         .as_array()
         .unwrap()
@@ -824,4 +855,33 @@ pub fn drive_iteration(link: Link, name: &str, fall: f64) {
     // 0: converged, 1: not converged; 4 (stopped) is a failure here.
     assert!(matches!(o.status.code(), Some(0 | 1)) && s["stopped"].is_null(), "{s:#}");
     assert!(worst.len() == 1 || worst[worst.len() - 1] <= fall * worst[0], "the error falls: {worst:?}");
+}
+
+/// The transient rig fault (the link's or the host's timing) that `text` names.
+fn transient_fault_in(text: &str) -> Option<String> {
+    let transient = ["HEARTBEAT_LOST", "RIG_FRAME_ERRORS", "STALE_FEEDBACK", "OVERRUNS"];
+    transient.iter().find(|c| text.contains(&format!("({c})"))).map(|c| c.to_string())
+}
+
+/// `roller-hil args` within `limit_s`, retaken once if a stall spoiled it:
+/// killed at its limit, a transient fault on its stderr, or what
+/// `spoiled` finds in its outputs.
+fn play_retaken(
+    args: &[&str],
+    what: &str,
+    limit_s: f64,
+    spoiled: impl Fn(&std::process::Output) -> Option<String>,
+) -> std::process::Output {
+    let mut take = 1;
+    loop {
+        let o = bounded(limit_s).args(args).stdout(Stdio::null()).stderr(Stdio::piped()).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        eprintln!("--- {what} ({}):\n{err}", o.status);
+        let stall = if killed(&o) { Some("killed at its time limit".to_string()) } else { transient_fault_in(&err) };
+        match stall.or_else(|| spoiled(&o)) {
+            Some(why) if take == 1 => eprintln!("{what}: spoiled by a stall ({why}), retaken"),
+            _ => return o,
+        }
+        take += 1;
+    }
 }
