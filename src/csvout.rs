@@ -36,145 +36,50 @@ pub fn time_decimals(dt_s: f64) -> usize {
 }
 
 /// Appends `v` in Rust's `{:e}` layout (shortest round-trip digits,
-/// `d.ddde<exp>`) from `zmij`'s digits, at a fraction of std's cost (its
-/// float formatting was a quarter of a `simulate` run). zmij (Schubfach)
-/// gives ryu's digits at about half ryu's cost; its own tests compare the
-/// two over 10^8 random bit patterns. The text is std's except where the
-/// last of 17 digits is an exact tie: zmij rounds it half to even, std away
-/// from zero; both read back as the same bits.
-fn push_exp(buf: &mut Vec<u8>, digits: &mut zmij::Buffer, v: f64) {
-    if !v.is_finite() || v == 0.0 {
-        // NaN, ±inf and ±0 are rare; std writes them (`NaN`, `inf`, `-0e0`).
+/// `d.ddde<exp>`) at a fraction of std's cost (its float formatting was a
+/// quarter of a `simulate` run). dragonbox writes that layout itself, with
+/// `E` for `e` (`-1.25E-7`, `4.2E4`), so the text is copied and one byte
+/// changed. It replaced zmij, whose digits cost ~20 % fewer instructions
+/// but come as `[-]iii.fff` for exponents −5 ..= 15: moving them into this
+/// layout cost twice zmij's own digits (callgrind, travel: the CSV thread
+/// went from 12.0 k to 7.8 k instructions per row). Both are Schubfach-family, shortest and
+/// correctly rounded; their digits agreed on 2·10^7 random doubles. The
+/// text is std's except where the last of 17 digits is an exact tie:
+/// these round half to even, std away from zero; both read back as the
+/// same bits.
+fn push_exp(buf: &mut Vec<u8>, digits: &mut dragonbox::Buffer, v: f64) {
+    if v == 0.0 {
+        // Frequent (a travel run's exciter force, the rest state at t = 0).
+        buf.extend_from_slice(if v.is_sign_negative() { b"-0e0" } else { b"0e0" });
+        return;
+    }
+    if !v.is_finite() {
+        // NaN and ±inf are rare; std writes them (`NaN`, `inf`, `-inf`).
         push_fmt(buf, format_args!("{v:e}"));
         return;
     }
+    let text = digits.format_finite(v).as_bytes();
     let mut out = [0u8; EXP_TEXT_MAX];
-    let m = exp_layout(digits.format_finite(v).as_bytes(), &mut out);
-    push_fixed(buf, &out, m);
+    // dragonbox's longest text is 24 bytes; the clamp keeps any in bounds.
+    let len = text.len().min(EXP_TEXT_MAX);
+    // Eight bytes at a time, each a fixed-length copy (a copy of the text's
+    // own length is a `memcpy` call), then the last few.
+    let words = len / 8;
+    for i in 0..words {
+        out[8 * i..8 * i + 8].copy_from_slice(&text[8 * i..8 * i + 8]);
+    }
+    out[8 * words..len].iter_mut().zip(&text[8 * words..len]).for_each(|(d, s)| *d = *s);
+    // The marker is within the last five bytes: `E`, a sign, three digits.
+    let from = len.saturating_sub(5);
+    if let Some(e) = out[from..len].iter().rposition(|&c| c == b'E') {
+        out[from + e] = b'e';
+    }
+    push_fixed(buf, &out, len);
 }
 
 /// Room for any `{:e}` text of a finite double: sign, 17 digits, dot,
 /// `e`, exponent sign and three digits are 24 bytes.
 const EXP_TEXT_MAX: usize = 32;
-
-/// Room for zmij's text (at most 24 bytes) with the slack that lets the
-/// layout read and write fixed-length runs.
-const TEXT_PAD: usize = 48;
-
-/// Rewrites zmij's text into `{:e}` layout in `out`; returns its length.
-/// zmij writes `[-]iii.fff` for decimal exponents −5 ..= 15 (`1200.0`,
-/// `0.000012345`) and `[-]d[.ddd]e[+-]x` otherwise (`1.5e+300`), always
-/// with the shortest digits.
-///
-/// In the fixed form the digits keep their places: `[-]iii.fff` becomes
-/// `[-]i.iifff` by moving the integer digits after the first one a place
-/// up, over the dot. The text is copied into a padded array, where the
-/// dot and the first non-zero digit are found eight bytes at a time and
-/// the digits move in fixed-length runs: the byte scans and copies of each
-/// part this replaced cost more than zmij's own digits.
-fn exp_layout(text: &[u8], out: &mut [u8; EXP_TEXT_MAX]) -> usize {
-    // zmij's longest text is 24 bytes; the clamp keeps any text in bounds.
-    let len = text.len().min(EXP_TEXT_MAX - 4);
-    let mut t = [b'0'; TEXT_PAD];
-    // Eight bytes at a time, each a fixed-length copy (one move; a copy of
-    // the text's own length is a `memcpy` call), then the last few.
-    let words = len / 8;
-    for i in 0..words {
-        t[8 * i..8 * i + 8].copy_from_slice(&text[8 * i..8 * i + 8]);
-    }
-    t[8 * words..len].iter_mut().zip(&text[8 * words..len]).for_each(|(d, s)| *d = *s);
-    let m = usize::from(t[0] == b'-');
-    out[0] = b'-';
-    let (dot, e) = (find(&t, len, b'.'), find(&t, len, b'e'));
-    if e < len {
-        return sci_layout(&t[m..e], &t[e + 1..len], out, m);
-    }
-    let dot = dot.min(len);
-    let (first, exp) = if t[m] != b'0' {
-        out[..EXP_TEXT_MAX].copy_from_slice(&t[..EXP_TEXT_MAX]);
-        // [-]iii.fff → [-]i.iifff: the digits after the first integer one
-        // move up over the dot, the fraction's stay where they are.
-        for i in (m + 1..dot).rev() {
-            out[i + 1] = t[i];
-        }
-        (m, dot as i64 - m as i64 - 1)
-    } else {
-        // [-]0.000ddd → [-]d.dd: the digits from the first non-zero one.
-        let f = first_nonzero(&t, dot + 1, len);
-        // At most 16 more digits; f + 1 + 17 ≤ len + 17 < TEXT_PAD.
-        out[m + 2..m + 19].copy_from_slice(&t[f + 1..f + 18]);
-        out[m] = t[f];
-        (f, -(f.saturating_sub(dot) as i64))
-    };
-    // The digits after the first run from out[m + 2]; the shortest digits
-    // end in a non-zero one except for a fixed form's `.0` and an
-    // integer's zeros (`1200.0`), which go.
-    let dots = usize::from(first < dot && dot < len);
-    let mut rest = len - first - 1 - dots;
-    while rest > 0 && out[m + 1 + rest] == b'0' {
-        rest -= 1;
-    }
-    let mut end = m + 1;
-    if rest > 0 {
-        out[m + 1] = b'.';
-        end = m + 2 + rest;
-    }
-    out[end] = b'e';
-    end + 1 + write_int(&mut out[end + 1..], exp)
-}
-
-/// zmij's scientific form `d[.ddd]` and exponent `[+-]x` as `{:e}`'s.
-fn sci_layout(digits: &[u8], exp: &[u8], out: &mut [u8; EXP_TEXT_MAX], m: usize) -> usize {
-    let mut at = m;
-    for &c in digits.iter().chain(b"e").chain(exp.strip_prefix(b"+").unwrap_or(exp)) {
-        out[at] = c;
-        at += 1;
-    }
-    at
-}
-
-/// Every byte `0x7f`, and every byte's high bit.
-const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
-const HIGH: u64 = 0x8080_8080_8080_8080;
-
-/// Bytes `8i .. 8i + 8` of `t` as one little-endian word.
-fn word(t: &[u8; TEXT_PAD], i: usize) -> u64 {
-    let mut b = [0u8; 8];
-    b.copy_from_slice(&t[8 * i..8 * i + 8]);
-    u64::from_le_bytes(b)
-}
-
-/// The high bit of every byte of `x` that is not zero: exact, as the sum
-/// of a byte's low seven bits and `0x7f` cannot carry into the next byte.
-fn nonzero_bytes(x: u64) -> u64 {
-    (((x & LOW7) + LOW7) | x) & HIGH
-}
-
-/// Where `c` first is in `t[..len]` (`len` when it is not), eight bytes
-/// at a time (zmij's text is at most 24 bytes).
-fn find(t: &[u8; TEXT_PAD], len: usize, c: u8) -> usize {
-    for i in 0..4 {
-        let hits = !nonzero_bytes(word(t, i) ^ (u64::from(c) * 0x0101_0101_0101_0101)) & HIGH;
-        if hits != 0 {
-            return (8 * i + hits.trailing_zeros() as usize / 8).min(len);
-        }
-    }
-    len
-}
-
-/// The first byte of `t[from..len]` other than `0` (`len − 1` if none).
-fn first_nonzero(t: &[u8; TEXT_PAD], from: usize, len: usize) -> usize {
-    for i in from / 8..4 {
-        let mut digits = nonzero_bytes(word(t, i) ^ 0x3030_3030_3030_3030);
-        if i == from / 8 {
-            digits &= !0u64 << (8 * (from % 8));
-        }
-        if digits != 0 {
-            return (8 * i + digits.trailing_zeros() as usize / 8).min(len.saturating_sub(1));
-        }
-    }
-    len.saturating_sub(1)
-}
 
 /// Appends `out[..m]`: one fixed-size copy into reserved room instead of
 /// a `memcpy` call per value (a variable-length copy is one).
@@ -266,7 +171,7 @@ fn push_decimals(buf: &mut Vec<u8>, v: f64, decimals: usize) {
 
 /// Appends one record (with newline) to `buf`: ASCII text.
 pub fn push_row(buf: &mut Vec<u8>, o: &TickOutputs, t_decimals: usize) {
-    let mut digits = zmij::Buffer::new();
+    let mut digits = dragonbox::Buffer::new();
     push_decimals(buf, o.t_s, t_decimals);
     let mut f = |buf: &mut Vec<u8>, v: f64| {
         buf.push(b',');
@@ -337,8 +242,8 @@ mod tests {
     }
 
     /// `push_exp` writes exactly what `{:e}` writes: random bit patterns
-    /// (every exponent), values the model produces, and the edges of
-    /// zmij's decimal and scientific forms.
+    /// (every exponent), values the model produces, powers of ten and
+    /// their neighbours (where the exponent's digit count changes), zeros.
     #[test]
     fn exp_text_is_std_text() {
         use rand::{RngExt, SeedableRng};
@@ -350,7 +255,7 @@ mod tests {
             xs.extend([p, -p, 1.5 * p, p.next_up(), p.next_down(), 123_456.789 * p]);
         }
         xs.extend([0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 5e-324, f64::MAX, f64::MIN_POSITIVE]);
-        let mut digits = zmij::Buffer::new();
+        let mut digits = dragonbox::Buffer::new();
         let mut got = Vec::new();
         let mut ties = 0;
         let n = xs.len();
@@ -359,7 +264,7 @@ mod tests {
             push_exp(&mut got, &mut digits, x);
             let got = std::str::from_utf8(&got).unwrap();
             let want = format!("{x:e}");
-            // Where the 17th digit is an exact tie zmij rounds half to even
+            // Where the 17th digit is an exact tie dragonbox rounds half to even
             // (as Python's repr) and std away from zero: both read back as
             // `x`, with as many digits. Everywhere else the text is std's.
             if got != want {

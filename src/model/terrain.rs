@@ -112,6 +112,35 @@ pub struct Terrain {
     pub origin: String,
 }
 
+/// The three comma-separated fields of a profile row, trimmed, or how many
+/// fields it has. One pass over the bytes: `split(',')` (a `memchr` per
+/// field), a vector per row and `trim`'s Unicode scan were half the cost of
+/// reading a 2.2 MB profile.
+fn three_fields(line: &str) -> Result<[&str; 3], usize> {
+    let mut commas = [0usize; 2];
+    let mut n = 0;
+    for (i, b) in line.bytes().enumerate() {
+        if b == b',' {
+            if n < 2 {
+                commas[n] = i;
+            }
+            n += 1;
+        }
+    }
+    if n != 2 {
+        return Err(n + 1);
+    }
+    let [a, b] = commas;
+    Ok([trim(&line[..a]), trim(&line[a + 1..b]), trim(&line[b + 1..])])
+}
+
+/// `str::trim`, without its Unicode scan when both ends are visible ASCII
+/// (every field of a written profile).
+fn trim(f: &str) -> &str {
+    let plain = |b: Option<&u8>| b.is_some_and(|b| b.is_ascii_graphic());
+    if plain(f.as_bytes().first()) && plain(f.as_bytes().last()) { f } else { f.trim() }
+}
+
 impl Terrain {
     /// Grid spacing, m.
     pub fn grid_m(&self) -> f64 {
@@ -408,20 +437,20 @@ impl Terrain {
     /// ends, wrapped when the profile is later made periodic).
     pub fn from_csv(file: &str, text: &str) -> Result<Self, TerrainError> {
         let err = |line: usize, message: String| TerrainError::Csv { file: file.into(), line, message };
-        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !trim(l).is_empty() && !l.starts_with('#'));
         let (hl, header) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
         let cols: Vec<&str> = header.split(',').map(str::trim).collect();
         if cols != ["s_m", "left_m", "right_m"] {
             return Err(err(hl + 1, format!("header must be `s_m,left_m,right_m`, found `{}`", header.trim())));
         }
-        let mut s = Vec::new();
-        let mut pts = Vec::new();
+        // Rows are at least 6 bytes (`0,0,0\n`); a typical export's ~50.
+        let rows_guess = text.len() / 48;
+        let mut s = Vec::with_capacity(rows_guess);
+        let mut pts = Vec::with_capacity(rows_guess);
         for (ln, line) in lines {
             let mut vals = [0.0; 3];
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            if fields.len() != 3 {
-                return Err(err(ln + 1, format!("expected 3 fields, found {}", fields.len())));
-            }
+            let fields =
+                three_fields(line).map_err(|found| err(ln + 1, format!("expected 3 fields, found {found}")))?;
             for (k, f) in fields.iter().enumerate() {
                 let v: f64 =
                     f.parse().map_err(|_| err(ln + 1, format!("column `{}`: `{f}` is not a number", cols[k])))?;
@@ -724,6 +753,11 @@ mod tests {
         assert!(e.contains("not finite"), "{e}");
         let e = Terrain::from_csv("s.csv", "s_m,left_m,right_m\n0,0,0\n").unwrap_err().to_string();
         assert!(e.contains("too short"), "{e}");
+        for (row, found) in [("0.1,0", 2), ("0.1,0,0,7", 4), ("0.1", 1), ("0.1,0,0,", 4)] {
+            let text = format!("s_m,left_m,right_m\n0,0,0\n{row}\n0.2,0,0\n");
+            let e = Terrain::from_csv("f.csv", &text).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("f.csv:3: expected 3 fields, found {found}")), "{e}");
+        }
         let e = Terrain::from_csv("h.csv", "s,l,r\n0,0,0\n").unwrap_err().to_string();
         assert!(e.starts_with("h.csv:1: header"), "{e}");
         let e = back.check_covers(0.0, 5.0).unwrap_err().to_string();
