@@ -171,7 +171,7 @@ fn identify_then_iterate_reproduces_compact_28_and_travel_floors_on_the_hydrauli
     assert_eq!(o.status.code(), Some(4), "{said}");
     let s = summary(&itf);
     let why = s["stopped"].as_str().unwrap();
-    assert!(why.contains("iteration") && why.contains("HeartbeatLost"), "{why}");
+    assert!(why.contains("iteration") && why.contains("FAULT (HEARTBEAT_LOST)"), "{why}");
     assert!(!s["iterations"].as_array().unwrap().is_empty() && s["converged"] == false, "{s:#}");
     assert!(itf.join("report/index.html").exists() && itf.join("response_0.csv").exists());
 }
