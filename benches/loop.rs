@@ -31,10 +31,34 @@ const SPIN_NS: u64 = 50_000;
 /// a core of its own per thread could afford.
 const POLL_NS: u64 = 500_000;
 
-fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
+/// What a loop run steps and writes: the whole tick, or one of its two
+/// halves, so that the compute splits into the model's share and the
+/// codec's and queues' share measured the same way.
+#[derive(Clone, Copy, PartialEq)]
+enum Part {
+    /// The model, the codec, the TX ring and its thread, as the bridge runs.
+    Whole,
+    /// The model alone (`NoIo`: nothing encoded or queued).
+    Model,
+    /// The codec and queues alone, for one fixed tick's outputs (no model).
+    Io,
+}
+
+/// A tick source that repeats one tick's outputs, for [`Part::Io`].
+struct Fixed(TickOutputs);
+
+impl runloop::TickSource for Fixed {
+    fn step_tick(&mut self) -> Result<TickOutputs, roller_hil::model::Fault> {
+        self.0.tick += 1;
+        Ok(self.0)
+    }
+}
+
+fn loop_run(seconds: u64, spin_ns: u64, part: Part) -> serde_json::Value {
     let (p, _, s) = rig::embedded("travel").unwrap();
     let mut sim =
         session::build(&p, &s, MountKind::Rubber, TerrainSource::Synthetic { seed: 1 }, seconds as f64 + 1.0).unwrap();
+    let mut fixed = Fixed(sim.step_tick().unwrap());
     let db = Database::parse("d", EMBEDDED_DBC).unwrap();
     let names: Vec<String> = roller_hil::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
     let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
@@ -62,7 +86,12 @@ fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
     let (report, notes) = std::thread::spawn(move || {
         let notes = setup::apply(&RtSettings { fifo_priority: Some(PRIORITY), mlockall: true, cpu: None });
         let stop = AtomicBool::new(false);
-        (runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop), notes)
+        let report = match part {
+            Part::Whole => runloop::run(&mut sim, &cfg, &mut io, &mut [], None, &stop),
+            Part::Model => runloop::run(&mut sim, &cfg, &mut runloop::NoIo, &mut [], None, &stop),
+            Part::Io => runloop::run(&mut fixed, &cfg, &mut io, &mut [], None, &stop),
+        };
+        (report, notes)
     })
     .join()
     .unwrap();
@@ -72,7 +101,7 @@ fn loop_run(seconds: u64, spin_ns: u64) -> serde_json::Value {
     serde_json::json!({
         "seconds": seconds, "spin_us": spin_ns as f64 / 1e3, "ticks": report.ticks, "overruns": report.overruns, "skipped_ticks": report.skipped_ticks,
         "lateness_us": {"p50": l.quantile_us(0.5), "p99": l.quantile_us(0.99), "max": l.max_us(), "mean": l.mean_us()},
-        "compute_us": {"p50": c.quantile_us(0.5), "p99": c.quantile_us(0.99), "max": c.max_us()},
+        "compute_us": {"p50": c.quantile_us(0.5), "p99": c.quantile_us(0.99), "max": c.max_us(), "mean": c.mean_us()},
         "tx_frames": counters.tx_frames.load(std::sync::atomic::Ordering::Relaxed),
         "rt_setup": notes.iter().map(|(ok, n)| serde_json::json!({"granted": ok, "note": n})).collect::<Vec<_>>(),
     })
@@ -190,18 +219,30 @@ fn main() {
     let seconds: u64 = std::env::var("ROLLER_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
     let codec = codec_ns_per_frame();
     println!("loop: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
-    let ours = loop_run(seconds, 0);
+    let ours = loop_run(seconds, 0, Part::Whole);
     println!("loop: {ours}");
     // The same loop spinning the last 50 µs before each deadline (`[loop] spin_us = 50`).
     println!("loop, spin 50 µs: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
-    let spinning = loop_run(seconds, SPIN_NS);
+    let spinning = loop_run(seconds, SPIN_NS, Part::Whole);
     println!("loop, spin 50 µs: {spinning}");
     // Half a period spun: on this VM a sleeping core gives the next tick
     // back slower, the shorter the sleep the less, so this run shows how
     // much of the compute the sleeps cost.
     println!("loop, spin 500 µs: {seconds} s at 1 kHz, SCHED_FIFO {PRIORITY} ...");
-    let polling = loop_run(seconds, POLL_NS);
+    let polling = loop_run(seconds, POLL_NS, Part::Whole);
     println!("loop, spin 500 µs: {polling}");
+    // Where the compute goes: each half alone, the way the whole was run.
+    let mut split = serde_json::Map::new();
+    for (name, spin, part) in [
+        ("model_sleeping", 0, Part::Model),
+        ("io_sleeping", 0, Part::Io),
+        ("model_spinning", SPIN_NS, Part::Model),
+        ("io_spinning", SPIN_NS, Part::Io),
+    ] {
+        let r = loop_run(seconds, spin, part);
+        println!("loop, {name}: {r}");
+        split.insert(name.into(), r);
+    }
     println!("cyclictest: {seconds} s at 1 kHz, priority {PRIORITY} ...");
     let ct = cyclictest(seconds);
     println!("cyclictest: {ct}");
@@ -210,7 +251,7 @@ fn main() {
     let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| {
         s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
     });
-    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "loop_poll": polling, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
+    let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "loop_poll": polling, "compute_split": split, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

@@ -4,8 +4,11 @@
 //! received as the bus delivers to the session's RX sink, in zenoh's
 //! callback), the bridge's own path (a tick's wake-up, the ring to the
 //! publisher thread, `zenoh_io::run`, to a subscriber), MCAP recorder
-//! throughput, and replay timing error over a long log. Writes
-//! `benches/results/transport.json`.
+//! throughput, and replay timing error over a long log; last, the bridge
+//! path and the floors again with the loop real-time as the shipped launch
+//! files run it (`SCHED_FIFO` 80, which holds `/dev/cpu_dma_latency` at 0:
+//! on this VM that alone takes a wake-up of an idle vCPU from ~25 µs to
+//! ~4 µs). Writes `benches/results/transport.json`.
 //!
 //! `cargo bench --bench transport` (`ROLLER_BENCH_SECONDS`, default 60, sets
 //! the zenoh and replay durations).
@@ -15,14 +18,24 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use roller_hil::io::mcap_rec::Recorder;
-use roller_hil::rt::clock;
 use roller_hil::rt::runloop::TickRecord;
 use roller_hil::rt::stats::Histogram;
+use roller_hil::rt::{clock, setup};
 use zenoh::Wait;
 
 /// `LOW_LATENCY` picks zenoh's low-latency transport with QoS off for the
 /// sessions opened next, as `[zenoh] low_latency = true` does.
 static LOW_LATENCY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Added to every listening port, so that a measurement taken again later
+/// in the run (the real-time section) never binds a port just closed.
+static PORT_SHIFT: std::sync::atomic::AtomicU16 = std::sync::atomic::AtomicU16::new(0);
+
+/// `base`, moved by the transport and the section of the run.
+fn port(base: u16) -> u16 {
+    use std::sync::atomic::Ordering::Relaxed;
+    base + 10 * u16::from(LOW_LATENCY.load(Relaxed)) + PORT_SHIFT.load(Relaxed)
+}
 
 fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
     let mut c = zenoh::Config::default();
@@ -42,7 +55,7 @@ fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
 }
 
 fn zenoh_latency(seconds: u64) -> serde_json::Value {
-    let port = 27_447 + 10 * u16::from(LOW_LATENCY.load(std::sync::atomic::Ordering::Relaxed));
+    let port = port(27_447);
     let a = session(Some(port), None);
     let b = session(None, Some(port));
     std::thread::sleep(Duration::from_millis(500));
@@ -80,7 +93,7 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
     use roller_hil::can::Frame;
     use roller_hil::io::bus::{Bus, RxItem};
     use roller_hil::io::zenoh_bus::{Delivery, ZenohBus};
-    let port = 27_449 + 10 * u16::from(LOW_LATENCY.load(std::sync::atomic::Ordering::Relaxed));
+    let port = port(27_449);
     let (sa, sb) = (session(Some(port), None), session(None, Some(port)));
     let a = ZenohBus::open(&sa, "roller/bench", "can0", Delivery::Lossy).unwrap();
     let b = ZenohBus::open(&sb, "roller/bench", "can0", Delivery::Lossy).unwrap();
@@ -128,11 +141,15 @@ fn can_over_zenoh_latency(seconds: u64) -> serde_json::Value {
 /// subscriber in a second session times each tick's seat sample against
 /// the tick's wake-up. Also reports the publisher's own publish lag
 /// (wake-up to the last put of a tick, without the network).
-fn bridge_path_latency(seconds: u64, window_ns: u64) -> serde_json::Value {
+///
+/// With `rt` the stand-in loop runs as `run` with `[realtime] sched_fifo`
+/// runs the loop: `SCHED_FIFO` 80 and `/dev/cpu_dma_latency` held at 0
+/// (which the process then keeps: run these last).
+fn bridge_path_latency(seconds: u64, window_ns: u64, rt: bool) -> serde_json::Value {
     use roller_hil::config::launch::ZenohSettings;
     use roller_hil::io::zenoh_io;
     use std::sync::atomic::{AtomicBool, Ordering};
-    let port = 27_451 + 10 * u16::from(LOW_LATENCY.load(Ordering::Relaxed));
+    let port = port(27_451) + u16::from(window_ns > 0);
     let mut s = ZenohSettings::peer(vec![format!("tcp/127.0.0.1:{port}")], vec![], "bench");
     s.low_latency = LOW_LATENCY.load(Ordering::Relaxed);
     let session = zenoh_io::open(&s).unwrap();
@@ -162,16 +179,23 @@ fn bridge_path_latency(seconds: u64, window_ns: u64) -> serde_json::Value {
     let (st, c, sp) = (Arc::new(crossbeam::queue::ArrayQueue::new(8)), Arc::clone(&counters), Arc::clone(&stop));
     let publisher = std::thread::spawn(move || zenoh_io::run(session, s, ends, st, c, sp));
     std::thread::sleep(Duration::from_millis(500));
-    let mut woke = vec![0u64; n];
-    let start = clock::now_ns() + 10_000_000;
-    for (k, w) in woke.iter_mut().enumerate() {
-        clock::sleep_until(start + k as u64 * 1_000_000);
-        *w = clock::now_ns();
-        let mut r = TickRecord { wake_ns: *w, ..Default::default() };
-        (r.outputs.tick, r.outputs.t_s) = (k as u64, k as f64 * 1e-3);
-        ticks.push(r).unwrap();
-        ticks.notify();
-    }
+    let stand_in = std::thread::spawn(move || {
+        if rt {
+            let _ = setup::apply(&setup::RtSettings { fifo_priority: Some(80), mlockall: false, cpu: None });
+        }
+        let mut woke = vec![0u64; n];
+        let start = clock::now_ns() + 10_000_000;
+        for (k, w) in woke.iter_mut().enumerate() {
+            clock::sleep_until(start + k as u64 * 1_000_000);
+            *w = clock::now_ns();
+            let mut r = TickRecord { wake_ns: *w, ..Default::default() };
+            (r.outputs.tick, r.outputs.t_s) = (k as u64, k as f64 * 1e-3);
+            ticks.push(r).unwrap();
+            ticks.notify();
+        }
+        (woke, ticks)
+    });
+    let (woke, ticks) = stand_in.join().unwrap();
     std::thread::sleep(Duration::from_millis(200));
     stop.store(true, Ordering::Relaxed);
     ticks.notify();
@@ -318,9 +342,9 @@ fn main() {
     let cz = can_over_zenoh_latency(seconds.min(20));
     let ratio = cz["p50_us"].as_f64().unwrap_or(f64::NAN) / z["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, same run: {ratio:.2}");
-    let bp = bridge_path_latency(seconds.min(20), 0);
+    let bp = bridge_path_latency(seconds.min(20), 0, false);
     println!("the same, the publisher anticipating each tick in a 50 µs window ([loop] spin_us = 50):");
-    let bp_spin = bridge_path_latency(seconds.min(20), 50_000);
+    let bp_spin = bridge_path_latency(seconds.min(20), 50_000, false);
     // The same two on zenoh's low-latency transport: the difference is the
     // hand-off from the sending thread to zenoh's TX task.
     LOW_LATENCY.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -329,14 +353,33 @@ fn main() {
     let czl = can_over_zenoh_latency(seconds.min(20));
     let ratio_l = czl["p50_us"].as_f64().unwrap_or(f64::NAN) / zl["p50_us"].as_f64().unwrap_or(f64::NAN);
     println!("CAN over zenoh p50 / raw zenoh p50, low-latency transport, same run: {ratio_l:.2}");
-    let bpl = bridge_path_latency(seconds.min(20), 0);
+    let bpl = bridge_path_latency(seconds.min(20), 0, false);
     let rp = replay_timing(seconds);
+    // Last: the loop real-time as a rig bridge runs it, which holds
+    // cpu_dma_latency at 0 for the rest of the process.
+    LOW_LATENCY.store(false, std::sync::atomic::Ordering::Relaxed);
+    PORT_SHIFT.store(100, std::sync::atomic::Ordering::Relaxed);
+    println!(
+        "the loop SCHED_FIFO 80 with cpu_dma_latency 0 ([realtime] sched_fifo_priority = 80), sleeping and anticipating:"
+    );
+    let bp_rt = bridge_path_latency(seconds.min(20), 0, true);
+    let bp_rt_spin = bridge_path_latency(seconds.min(20), 50_000, true);
+    println!("with cpu_dma_latency 0 held, the raw paths and floors:");
+    let z_rt = zenoh_latency(seconds.min(20));
+    let cz_rt = can_over_zenoh_latency(seconds.min(20));
+    let ratio_rt = cz_rt["p50_us"].as_f64().unwrap_or(f64::NAN) / z_rt["p50_us"].as_f64().unwrap_or(f64::NAN);
+    println!("CAN over zenoh p50 / raw zenoh p50, cpu_dma_latency 0, same run: {ratio_rt:.2}");
+    let tcp_rt = tcp_loopback_floor(seconds.min(20));
+    let handoff_rt = handoff_floor(seconds.min(20), 0);
     let doc = serde_json::json!({"bench": "transport", "zenoh_runtime": runtime,
         "zenoh_latency": z, "can_over_zenoh_latency": cz,
         "can_over_zenoh_vs_raw_p50_ratio": ratio, "bridge_path": bp, "bridge_path_anticipating": bp_spin,
         "low_latency_transport": {"zenoh_latency": zl, "can_over_zenoh_latency": czl,
             "can_over_zenoh_vs_raw_p50_ratio": ratio_l, "bridge_path": bpl},
         "floors": {"tcp_loopback": tcp, "thread_handoff": handoff, "thread_handoff_anticipating": handoff_spin},
+        "realtime_loop": {"bridge_path": bp_rt, "bridge_path_anticipating": bp_rt_spin,
+            "zenoh_latency": z_rt, "can_over_zenoh_latency": cz_rt, "can_over_zenoh_vs_raw_p50_ratio": ratio_rt,
+            "floors": {"tcp_loopback": tcp_rt, "thread_handoff": handoff_rt}},
         "recorder": rec, "replay": rp});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");
     let _ = std::fs::create_dir_all(&dir);

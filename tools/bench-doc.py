@@ -241,6 +241,26 @@ def spin_rows(sp):
     ]
 
 
+def compute_split(s, split):
+    """Where the tick compute goes: the model alone and the I/O alone."""
+    if not split:
+        return
+    s.append("")
+    s.append("Where the compute goes: the same loop run with one half of the tick only, sleeping and spinning "
+             "(50 µs) as above: the model alone (nothing encoded or queued), and the codec, TX ring and TX "
+             "thread alone (one fixed tick's outputs, no model). The means add up to the whole tick's:")
+    s.append("")
+    rows = []
+    for key, what in [("model_sleeping", "model alone, sleeping"), ("io_sleeping", "codec and queues alone, sleeping"),
+                      ("model_spinning", "model alone, spin_us = 50"),
+                      ("io_spinning", "codec and queues alone, spin_us = 50")]:
+        c = split.get(key, {}).get("compute_us", {})
+        if c:
+            rows.append([what, us(c.get("mean")), us(c.get("p50")), us(c.get("p99")), us(c.get("max"))])
+    s.append(table(["tick compute", "mean", "p50", "p99", "max"], rows))
+    s.append("")
+
+
 def loop_section():
     d = load_json("loop.json")
     s = ["## Loop timing", ""]
@@ -301,6 +321,7 @@ def loop_section():
             "period, and a sleeping TX thread cost the loop a futex wake of about 5 µs. Spinning costs the "
             "cores it spins on; it suits a rig PC with a core of its own for each thread."
         )
+    compute_split(s, d.get("compute_split"))
     s.append(
         f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "
         f"{lp.get('overruns', '?')} overruns, {lp.get('skipped_ticks', '?')} skipped ticks, "
@@ -340,6 +361,81 @@ def loop_section():
     return "\n".join(s) + "\n"
 
 
+# Issue 13's targets for the bridge path (loopback, 1 kHz).
+BRIDGE_P50_TARGET_US = 40
+BRIDGE_P99_TARGET_US = 120
+
+
+def path_rows(label, b, ba, z, c):
+    """Table rows for the bridge path (and its anticipating run), raw zenoh
+    and CAN over zenoh; a missing measurement gives no row."""
+    rows = []
+    if b:
+        lag = b.get("publish_lag_us", {})
+        rows.append([f"bridge path, tick wake-up to subscriber{label}", us(b.get("p50_us")), us(b.get("p99_us")),
+                     us(b.get("max_us")), f"{group(b.get('samples', 0))} of {group(b.get('sent', 0))} ticks"])
+        rows.append([f"of which wake-up to the tick's last put{label}", us(lag.get("p50")), us(lag.get("p99")),
+                     us(lag.get("max")), "(publisher thread)"])
+    if ba:
+        rows.append([f"bridge path, the publisher anticipating ticks in a 50 µs window{label}", us(ba.get("p50_us")),
+                     us(ba.get("p99_us")), us(ba.get("max_us")),
+                     f"{group(ba.get('samples', 0))} of {group(ba.get('sent', 0))} ticks"])
+    if z:
+        rows.append([f"zenoh, one sample per tick{label}", us(z.get("p50_us")), us(z.get("p99_us")),
+                     us(z.get("max_us")), f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
+    if c:
+        rows.append([f"CAN over zenoh, four setpoint frames per batch{label}", us(c.get("p50_us")),
+                     us(c.get("p99_us")), us(c.get("max_us")),
+                     f"{group(c.get('sets', 0))} of {group(c.get('sent_sets', 0))} sets, "
+                     f"{group(c.get('frames_received', 0))} frames"])
+    return rows
+
+
+def floor_rows(label, fl):
+    """Table rows for the TCP and hand-off floors."""
+    t, h, ha = fl.get("tcp_loopback", {}), fl.get("thread_handoff", {}), fl.get("thread_handoff_anticipating", {})
+    rows = [
+        [f"TCP loopback, one write to a blocked read (no zenoh){label}", us(t.get("p50_us")), us(t.get("p99_us")),
+         us(t.get("max_us")), group(t.get("samples", 0))],
+        [f"thread hand-off, ring push and unpark to the woken consumer{label}", us(h.get("p50_us")),
+         us(h.get("p99_us")), us(h.get("max_us")), group(h.get("samples", 0))],
+    ]
+    if ha:
+        rows.append([f"the same, the consumer anticipating in a 50 µs window{label}", us(ha.get("p50_us")),
+                     us(ha.get("p99_us")), us(ha.get("max_us")), group(ha.get("samples", 0))])
+    return rows
+
+
+def realtime_paragraphs(s, d):
+    """The bridge path and floors again with the loop real-time."""
+    rt = d.get("realtime_loop")
+    if not rt:
+        return
+    label = ", loop real-time"
+    rows = path_rows(label, rt.get("bridge_path", {}), rt.get("bridge_path_anticipating", {}),
+                     rt.get("zenoh_latency", {}), rt.get("can_over_zenoh_latency", {}))
+    rows += floor_rows(label, rt.get("floors", {}))
+    s.append("")
+    s.append("The same, last in the run, with the loop's stand-in at `SCHED_FIFO` 80 as every shipped "
+             "launch file runs the loop (`[realtime] sched_fifo_priority = 80`); that holds "
+             "`/dev/cpu_dma_latency` at 0 for the process, so an idle vCPU polls instead of halting "
+             "(`haltpoll`), and a wake-up no longer waits for the hypervisor to resume it:")
+    s.append("")
+    s.append(table(["loopback latency at 1 kHz, loop real-time", "p50", "p99", "max", "received"], rows))
+    s.append("")
+    for key, what in [("bridge_path", "sleeping"), ("bridge_path_anticipating", "anticipating")]:
+        b = rt.get(key, {})
+        if b.get("p50_us") is not None:
+            ok = b["p50_us"] <= BRIDGE_P50_TARGET_US and b["p99_us"] <= BRIDGE_P99_TARGET_US
+            s.append(f"- Bridge path, loop real-time, publisher {what}: p50 {us(b['p50_us'])}, p99 {us(b['p99_us'])} "
+                     f"(targets ≤ {BRIDGE_P50_TARGET_US} µs and ≤ {BRIDGE_P99_TARGET_US} µs: {met(ok)}).")
+    r = rt.get("can_over_zenoh_vs_raw_p50_ratio")
+    if r is not None:
+        s.append(f"- CAN over zenoh at p50, loop real-time: {r:.2f} × raw zenoh, same run.")
+    s.append("- Without the real-time loop (the rows above) the sleeping path keeps two idle wake-ups of "
+             "~25-35 µs each, the hand-off and the TCP read, and cannot meet the p50 target.")
+
+
 def transport_section():
     d = load_json("transport.json")
     s = ["## Transport", ""]
@@ -360,47 +456,17 @@ def transport_section():
     s.append("")
     if d is None:
         return not_measured(s, "transport.json", "cargo bench --bench transport")
-    rows = []
     ll = d.get("low_latency_transport", {})
-    for label, z, c, b in [("", d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {}), d.get("bridge_path", {})),
-                           (" (low-latency transport)", ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}),
-                            ll.get("bridge_path", {}))]:
-        if b and not label:
-            ba = d.get("bridge_path_anticipating", {})
-        else:
-            ba = {}
-        if b:
-            lag = b.get("publish_lag_us", {})
-            rows.append([f"bridge path, tick wake-up to subscriber{label}", us(b.get("p50_us")), us(b.get("p99_us")),
-                         us(b.get("max_us")), f"{group(b.get('samples', 0))} of {group(b.get('sent', 0))} ticks"])
-            rows.append([f"of which wake-up to the tick's last put{label}", us(lag.get("p50")), us(lag.get("p99")),
-                         us(lag.get("max")), "(publisher thread)"])
-        if ba:
-            rows.append(["bridge path, the publisher anticipating ticks in a 50 µs window", us(ba.get("p50_us")),
-                         us(ba.get("p99_us")), us(ba.get("max_us")),
-                         f"{group(ba.get('samples', 0))} of {group(ba.get('sent', 0))} ticks"])
-        if z:
-            rows.append([f"zenoh, one sample per tick{label}", us(z.get("p50_us")), us(z.get("p99_us")),
-                         us(z.get("max_us")), f"{group(z.get('samples', 0))} of {group(z.get('sent', 0))} samples"])
-        if c:
-            rows.append([f"CAN over zenoh, four setpoint frames per batch{label}", us(c.get("p50_us")),
-                         us(c.get("p99_us")), us(c.get("max_us")),
-                         f"{group(c.get('sets', 0))} of {group(c.get('sent_sets', 0))} sets, "
-                         f"{group(c.get('frames_received', 0))} frames"])
+    rows = path_rows("", d.get("bridge_path", {}), d.get("bridge_path_anticipating", {}),
+                     d.get("zenoh_latency", {}), d.get("can_over_zenoh_latency", {}))
+    rows += path_rows(" (low-latency transport)", ll.get("bridge_path", {}), {},
+                      ll.get("zenoh_latency", {}), ll.get("can_over_zenoh_latency", {}))
     if rows:
         s.append(table(["loopback latency at 1 kHz", "p50", "p99", "max", "received"], rows))
         s.append("")
     fl = d.get("floors", {})
     if fl:
-        t, h = fl.get("tcp_loopback", {}), fl.get("thread_handoff", {})
-        ha = fl.get("thread_handoff_anticipating", {})
-        s.append(table(["floor at 1 kHz, same run", "p50", "p99", "max", "samples"], [
-            ["TCP loopback, one write to a blocked read (no zenoh)", us(t.get("p50_us")), us(t.get("p99_us")),
-             us(t.get("max_us")), group(t.get("samples", 0))],
-            ["thread hand-off, ring push and unpark to the woken consumer", us(h.get("p50_us")), us(h.get("p99_us")),
-             us(h.get("max_us")), group(h.get("samples", 0))],
-        ] + ([["the same, the consumer anticipating in a 50 µs window", us(ha.get("p50_us")), us(ha.get("p99_us")),
-               us(ha.get("max_us")), group(ha.get("samples", 0))]] if ha else [])))
+        s.append(table(["floor at 1 kHz, same run", "p50", "p99", "max", "samples"], floor_rows("", fl)))
         s.append("")
         s.append("- The floors bound what any socket transport can do here: a sample sent at 1 kHz wakes a "
                  "sleeping reader (TCP row), and the bridge's publisher is a thread the loop wakes (hand-off "
@@ -420,6 +486,7 @@ def transport_section():
         s.append(f"- zenoh's runtimes: `ZENOH_RUNTIME='{rt}'`, as the binary sets them unless the user "
                  "does (`io::zenoh_io::RUNTIME`): every runtime handed over to one worker thread, so "
                  "that a sample crosses no thread inside zenoh on either side.")
+    realtime_paragraphs(s, d)
     rec = d.get("recorder")
     if rec:
         s.append(
