@@ -46,6 +46,19 @@ pub enum FaultCause {
 }
 
 impl FaultCause {
+    /// Every cause, for callers that list or match them by name.
+    pub const ALL: [FaultCause; 9] = [
+        FaultCause::HeartbeatLost,
+        FaultCause::RigFrameErrors,
+        FaultCause::StaleFeedback,
+        FaultCause::FeedbackInvalid,
+        FaultCause::FeedbackOutOfRange,
+        FaultCause::ModelFault,
+        FaultCause::Overruns,
+        FaultCause::InterfaceDown,
+        FaultCause::RigReportedFault,
+    ];
+
     /// Causes of the link or the host's timing, which a fresh start may not
     /// meet again; the others are the rig's, the model's or the interface's.
     pub fn is_transient(self) -> bool {
@@ -155,6 +168,26 @@ mod tests {
         assert_eq!(m.command(Stop, true), Ack::Accepted(Stopping));
         m.stopped();
         assert_eq!(m.state, Idle);
+    }
+
+    #[test]
+    fn every_cause_is_listed_once() {
+        let names: std::collections::BTreeSet<_> = FaultCause::ALL.iter().map(|c| c.name()).collect();
+        assert_eq!(names.len(), FaultCause::ALL.len());
+        // A new variant fails to compile here until it is listed in ALL.
+        for c in FaultCause::ALL {
+            match c {
+                FaultCause::HeartbeatLost
+                | FaultCause::RigFrameErrors
+                | FaultCause::StaleFeedback
+                | FaultCause::FeedbackInvalid
+                | FaultCause::FeedbackOutOfRange
+                | FaultCause::ModelFault
+                | FaultCause::Overruns
+                | FaultCause::InterfaceDown
+                | FaultCause::RigReportedFault => {}
+            }
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@ use roller_hil::can::candump;
 use roller_hil::can::dbc::{Database, EMBEDDED_DBC};
 use roller_hil::can::{Frame, tunnel};
 use roller_hil::config::shaker::parse_shaker;
+use roller_hil::rig::state::FaultCause;
 use zenoh::Wait;
 
 use super::common;
@@ -857,10 +858,15 @@ pub fn drive_iteration(link: Link, name: &str, fall: f64) {
     assert!(worst.len() == 1 || worst[worst.len() - 1] <= fall * worst[0], "the error falls: {worst:?}");
 }
 
-/// The transient rig fault (the link's or the host's timing) that `text` names.
+/// The transient rig fault (the link's or the host's timing,
+/// `FaultCause::is_transient`) that `text` names.
 fn transient_fault_in(text: &str) -> Option<String> {
-    let transient = ["HEARTBEAT_LOST", "RIG_FRAME_ERRORS", "STALE_FEEDBACK", "OVERRUNS"];
-    transient.iter().find(|c| text.contains(&format!("({c})"))).map(|c| c.to_string())
+    FaultCause::ALL
+        .iter()
+        .filter(|c| c.is_transient())
+        .map(|c| c.name())
+        .find(|n| text.contains(&format!("({n})")))
+        .map(str::to_string)
 }
 
 /// `roller-hil args` within `limit_s`, retaken once if a stall spoiled it:
