@@ -149,7 +149,9 @@ pub struct TickRecord {
     pub wake_ns: u64,
     /// Wake-up time after the deadline, ns.
     pub lateness_ns: u64,
-    /// From wake-up to the end of the tick's work, ns.
+    /// From wake-up to the tick's outputs queued and the rig observed, ns.
+    /// The bookkeeping after it (record and status pushes, wake-ups, the
+    /// status's p99 refresh) is not in it.
     pub compute_ns: u64,
     pub state: BridgeState,
     pub rig: Option<RigTick>,
@@ -291,9 +293,6 @@ pub fn run(
         status.overruns = pacer.overruns;
         status.consecutive_overruns = pacer.consecutive_overruns();
         status.rx_rejected = io.rx_rejected();
-        if ticks % p99_every == 0 {
-            status.lateness_p99_us = lateness.quantile_us(0.99);
-        }
         if status.state == BridgeState::Running && (pacer.overruns > 0 || io.io_errors() > 0) {
             status.state = BridgeState::Degraded;
         }
@@ -341,6 +340,12 @@ pub fn run(
         // After the status push, so that one wake-up carries both.
         for q in records.iter() {
             q.notify();
+        }
+        // Bookkeeping for the next tick's status, after this tick's
+        // outputs: the walk over the bins costs up to a few hundred ns,
+        // and on 1 % of the ticks it sat right at the compute's p99.
+        if ticks % p99_every == 0 {
+            status.lateness_p99_us = lateness.quantile_us(0.99);
         }
         if cfg.fast {
             continue;
