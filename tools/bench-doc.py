@@ -74,6 +74,8 @@ def us(x):
         return f"{sig(x / 1000)} ms"
     if float(x).is_integer():
         return f"{x:.0f} µs"
+    if round(x, 1) == x:  # a histogram quantile: 0.1 µs bins below 100 µs
+        return f"{x:.1f} µs"
     return f"{sig(x)} µs"
 
 
@@ -257,8 +259,37 @@ def compute_split(s, split):
         c = split.get(key, {}).get("compute_us", {})
         if c:
             rows.append([what, us(c.get("mean")), us(c.get("p50")), us(c.get("p99")), us(c.get("max"))])
+    fixed = split.get("fixed_work_spinning", {}).get("compute_us", {})
+    if fixed:
+        rows.append(["fixed arithmetic as long as the whole tick's mean, spin_us = 50", us(fixed.get("mean")),
+                     us(fixed.get("p50")), us(fixed.get("p99")), us(fixed.get("max"))])
     s.append(table(["tick compute", "mean", "p50", "p99", "max"], rows))
     s.append("")
+    if fixed:
+        s.append("The last row is the machine's own share of a p99 of a few µs, as cyclictest is for the "
+                 "lateness: a chain of multiply-adds from registers, the same every tick, run in the same loop "
+                 "(no model, no I/O). Its p99 above its mean is what this machine adds to any work of that length; "
+                 "what the whole tick adds beyond that is the tick's own: its work varies a little from tick to "
+                 "tick, and it reads memory that may have gone cold since the last one.")
+        s.append("")
+
+
+def intrinsic_paragraph(s, d):
+    """The spinning loop's compute with most of the machine's noise taken out."""
+    it, sp = d.get("loop_spin_intrinsic"), d.get("loop_spin", {})
+    if not it:
+        return
+    c = it.get("compute_us", {})
+    s.append(
+        f"- Without most of the machine's noise: the spinning whole loop was run {it.get('runs', '?')} times. "
+        "Model and codec are deterministic, so tick k does the same work in every run while a stall hits it in "
+        "one run at a time; the minimum over the runs of each tick's compute keeps the spread of the work and "
+        f"drops most of the machine's. Over {group(it.get('ticks', 0))} ticks: mean {us(c.get('mean'))}, "
+        f"p50 {us(c.get('p50'))}, p99 {us(c.get('p99'))}, p99.9 {us(c.get('p999'))} "
+        f"(the first run alone: p99 {us(sp.get('compute_us', {}).get('p99'))}). "
+        f"Issue 13's target, a p99 of at most {LOOP_COMPUTE_P99_TARGET_US} µs (22 µs ÷ 5), is judged on the "
+        f"plain runs above: {met((sp.get('compute_us', {}).get('p99') or 1e9) <= LOOP_COMPUTE_P99_TARGET_US)}."
+    )
 
 
 def loop_section():
@@ -322,6 +353,7 @@ def loop_section():
             "cores it spins on; it suits a rig PC with a core of its own for each thread."
         )
     compute_split(s, d.get("compute_split"))
+    intrinsic_paragraph(s, d)
     s.append(
         f"- Loop run: {lp.get('seconds', '?')} s, {group(lp.get('ticks', 0))} ticks, "
         f"{lp.get('overruns', '?')} overruns, {lp.get('skipped_ticks', '?')} skipped ticks, "
@@ -360,6 +392,9 @@ def loop_section():
             )
     return "\n".join(s) + "\n"
 
+
+# Issue 13's target for the loop's compute p99: the 22 µs measured before it, ÷ 5.
+LOOP_COMPUTE_P99_TARGET_US = 4.4
 
 # Issue 13's targets for the bridge path (loopback, 1 kHz).
 BRIDGE_P50_TARGET_US = 40
