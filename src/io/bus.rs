@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, SystemTime};
 
 use crossbeam::queue::ArrayQueue;
+use crossbeam::utils::CachePadded;
 
 use crate::can::Frame;
 use crate::can::inputs::{Decoded, InputDecoder, RejectCounts};
@@ -116,16 +117,23 @@ impl Bus for NullBus {
 }
 
 /// Counters shared between the I/O threads and the loop (atomics only).
+///
+/// The loop reads a few of them every tick (the errors that degrade its
+/// state, the rejects). The three that change with every frame or batch
+/// sit on cache lines of their own, so that their writer does not take the
+/// line the loop reads from under it each tick (false sharing: a miss per
+/// tick on the real-time path); the rest change only when something goes
+/// wrong, and are stored only when they do.
 #[derive(Debug, Default)]
 pub struct BusCounters {
-    pub tx_frames: AtomicU64,
+    pub tx_frames: CachePadded<AtomicU64>,
     /// Frames dropped after the TX retry budget (full buffers or interface down).
     pub tx_dropped: AtomicU64,
     pub tx_no_buffers: AtomicU64,
     pub tx_down: AtomicU64,
     pub tx_other_errors: AtomicU64,
-    pub rx_frames: AtomicU64,
-    pub rx_accepted: AtomicU64,
+    pub rx_frames: CachePadded<AtomicU64>,
+    pub rx_accepted: CachePadded<AtomicU64>,
     pub rx_rejected: AtomicU64,
     pub rx_bad_crc: AtomicU64,
     pub rx_stale_counter: AtomicU64,
@@ -151,12 +159,12 @@ impl BusCounters {
     }
 
     fn set_rejects(&self, r: &RejectCounts, lost: u64) {
-        self.rx_bad_crc.store(r.bad_crc, Ordering::Relaxed);
-        self.rx_stale_counter.store(r.stale_counter, Ordering::Relaxed);
-        self.rx_wrong_length.store(r.wrong_length, Ordering::Relaxed);
-        self.rx_unknown_id.store(r.unknown_id, Ordering::Relaxed);
-        self.rx_rejected.store(r.total(), Ordering::Relaxed);
-        self.rx_lost_frames.store(lost, Ordering::Relaxed);
+        store_changed(&self.rx_bad_crc, r.bad_crc);
+        store_changed(&self.rx_stale_counter, r.stale_counter);
+        store_changed(&self.rx_wrong_length, r.wrong_length);
+        store_changed(&self.rx_unknown_id, r.unknown_id);
+        store_changed(&self.rx_rejected, r.total());
+        store_changed(&self.rx_lost_frames, lost);
     }
 
     /// A JSON object of every counter.
@@ -185,6 +193,17 @@ pub type TxSender = crate::rt::ring::Sender<Frame>;
 
 /// The TX thread's end of the ring.
 pub type TxReceiver = crate::rt::ring::Receiver<Frame>;
+
+/// Stores `v` unless `a` holds it already. A store takes the cache line
+/// from every core that reads it, even when the value is the same; these
+/// counters are read by the loop every tick and written by an I/O thread
+/// every batch, and they rarely change. One writer only (the RX sink), so
+/// the load and the store cannot interleave with another store.
+fn store_changed(a: &AtomicU64, v: u64) {
+    if a.load(Ordering::Relaxed) != v {
+        a.store(v, Ordering::Relaxed);
+    }
+}
 
 /// A TX ring of `capacity` frames.
 pub fn tx_ring(capacity: usize) -> (TxSender, TxReceiver) {
@@ -339,7 +358,7 @@ impl RxSink {
         }
         if !items.is_empty() {
             c.set_rejects(&self.decoder.rejected, self.decoder.lost_frames());
-            c.rig_error_streak.store(u64::from(self.decoder.rig_error_streak()), Ordering::Relaxed);
+            store_changed(&c.rig_error_streak, u64::from(self.decoder.rig_error_streak()));
         }
     }
 
@@ -372,4 +391,34 @@ pub fn rx_thread(bus: Arc<dyn Bus>, mut sink: RxSink, stop: Arc<AtomicBool>) -> 
 pub fn candump_line(line: &mut String, iface: &str, item: &LogItem) {
     let d = item.at.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
     crate::can::candump::format_line(line, d.as_secs(), d.subsec_micros(), iface, &item.frame, u8::from(item.frame.fd));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cache line (64 bytes) of a field of `c`.
+    fn line(c: &BusCounters, field: &AtomicU64) -> usize {
+        (field as *const AtomicU64 as usize - c as *const BusCounters as usize) / 64
+    }
+
+    #[test]
+    fn per_frame_counters_do_not_share_a_cache_line_with_what_the_loop_reads_each_tick() {
+        let c = BusCounters::default();
+        let read_by_loop = [&c.tx_dropped, &c.tx_other_errors, &c.bus_off_events, &c.rx_rejected, &c.rig_error_streak];
+        for hot in [&*c.tx_frames, &*c.rx_frames, &*c.rx_accepted] {
+            for r in read_by_loop {
+                assert_ne!(line(&c, hot), line(&c, r));
+            }
+        }
+    }
+
+    #[test]
+    fn an_unchanged_counter_is_not_stored_and_a_changed_one_is() {
+        let a = AtomicU64::new(3);
+        store_changed(&a, 3);
+        assert_eq!(a.load(Ordering::Relaxed), 3);
+        store_changed(&a, 5);
+        assert_eq!(a.load(Ordering::Relaxed), 5);
+    }
 }
