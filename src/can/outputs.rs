@@ -236,6 +236,19 @@ impl OutputEncoder {
         self.encode(o.tick, o, st, true, sink);
     }
 
+    /// Encodes every 1 kHz message (the ones due every tick) from `o` and
+    /// `st` and drops the frames: nothing is sent, and no counter, state
+    /// or statistic changes, so the next [`Self::encode_tick`] gives the
+    /// same frames as without it. What it is for: run just before a
+    /// deadline, it brings the encoder's tables and code back into the
+    /// caches that the idle period emptied. Real-time safe.
+    pub fn rehearse(&mut self, o: &TickOutputs, st: &LoopStatus) {
+        let rig = st.rig.unwrap_or_default();
+        for e in self.entries.iter_mut().filter(|e| e.every_ticks == 1) {
+            std::hint::black_box(e.fill_and_encode(o, st, &rig));
+        }
+    }
+
     fn encode(&mut self, tick: u64, o: &TickOutputs, st: &LoopStatus, status_only: bool, mut sink: impl FnMut(&Frame)) {
         let key = (st.state, st.rig.map(|r| state_code(r.state)), st.rig.map(|r| cause_code(r.cause)).unwrap_or(0));
         let state_changed = self.last_state != Some(key);
@@ -250,39 +263,52 @@ impl OutputEncoder {
             if !due {
                 continue;
             }
-            for (v, s) in e.values.iter_mut().zip(&e.sources) {
-                *v = match *s {
-                    Source::E2e => 0.0,
-                    Source::Seat => o.seat_accel_m_s2,
-                    Source::Pitch => o.cab_pitch_accel_rad_s2,
-                    Source::Roll => o.cab_roll_accel_rad_s2,
-                    Source::Floor(i) => o.floor_accel_m_s2[i],
-                    Source::RfDisp(i) => o.rf_mount_disp_m[i],
-                    Source::RfVel(i) => o.rf_mount_vel_m_s[i],
-                    Source::RfAccel(i) => o.rf_mount_accel_m_s2[i],
-                    Source::DrumForce(j) => o.forces.drum_soil_n[j],
-                    Source::DrumPhase(j) => f64::from(o.drum_phase[j].code()),
-                    Source::SimTick => (o.tick % (1u64 << 32)) as f64,
-                    Source::SimTickLow => (o.tick % (1u64 << 16)) as f64,
-                    Source::State => st.state as u8 as f64,
-                    Source::Overruns => st.overruns.min(65_535) as f64,
-                    Source::LatenessP99 => st.lateness_p99_us.min(4_095.0),
-                    Source::ModelHealth => f64::from(u8::from(st.model_faulted)),
-                    Source::RxRejected => st.rx_rejected.min(255) as f64,
-                    Source::RigCtlState => f64::from(state_code(rig.state)),
-                    Source::RigFaultCause => f64::from(cause_code(rig.cause)),
-                    Source::SetpointDisp(i) => rig.setpoint[i].pos_m,
-                    Source::SetpointVel(i) => rig.setpoint[i].vel_m_s,
-                    Source::SetpointAccel(i) => rig.setpoint[i].accel_m_s2,
-                    Source::SetpointTick => (rig.tick % 256) as f64,
-                };
-            }
-            let (frame, clamped) = e.msg.encode(&e.values, e.counter);
+            let (frame, clamped) = e.fill_and_encode(o, st, &rig);
             e.counter = (e.counter + 1) & 0x0F;
             self.stats.frames += 1;
             self.stats.clamped_signals += u64::from(clamped.count_ones());
             sink(&frame);
         }
+    }
+}
+
+impl Entry {
+    /// Fills the signal values from the tick and encodes them with the
+    /// current counter (which the caller advances, if it sends the frame).
+    fn fill_and_encode(&mut self, o: &TickOutputs, st: &LoopStatus, rig: &RigTick) -> (Frame, u64) {
+        for (v, s) in self.values.iter_mut().zip(&self.sources) {
+            *v = source_value(*s, o, st, rig);
+        }
+        self.msg.encode(&self.values, self.counter)
+    }
+}
+
+/// The physical value a signal's source has at this tick.
+fn source_value(s: Source, o: &TickOutputs, st: &LoopStatus, rig: &RigTick) -> f64 {
+    match s {
+        Source::E2e => 0.0,
+        Source::Seat => o.seat_accel_m_s2,
+        Source::Pitch => o.cab_pitch_accel_rad_s2,
+        Source::Roll => o.cab_roll_accel_rad_s2,
+        Source::Floor(i) => o.floor_accel_m_s2[i],
+        Source::RfDisp(i) => o.rf_mount_disp_m[i],
+        Source::RfVel(i) => o.rf_mount_vel_m_s[i],
+        Source::RfAccel(i) => o.rf_mount_accel_m_s2[i],
+        Source::DrumForce(j) => o.forces.drum_soil_n[j],
+        Source::DrumPhase(j) => f64::from(o.drum_phase[j].code()),
+        Source::SimTick => (o.tick % (1u64 << 32)) as f64,
+        Source::SimTickLow => (o.tick % (1u64 << 16)) as f64,
+        Source::State => st.state as u8 as f64,
+        Source::Overruns => st.overruns.min(65_535) as f64,
+        Source::LatenessP99 => st.lateness_p99_us.min(4_095.0),
+        Source::ModelHealth => f64::from(u8::from(st.model_faulted)),
+        Source::RxRejected => st.rx_rejected.min(255) as f64,
+        Source::RigCtlState => f64::from(state_code(rig.state)),
+        Source::RigFaultCause => f64::from(cause_code(rig.cause)),
+        Source::SetpointDisp(i) => rig.setpoint[i].pos_m,
+        Source::SetpointVel(i) => rig.setpoint[i].vel_m_s,
+        Source::SetpointAccel(i) => rig.setpoint[i].accel_m_s2,
+        Source::SetpointTick => (rig.tick % 256) as f64,
     }
 }
 
@@ -308,6 +334,34 @@ mod tests {
         let status: Vec<u64> = ids.iter().filter(|(_, id)| *id == 256).map(|(t, _)| *t).collect();
         assert_eq!(status, [0, 100, 150, 200]);
         assert_eq!(ids.iter().filter(|(_, id)| *id == 272).count(), 250);
+    }
+
+    #[test]
+    fn a_rehearsal_changes_no_frame_the_encoder_sends_after_it() {
+        // Two encoders over the same ticks and state changes; one rehearses
+        // other outputs and another state before every tick. Same frames,
+        // counters and statistics.
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let names: Vec<String> = ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
+        let (mut plain, mut rehearsed) =
+            (OutputEncoder::new(&db, &names, 1.0).unwrap(), OutputEncoder::new(&db, &names, 1.0).unwrap());
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let mut st = LoopStatus { state: BridgeState::Running, ..Default::default() };
+        for tick in 0..300u64 {
+            if tick == 170 {
+                st.state = BridgeState::Degraded;
+            }
+            let x = (tick as f64 * 0.37).sin();
+            let o =
+                TickOutputs { tick, seat_accel_m_s2: x, floor_accel_m_s2: [x, -x, 0.5, 2.0 * x], ..Default::default() };
+            let other = TickOutputs { tick: tick + 7, seat_accel_m_s2: -3.0 * x, ..o };
+            rehearsed.rehearse(&other, &LoopStatus { state: BridgeState::SafeStop, overruns: 9, ..st });
+            plain.encode_tick(tick, &o, &st, |f| a.push(*f));
+            rehearsed.encode_tick(tick, &o, &st, |f| b.push(*f));
+        }
+        assert_eq!(a.len(), 300 * 5 + 4);
+        assert_eq!(a, b);
+        assert_eq!(plain.stats, rehearsed.stats);
     }
 
     #[test]

@@ -441,6 +441,11 @@ impl TickIo for QueueIo {
         self.tx.notify();
     }
 
+    fn rehearse(&mut self, out: &TickOutputs, status: &LoopStatus) {
+        let status = self.with_rig_status(status);
+        self.encoder.rehearse(out, &status);
+    }
+
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
         let status = &self.with_rig_status(status);
         let (tx, c) = (&mut self.tx, &self.loop_counters);

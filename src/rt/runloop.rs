@@ -36,6 +36,10 @@ pub trait TickIo {
     fn write(&mut self, out: &TickOutputs, status: &LoopStatus);
     /// Emits only the status (on the way out, or on a state change).
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus);
+    /// Runs the work of a `write` of `out` without emitting anything or
+    /// changing what the next `write` emits, to warm the caches just before
+    /// a deadline (with `spin_ns`; the loop passes the last tick's outputs).
+    fn rehearse(&mut self, _out: &TickOutputs, _status: &LoopStatus) {}
     /// Input frames rejected so far.
     fn rx_rejected(&self) -> u64 {
         0
@@ -92,19 +96,17 @@ impl TickSource for Simulator {
 }
 
 /// Waits until `deadline_ns`: sleeps to it, or, with `spin_ns > 0`, sleeps
-/// to `spin_ns` before it, rehearses the tick (`rehearse`: the model is not
-/// quarantined) and spins the rest, so that the tick starts on time with
-/// warm caches. A rehearsal longer than the window makes the tick late,
-/// and the loop counts it so.
-fn wait_for<S: TickSource + ?Sized>(deadline_ns: u64, spin_ns: u64, sim: &mut S, rehearse: bool) {
+/// to `spin_ns` before it, runs `rehearse` (the tick's work, kept nowhere)
+/// and spins the rest, so that the tick starts on time with warm caches.
+/// A rehearsal longer than the window makes the tick late, and the loop
+/// counts it so.
+fn wait_for(deadline_ns: u64, spin_ns: u64, rehearse: impl FnOnce()) {
     if spin_ns == 0 {
         clock::sleep_until(deadline_ns);
         return;
     }
     clock::sleep_until(deadline_ns.saturating_sub(spin_ns));
-    if rehearse {
-        sim.rehearse();
-    }
+    rehearse();
     clock::spin_until(deadline_ns);
 }
 
@@ -266,7 +268,13 @@ pub fn run(
             wait_for_room(io, records);
             (clock::now_ns(), 0)
         } else {
-            wait_for(deadline, cfg.spin_ns, sim, !status.model_faulted);
+            wait_for(deadline, cfg.spin_ns, || {
+                // A quarantined model is not stepped again, not even in rehearsal.
+                if !status.model_faulted {
+                    sim.rehearse();
+                }
+                io.rehearse(&last, &status);
+            });
             let wake = clock::now_ns();
             (wake, wake.saturating_sub(deadline))
         };
