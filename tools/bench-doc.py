@@ -340,7 +340,7 @@ def loop_section():
             f"first: it wakes that long before each deadline, rehearses the tick and spins to the deadline "
             f"({sp.get('overruns', '?')} overruns, {sp.get('skipped_ticks', '?')} skipped ticks). Its TX thread "
             "anticipates each tick in the same window (`rt::ring::Receiver::anticipate`), so the loop's `notify` "
-            "finds it awake: an atomic swap, not a futex wake. What compute keeps is mostly the codec, run cold."
+            "finds it awake: an atomic swap, not a futex wake. The rehearsal runs the model and the encoder (the last tick's frames, encoded and dropped), so both start the tick warm."
         )
     po = d.get("loop_poll")
     if po:
