@@ -414,7 +414,7 @@ mod tests {
     }
 
     #[test]
-    fn an_unchanged_counter_is_not_stored_and_a_changed_one_is() {
+    fn store_changed_keeps_an_equal_value_and_stores_a_new_one() {
         let a = AtomicU64::new(3);
         store_changed(&a, 3);
         assert_eq!(a.load(Ordering::Relaxed), 3);
