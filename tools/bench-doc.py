@@ -255,14 +255,12 @@ def compute_split(s, split):
     rows = []
     for key, what in [("model_sleeping", "model alone, sleeping"), ("io_sleeping", "codec and queues alone, sleeping"),
                       ("model_spinning", "model alone, spin_us = 50"),
-                      ("io_spinning", "codec and queues alone, spin_us = 50")]:
+                      ("io_spinning", "codec and queues alone, spin_us = 50"),
+                      ("fixed_work_spinning", "fixed arithmetic as long as the whole tick's mean, spin_us = 50")]:
         c = split.get(key, {}).get("compute_us", {})
         if c:
             rows.append([what, us(c.get("mean")), us(c.get("p50")), us(c.get("p99")), us(c.get("max"))])
-    fixed = split.get("fixed_work_spinning", {}).get("compute_us", {})
-    if fixed:
-        rows.append(["fixed arithmetic as long as the whole tick's mean, spin_us = 50", us(fixed.get("mean")),
-                     us(fixed.get("p50")), us(fixed.get("p99")), us(fixed.get("max"))])
+    fixed = split.get("fixed_work_spinning")
     s.append(table(["tick compute", "mean", "p50", "p99", "max"], rows))
     s.append("")
     if fixed:
@@ -284,7 +282,7 @@ def intrinsic_paragraph(s, d):
         f"- Without most of the machine's noise: the spinning whole loop was run {it.get('runs', '?')} times. "
         "Model and codec are deterministic, so tick k does the same work in every run while a stall hits it in "
         "one run at a time; the minimum over the runs of each tick's compute keeps the spread of the work and "
-        f"drops most of the machine's. Over {group(it.get('ticks', 0))} ticks: mean {us(c.get('mean'))}, "
+        "drops most of the machine's (not in a loaded spell that outlasts all the runs: the minimum keeps that). Over {group(it.get('ticks', 0))} ticks: mean {us(c.get('mean'))}, "
         f"p50 {us(c.get('p50'))}, p99 {us(c.get('p99'))}, p99.9 {us(c.get('p999'))} "
         f"(the first run alone: p99 {us(sp.get('compute_us', {}).get('p99'))}). "
         f"Issue 13's target, a p99 of at most {LOOP_COMPUTE_P99_TARGET_US} µs (22 µs ÷ 5), is judged on the "
