@@ -103,8 +103,11 @@ echo 100000 > /proc/sys/net/core/netdev_max_backlog 2>/dev/null || true
 # ksoftirqd, an ordinary thread, and frames reach their sockets late in
 # bursts: give every socket room for a burst. (Raising ksoftirqd above the
 # real-time tasks was tried; the guest then hung now and then.)
+# A capture may ask for 32 MiB (64 MiB held, ~87 000 frames of ~770 B
+# truesize): all of a 5 s run at 5 kHz, even if it cannot read until the
+# run is over.
 echo 4194304 > /proc/sys/net/core/rmem_default 2>/dev/null || true
-echo 8388608 > /proc/sys/net/core/rmem_max 2>/dev/null || true
+echo 67108864 > /proc/sys/net/core/rmem_max 2>/dev/null || true
 # Pitfall 6: busybox ip cannot create vcan links; the host's iproute2 can.
 for n in $(echo "$ROLLER_VM_IFACES" | tr , ' '); do
   ip link add dev "$n" type vcan && ip link set up "$n"
