@@ -282,7 +282,8 @@ def intrinsic_paragraph(s, d):
         f"- Without most of the machine's noise: the spinning whole loop was run {it.get('runs', '?')} times. "
         "Model and codec are deterministic, so tick k does the same work in every run while a stall hits it in "
         "one run at a time; the minimum over the runs of each tick's compute keeps the spread of the work and "
-        "drops most of the machine's (not in a loaded spell that outlasts all the runs: the minimum keeps that). Over {group(it.get('ticks', 0))} ticks: mean {us(c.get('mean'))}, "
+        "drops most of the machine's (not in a loaded spell that outlasts all the runs: the minimum keeps that). "
+        f"Over {group(it.get('ticks', 0))} ticks: mean {us(c.get('mean'))}, "
         f"p50 {us(c.get('p50'))}, p99 {us(c.get('p99'))}, p99.9 {us(c.get('p999'))} "
         f"(the first run alone: p99 {us(sp.get('compute_us', {}).get('p99'))}). "
         f"Issue 13's target, a p99 of at most {LOOP_COMPUTE_P99_TARGET_US} µs (22 µs ÷ 5), is judged on the "
@@ -678,6 +679,12 @@ def main():
     ap.add_argument("--out", default=OUT, help="where to write (default docs/benchmarks.md)")
     a = ap.parse_args()
     text = document()
+    # A literal without its f prefix leaves the template in the document
+    # (fc6b86a shipped "Over {group(it.get('ticks', 0))} ticks").
+    unfilled = re.findall(r"\{[A-Za-z_][A-Za-z0-9_.]*(?:\(|\[|\})", text)
+    if unfilled:
+        print(f"bench-doc: unfilled template fields in the document: {unfilled[:5]}", file=sys.stderr)
+        return 1
     if a.check:
         old = read_text(a.out) if os.path.exists(a.out) else ""
         if old != text:
