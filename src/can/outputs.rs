@@ -258,7 +258,8 @@ impl OutputEncoder {
             let due = if status_only {
                 e.is_status
             } else {
-                tick.is_multiple_of(e.every_ticks) || (e.is_status && state_changed)
+                // Most messages are due every tick: no 64-bit division for them.
+                e.every_ticks == 1 || tick.is_multiple_of(e.every_ticks) || (e.is_status && state_changed)
             };
             if !due {
                 continue;
