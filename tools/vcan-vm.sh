@@ -16,6 +16,7 @@
 #
 # Environment: ROLLER_VM_IFACES (comma list, default vcan0), ROLLER_VM_RW,
 # ROLLER_VM_TIMEOUT (s, default 900), ROLLER_VM_MEM (default 1024M),
+# ROLLER_VM_CPU (the host CPU the VM runs on; default the idlest of ours),
 # ROLLER_VM_CACHE (default ~/.cache/roller-hil-vm).
 #
 # Needs: apt-get install user-mode-linux busybox-static gcc iproute2 (can-utils optional).
@@ -123,6 +124,36 @@ busybox poweroff -f
 SH
 chmod +x "$job/init"
 
+# Pitfall 9: the guest's one vCPU is several host processes (the UML kernel
+# and one per guest process) that hand the CPU to each other over ptrace at
+# every guest system call. Left to float, each hand-off may wake an idle
+# host CPU: on this VM host a guest getppid() took 83 us on an idle host and
+# 54 us beside two busy loops, against 17-18 us with the whole VM on one host
+# CPU; the rig tests' two 1 kHz peers stalled for 30-170 ms unpinned and for
+# at most 9 ms pinned. So the VM runs on one CPU: ROLLER_VM_CPU, or the one
+# of ours that was idlest over the last 0.3 s (a busy loop pinned elsewhere
+# is then not shared; a floating one is moved off by the host's balancer).
+pick_cpu() {
+  local allowed a b
+  allowed=$(awk '/^Cpus_allowed_list:/ {
+      n = split($2, r, ","); for (i = 1; i <= n; i++) {
+        m = split(r[i], e, "-"); for (c = e[1]; c <= (m > 1 ? e[2] : e[1]); c++) printf "%d ", c } }' /proc/self/status)
+  a=$(grep '^cpu[0-9]' /proc/stat)
+  sleep 0.3
+  b=$(grep '^cpu[0-9]' /proc/stat)
+  # Idle + iowait jiffies gained per CPU; the largest gain among ours wins.
+  printf '%s\n%s\n' "$a" "$b" | awk -v ok=" $allowed" '
+    { c = substr($1, 4) + 0; idle = $5 + $6
+      if (c in first) { if (index(ok, " " c " ") && (best == "" || idle - first[c] > most)) { best = c; most = idle - first[c] } }
+      else first[c] = idle }
+    END { print best }'
+}
+pin=()
+if command -v taskset >/dev/null; then
+  cpu=${ROLLER_VM_CPU:-$(pick_cpu)}
+  [ -n "$cpu" ] && pin=(taskset -c "$cpu") && echo "vcan-vm: the VM runs on host CPU $cpu" >&2
+fi
+
 # Pitfall 2: UML sets O_NONBLOCK on the descriptors it is given, which would
 # break the caller's pipes afterwards: give it FIFOs and copy them out.
 # Pitfall 4: UML runs in its own process group; forward signals, bound the run.
@@ -134,7 +165,7 @@ for attempt in 1 2 3; do
   mkfifo "$job/out" "$job/err"
   cat "$job/out" & out_pid=$!
   cat "$job/err" >&2 & err_pid=$!
-  timeout -k 5 "${ROLLER_VM_TIMEOUT:-900}" env LD_PRELOAD="$shim" linux.uml \
+  "${pin[@]}" timeout -k 5 "${ROLLER_VM_TIMEOUT:-900}" env LD_PRELOAD="$shim" linux.uml \
     mem="${ROLLER_VM_MEM:-1024M}" uml_dir="$job" umid=vm quiet \
     root=/dev/root rootfstype=hostfs rootflags=/ ro init="$job/init" \
     ROLLER_VM_JOB="$job" ROLLER_VM_IFACES="$ifaces" \
