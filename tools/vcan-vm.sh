@@ -151,7 +151,14 @@ pick_cpu() {
 pin=()
 if command -v taskset >/dev/null; then
   cpu=${ROLLER_VM_CPU:-$(pick_cpu)}
-  [ -n "$cpu" ] && pin=(taskset -c "$cpu") && echo "vcan-vm: the VM runs on host CPU $cpu" >&2
+  # A CPU that the affinity mask lists but a cpuset forbids would fail the
+  # boot itself: try it first, and float rather than fail.
+  if [ -n "$cpu" ] && taskset -c "$cpu" true 2>/dev/null; then
+    pin=(taskset -c "$cpu")
+    echo "vcan-vm: the VM runs on host CPU $cpu" >&2
+  else
+    echo "vcan-vm: could not pin the VM to a host CPU (${cpu:-none found}); it floats" >&2
+  fi
 fi
 
 # Pitfall 2: UML sets O_NONBLOCK on the descriptors it is given, which would
