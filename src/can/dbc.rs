@@ -162,40 +162,7 @@ impl SignalDef {
     /// Physical value to raw, clamped to the DBC range and the raw range.
     /// Returns the raw value and whether it had to be clamped.
     pub fn to_raw(&self, physical: f64) -> (i64, bool) {
-        let mut clamped = false;
-        let mut v = physical;
-        if let Some(sna) = self.sna_raw
-            && !v.is_finite()
-        {
-            return (sna, false);
-        }
-        if !v.is_finite() {
-            v = 0.0_f64.clamp(self.min, self.max);
-            clamped = true;
-        }
-        if self.min < self.max && (v < self.min || v > self.max) {
-            v = v.clamp(self.min, self.max);
-            clamped = true;
-        }
-        let raw = round_half_away((v - self.offset) / self.factor);
-        let (lo, hi) = self.raw_range();
-        let (raw, clamped) = if raw < lo as f64 || raw > hi as f64 {
-            (raw.clamp(lo as f64, hi as f64) as i64, true)
-        } else {
-            (raw as i64, clamped)
-        };
-        // A finite value must never leave as "signal not available": the
-        // SNA code usually sits at the end of the range that a saturated
-        // value clamps to (−32768 for a ±32.767 signal), and the receiver
-        // would count a saturated sensor as an invalid one.
-        match self.sna_raw {
-            Some(sna) if raw == sna => {
-                let toward_v = if v >= self.to_physical(sna) { sna + 1 } else { sna - 1 };
-                let step = if toward_v < lo || toward_v > hi { 2 * sna - toward_v } else { toward_v };
-                (step, true)
-            }
-            _ => (raw, clamped),
-        }
+        Packer::new(0, self).to_raw(physical)
     }
 
     /// The lowest and highest physical values a finite value encodes to.
@@ -254,6 +221,142 @@ impl SignalDef {
     }
 }
 
+/// What encoding one signal takes on the per-tick path, copied out of its
+/// [`SignalDef`] when the database is parsed: the bounds in the form the
+/// clamps compare with, and where its bits go. Why: a message's packers sit
+/// together in a few cache lines, where its `SignalDef`s (names, bit
+/// lists, segments) spread over many, and the raw range is not rebuilt
+/// from the signal's size at every value.
+#[derive(Debug, Clone, PartialEq)]
+struct Packer {
+    /// The signal's index in its message (and in the values encoded).
+    index: usize,
+    factor: f64,
+    offset: f64,
+    /// The DBC's physical range; it clamps only when `min < max`.
+    min: f64,
+    max: f64,
+    /// What a non-finite value without an SNA code becomes: 0 clamped to
+    /// the range, or 0 when the range is empty or reversed.
+    non_finite: f64,
+    /// The raw range of the signal's size and sign, and as doubles.
+    raw_lo: i64,
+    raw_hi: i64,
+    raw_lo_f: f64,
+    raw_hi_f: f64,
+    sna_raw: Option<i64>,
+    place: Option<Place>,
+}
+
+/// A windowed signal's place in the payload read as a bit stream of eight
+/// 64-bit words: little-endian words for an Intel signal, counted up from
+/// bit 0 of byte 0; big-endian words for a Motorola one, counted down from
+/// bit 7 of byte 0. A field of up to 57 bits is contiguous in its stream
+/// and touches one word or two.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Place {
+    big_endian: bool,
+    /// The word holding the field's least significant bit.
+    word: u8,
+    /// That bit's position in the word, from its least significant bit.
+    shift: u8,
+    mask: u64,
+}
+
+impl Place {
+    fn of(w: Window) -> Self {
+        let n = w.mask.count_ones() as usize;
+        let (word, shift) = if w.big_endian {
+            // Window bit k is stream bit 8·byte + 63 − k, counted from the top.
+            let e = 8 * w.byte as usize + 63 - w.shift as usize;
+            (e / 64, 63 - e % 64)
+        } else {
+            let a = 8 * w.byte as usize + w.shift as usize;
+            (a / 64, a % 64)
+        };
+        debug_assert!(n <= 57 && word < 8);
+        Self { big_endian: w.big_endian, word: word as u8, shift: shift as u8, mask: w.mask }
+    }
+
+    /// Ors `raw`'s field into the stream words `[little-endian, big-endian]`.
+    #[inline]
+    fn or_into(self, words: &mut [[u64; 8]; 2], raw: i64) {
+        let v = raw as u64 & self.mask;
+        let (w, s) = (self.word as usize, u32::from(self.shift));
+        let words = &mut words[usize::from(self.big_endian)];
+        words[w] |= v << s;
+        // The bits beyond the word: the next word up the stream, which is
+        // the next one for little-endian words and the one before for
+        // big-endian ones (their stream runs from the top down).
+        let spill = if s == 0 { 0 } else { v >> (64 - s) };
+        let next = if self.big_endian { w.wrapping_sub(1) } else { w + 1 };
+        if spill != 0
+            && let Some(x) = words.get_mut(next)
+        {
+            *x |= spill;
+        }
+    }
+}
+
+impl Packer {
+    fn new(index: usize, s: &SignalDef) -> Self {
+        let (raw_lo, raw_hi) = s.raw_range();
+        // `clamp` requires min ≤ max (it panics otherwise, and on NaN).
+        let non_finite = if s.min <= s.max { 0.0_f64.clamp(s.min, s.max) } else { 0.0 };
+        Self {
+            index,
+            factor: s.factor,
+            offset: s.offset,
+            min: s.min,
+            max: s.max,
+            non_finite,
+            raw_lo,
+            raw_hi,
+            raw_lo_f: raw_lo as f64,
+            raw_hi_f: raw_hi as f64,
+            sna_raw: s.sna_raw,
+            place: s.window.map(Place::of),
+        }
+    }
+
+    /// [`SignalDef::to_raw`].
+    #[inline(always)]
+    fn to_raw(&self, physical: f64) -> (i64, bool) {
+        let mut clamped = false;
+        let mut v = physical;
+        if !v.is_finite() {
+            if let Some(sna) = self.sna_raw {
+                return (sna, false);
+            }
+            v = self.non_finite;
+            clamped = true;
+        }
+        if self.min < self.max && (v < self.min || v > self.max) {
+            v = v.clamp(self.min, self.max);
+            clamped = true;
+        }
+        let raw = round_half_away((v - self.offset) / self.factor);
+        let (lo, hi) = (self.raw_lo, self.raw_hi);
+        let (raw, clamped) = if raw < self.raw_lo_f || raw > self.raw_hi_f {
+            (raw.clamp(self.raw_lo_f, self.raw_hi_f) as i64, true)
+        } else {
+            (raw as i64, clamped)
+        };
+        // A finite value must never leave as "signal not available": the
+        // SNA code usually sits at the end of the range that a saturated
+        // value clamps to (−32768 for a ±32.767 signal), and the receiver
+        // would count a saturated sensor as an invalid one.
+        match self.sna_raw {
+            Some(sna) if raw == sna => {
+                let toward_v = if v >= raw as f64 * self.factor + self.offset { sna + 1 } else { sna - 1 };
+                let step = if toward_v < lo || toward_v > hi { 2 * sna - toward_v } else { toward_v };
+                (step, true)
+            }
+            _ => (raw, clamped),
+        }
+    }
+}
+
 /// One message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MessageDef {
@@ -267,6 +370,9 @@ pub struct MessageDef {
     pub signals: Vec<SignalDef>,
     /// Index of the CRC and counter signals, when the message is E2E-protected.
     pub e2e: Option<(usize, usize)>,
+    /// The signals `encode` packs (all but the CRC and counter), built
+    /// from `signals` by [`Database::parse`].
+    packers: Vec<Packer>,
 }
 
 impl MessageDef {
@@ -282,15 +388,25 @@ impl MessageDef {
         let mut f = Frame::new(self.id, self.extended, self.fd, &[]);
         f.len = self.dlc as u8;
         let mut clamped = 0u64;
-        for (k, s) in self.signals.iter().enumerate() {
-            if self.e2e.is_some_and(|(c, n)| k == c || k == n) {
-                continue;
+        // The fields are or-ed into whole words and the words laid into the
+        // payload once: or-ed into the bytes, each signal's eight-byte
+        // read-modify-write overlapped the one before at another offset,
+        // which the CPU cannot forward from its store buffer (ALL_OUTPUTS_FD
+        // then cost 14 ns a signal). No two signals overlap (`parse`).
+        let mut words = [[0u64; 8]; 2];
+        for p in &self.packers {
+            let (raw, c) = p.to_raw(values.get(p.index).copied().unwrap_or(0.0));
+            clamped |= u64::from(c) << p.index.min(63);
+            match p.place {
+                Some(place) => place.or_into(&mut words, raw),
+                None => self.signals[p.index].put(&mut f.data, raw),
             }
-            let (raw, c) = s.to_raw(values.get(k).copied().unwrap_or(0.0));
-            if c {
-                clamped |= 1 << k.min(63);
+        }
+        let stream = words[0].iter().zip(&words[1]);
+        for (chunk, (le, be)) in f.data.chunks_exact_mut(8).zip(stream).take(self.dlc.div_ceil(8)) {
+            if let Ok(c) = <&mut [u8; 8]>::try_from(chunk) {
+                *c = (u64::from_le_bytes(*c) | le | u64::from_le_bytes(be.to_be_bytes())).to_le_bytes();
             }
-            s.put(&mut f.data, raw);
         }
         if self.e2e.is_some() {
             e2e::protect(self.id, self.extended, counter, &mut f.data[..self.dlc]);
@@ -469,6 +585,10 @@ impl Database {
                 dlc,
                 transmitter: m.transmitter.clone().unwrap_or_default(),
                 cycle_ms: cycle(m.id),
+                packers: (signals.iter().enumerate())
+                    .filter(|(k, _)| e2e.is_none_or(|(c, n)| *k != c && *k != n))
+                    .map(|(k, s)| Packer::new(k, s))
+                    .collect(),
                 signals,
                 e2e,
             });
@@ -665,6 +785,97 @@ mod tests {
         assert_eq!(clamped, 1 << k);
         m.decode(f.payload(), &mut back);
         assert_eq!(back[k], 0.0);
+    }
+
+    /// Signal by signal through `SignalDef::put`, the bytes read-modify-
+    /// written one window at a time: what `encode` packs in words.
+    fn encode_signal_by_signal(m: &MessageDef, values: &[f64], counter: u8) -> (Frame, u64) {
+        let mut f = Frame::new(m.id, m.extended, m.fd, &[]);
+        f.len = m.dlc as u8;
+        let mut clamped = 0u64;
+        for (k, s) in m.signals.iter().enumerate() {
+            if m.e2e.is_some_and(|(c, n)| k == c || k == n) {
+                continue;
+            }
+            let (raw, c) = s.to_raw(values[k]);
+            clamped |= u64::from(c) << k.min(63);
+            s.put(&mut f.data, raw);
+        }
+        if m.e2e.is_some() {
+            e2e::protect(m.id, m.extended, counter, &mut f.data[..m.dlc]);
+        }
+        (f, clamped)
+    }
+
+    #[test]
+    fn word_packing_encodes_every_layout_as_signal_by_signal_packing() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let base = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n";
+        let (mut layouts, mut spilled) = (0, 0);
+        for _ in 0..600 {
+            let dlc = if rng.random_bool(0.5) { 8 } else { 64 };
+            let mut used = vec![false; dlc * 8];
+            let mut text = format!("BO_ 16 M: {dlc} A\n");
+            for i in 0..rng.random_range(1..40) {
+                let (size, big) = (rng.random_range(1..=64u32), rng.random_bool(0.5));
+                let start = rng.random_range(0..dlc as u32 * 8);
+                let pos = bit_positions(start, size, big);
+                if pos.iter().any(|&b| b as usize >= dlc * 8 || used[b as usize]) {
+                    continue;
+                }
+                pos.iter().for_each(|&b| used[b as usize] = true);
+                // Fields that cross a 64-bit word of their stream.
+                spilled += usize::from(pos.iter().any(|&b| b / 64 != pos[0] / 64));
+                let (factor, offset) = (rng.random_range(0.001..3.0), rng.random_range(-50.0..50.0));
+                let (min, max) = (rng.random_range(-1e4..0.0), rng.random_range(-10.0..1e4));
+                let (order, sign) = (if big { 0 } else { 1 }, if rng.random_bool(0.5) { '-' } else { '+' });
+                text += &format!(" SG_ S{i} : {start}|{size}@{order}{sign} ({factor},{offset}) [{min}|{max}] \"\" A\n");
+            }
+            let db = Database::parse("t.dbc", &format!("{base}\n{text}")).unwrap();
+            let m = &db.messages[0];
+            for _ in 0..20 {
+                let v: Vec<f64> = (m.signals.iter())
+                    .map(|s| match rng.random_range(0..8) {
+                        0 => [f64::NAN, f64::INFINITY, -1e300, 1e300][rng.random_range(0..4)],
+                        1 => rng.random_range(-1e6..1e6),
+                        _ => rng.random_range(s.min..=s.max.max(s.min)),
+                    })
+                    .collect();
+                let (got, want) = (m.encode(&v, 3), encode_signal_by_signal(m, &v, 3));
+                assert_eq!(got, want, "{text}values {v:?}");
+            }
+            layouts += 1;
+        }
+        assert!(layouts == 600 && spilled > 500, "{layouts} layouts, {spilled} fields crossing a word");
+    }
+
+    #[test]
+    fn word_packing_encodes_the_embedded_messages_as_signal_by_signal_packing() {
+        let d = db();
+        for m in &d.messages {
+            for k in 0..64 {
+                let v: Vec<f64> = (m.signals.iter().enumerate())
+                    .map(|(j, s)| s.min + (s.max - s.min) * ((k as f64 * 0.37 + j as f64 * 0.11).fract() * 1.2 - 0.1))
+                    .collect();
+                assert_eq!(m.encode(&v, k as u8 % 16), encode_signal_by_signal(m, &v, k as u8 % 16), "{}", m.name);
+            }
+        }
+    }
+
+    /// Regression: `f64::clamp` panics when its bounds are reversed, and a
+    /// non-finite value for a signal without an SNA code was clamped to
+    /// the DBC range, which a DBC may well write backwards.
+    #[test]
+    fn a_non_finite_value_for_a_reversed_range_encodes_without_a_panic() {
+        let text = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n\nBO_ 16 M: 8 A\n SG_ X : 0|16@1- (0.5,0) [5|-5] \"\" A\n";
+        let db = Database::parse("t.dbc", text).unwrap();
+        let m = &db.messages[0];
+        for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let (f, clamped) = m.encode(&[v], 0);
+            assert_eq!((f.payload()[..2].to_vec(), clamped), (vec![0, 0], 1), "{v}");
+        }
+        assert_eq!(m.encode(&[7.0], 0).0.payload()[..2], [14, 0], "no range: not clamped");
     }
 
     #[test]

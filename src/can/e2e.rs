@@ -10,6 +10,8 @@
 /// 256-byte tables, so that a 64-byte FD payload is four chains of table
 /// reads rather than one chain of 63 (a byte-at-a-time table was a sixth
 /// of encoding a tick's frames).
+use super::frame::MAX_DATA;
+
 const J1850: crc::Crc<u8, crc::Table<16>> = crc::Crc::<u8, crc::Table<16>>::new(&crc::CRC_8_SAE_J1850);
 
 /// CRC-8/SAE-J1850 of `bytes` (check value of "123456789" is 0x4B).
@@ -18,13 +20,29 @@ pub fn crc8_j1850(bytes: &[u8]) -> u8 {
 }
 
 /// The protection CRC of a frame's payload (byte 0 excluded).
+///
+/// The identifier and the data go through the table as one run: fed in two
+/// parts, the data's last `(len − 1) mod 16` bytes (15 of a 64-byte FD
+/// payload) went one table read at a time, a chain as long as the sliced
+/// part.
 pub fn frame_crc(id: u32, extended: bool, payload: &[u8]) -> u8 {
     let idb = id.to_le_bytes();
     let n = if extended { 4 } else { 2 };
-    let mut d = J1850.digest();
-    d.update(&idb[..n]);
-    d.update(payload.get(1..).unwrap_or(&[]));
-    d.finalize()
+    let data = payload.get(1..).unwrap_or(&[]);
+    let mut run = [0u8; 4 + MAX_DATA];
+    match run.get_mut(n..n + data.len()) {
+        Some(tail) => {
+            tail.copy_from_slice(data);
+            run[..n].copy_from_slice(&idb[..n]);
+            J1850.checksum(&run[..n + data.len()])
+        }
+        None => {
+            let mut d = J1850.digest();
+            d.update(&idb[..n]);
+            d.update(data);
+            d.finalize()
+        }
+    }
 }
 
 /// Writes the counter and then the CRC into `payload` (at least 2 bytes).
