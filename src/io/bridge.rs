@@ -98,6 +98,39 @@ impl LoopCounters {
 /// tick writes (its messages, the status, the rig's acks).
 const TICK_FRAMES_HEADROOM: usize = 256;
 
+/// Frames a tick gathers before they go to the TX ring in one commit
+/// ([`crate::rt::ring::Sender::push_slice`]); more are sent in several.
+const TICK_BATCH: usize = 16;
+
+/// A tick's frames, queued together when the tick's messages are encoded.
+struct FrameBatch {
+    frames: [Frame; TICK_BATCH],
+    len: usize,
+}
+
+impl FrameBatch {
+    fn new() -> Self {
+        Self { frames: [Frame::new(0, false, false, &[]); TICK_BATCH], len: 0 }
+    }
+
+    fn add(&mut self, f: Frame, tx: &mut TxSender, c: &LoopCounters) {
+        if self.len == TICK_BATCH {
+            self.flush(tx, c);
+        }
+        self.frames[self.len] = f;
+        self.len += 1;
+    }
+
+    /// Queues the gathered frames; those a full ring refuses are counted.
+    fn flush(&mut self, tx: &mut TxSender, c: &LoopCounters) {
+        let queued = tx.push_slice(&self.frames[..self.len]);
+        if queued < self.len {
+            c.tx_queue_full.fetch_add((self.len - queued) as u64, Ordering::Relaxed);
+        }
+        self.len = 0;
+    }
+}
+
 /// Free input-log slots an unpaced loop waits for: more than the inputs
 /// one tick consumes (the RX ring holds 1024).
 const TICK_INPUTS_HEADROOM: usize = 1_024;
@@ -132,6 +165,7 @@ struct FullScaleWatch {
 pub struct QueueIo {
     encoder: OutputEncoder,
     tx: TxSender,
+    batch: FrameBatch,
     /// Accepted frames from the RX thread. A wait-free SPSC ring, not an
     /// ArrayQueue: on one CPU the loop spun forever in `ArrayQueue::pop`
     /// waiting for a lower-priority RX thread preempted in the middle of
@@ -208,6 +242,7 @@ impl QueueIo {
         Self {
             encoder,
             tx,
+            batch: FrameBatch::new(),
             rx,
             zenoh_in: None,
             counters,
@@ -436,8 +471,9 @@ impl TickIo for QueueIo {
             l.ctl.step(&out.rf_mount_disp_m, &h);
         }
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&mut self.tx, &self.loop_counters);
-        self.encoder.encode_tick(out.tick, out, status, |f| push_counted(tx, c, *f));
+        let (tx, c, b) = (&mut self.tx, &self.loop_counters, &mut self.batch);
+        self.encoder.encode_tick(out.tick, out, status, |f| b.add(*f, tx, c));
+        b.flush(tx, c);
         self.tx.notify();
     }
 
@@ -511,6 +547,25 @@ mod tests {
             let (f, _) = m.encode(&vals, counter);
             rx.push(dec.accept(&f).unwrap()).unwrap();
         }
+    }
+
+    #[test]
+    fn a_tick_queues_its_frames_in_order_and_counts_those_a_full_ring_refuses() {
+        let db = Database::parse("d", EMBEDDED_DBC).unwrap();
+        let names: Vec<String> = crate::can::outputs::ALL_OUTPUT_MESSAGES.iter().map(|s| s.to_string()).collect();
+        let enc = OutputEncoder::new(&db, &names, 1.0).unwrap();
+        let (_rx, rx_cons) = rtrb::RingBuffer::new(4);
+        let xy = [(-0.1, -0.7), (-0.1, 0.68), (0.524, -0.7), (0.524, 0.68)];
+        let kin = FloorKinematics::new(xy.map(|(x, y)| SensorXY { x_m: x, y_m: y })).unwrap();
+        let (tx, mut tx_rx) = crate::io::bus::tx_ring(3);
+        let mut io = QueueIo::new(enc, &db, tx, rx_cons, Arc::new(BusCounters::default()), kin, 5);
+        let counters = io.loop_counters();
+        // Tick 0: every message is due, BRIDGE_STATUS too (its first state).
+        io.write(&TickOutputs::default(), &LoopStatus::default());
+        let ids: Vec<u32> = std::iter::from_fn(|| tx_rx.pop()).map(|f| f.id).collect();
+        let want: Vec<u32> = names.iter().take(3).map(|n| db.message(n).unwrap().id).collect();
+        assert_eq!(ids, want);
+        assert_eq!(counters.tx_queue_full.load(Ordering::Relaxed), names.len() as u64 - 3);
     }
 
     #[test]

@@ -117,6 +117,20 @@ impl<T> Sender<T> {
         self.ring.push(v).map_err(|rtrb::PushError::Full(v)| v)
     }
 
+    /// Queues as many of `items` as fit, in order, and returns how many:
+    /// one commit, so the consumer sees them all at once. Wait-free.
+    ///
+    /// Why not a push each: a consumer spinning on the ring (see
+    /// [`Receiver::anticipate`]) pops the first item while the producer
+    /// writes the next, and every push then waits for the index's cache
+    /// line to come back from the consumer's core.
+    pub fn push_slice(&mut self, items: &[T]) -> usize
+    where
+        T: Copy,
+    {
+        self.ring.push_partial_slice(items).0.len()
+    }
+
     /// Wakes the consumer if it sleeps in [`Receiver::wait`]. Real-time
     /// safe: no allocation, no lock; a system call only if it is asleep.
     pub fn notify(&self) {
@@ -208,6 +222,18 @@ mod tests {
         assert_eq!(tx.slots(), 0);
         assert_eq!((rx.pop(), rx.pop(), rx.pop()), (Some(1), Some(2), None));
         assert!(rx.is_empty());
+    }
+
+    #[test]
+    fn a_slice_queues_the_prefix_that_fits_in_order() {
+        let (mut tx, mut rx) = ring::<u32>(4);
+        assert_eq!(tx.push(1), Ok(()));
+        assert_eq!(tx.push_slice(&[2, 3, 4, 5, 6]), 3);
+        assert_eq!(tx.push_slice(&[7]), 0);
+        assert_eq!(std::iter::from_fn(|| rx.pop()).collect::<Vec<_>>(), [1, 2, 3, 4]);
+        assert_eq!(tx.push_slice(&[]), 0);
+        assert_eq!(tx.push_slice(&[8, 9]), 2);
+        assert_eq!((rx.pop(), rx.pop(), rx.pop()), (Some(8), Some(9), None));
     }
 
     #[test]
