@@ -484,8 +484,9 @@ impl TickIo for QueueIo {
 
     fn write_status(&mut self, out: &TickOutputs, status: &LoopStatus) {
         let status = &self.with_rig_status(status);
-        let (tx, c) = (&mut self.tx, &self.loop_counters);
-        self.encoder.encode_status(out, status, |f| push_counted(tx, c, *f));
+        let (tx, c, b) = (&mut self.tx, &self.loop_counters, &mut self.batch);
+        self.encoder.encode_status(out, status, |f| b.add(*f, tx, c));
+        b.flush(tx, c);
         self.tx.notify();
     }
 
