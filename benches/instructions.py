@@ -29,8 +29,11 @@ import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIOS = ["travel", "compact-28"]
-# The two threads' entry points in src/cli/simulate.rs.
-PARTS = {"model_thread": "step_batches", "csv_thread": "write_batches"}
+# The two threads' entry points in src/cli/simulate.rs, in order of
+# preference. A function the compiler inlined is not in the profile: where
+# `step_batches` is inlined into its thread, the model thread is counted
+# from `Simulator::step_tick` (the step without the hand-off, ~1 % less).
+PARTS = {"model_thread": ["step_batches", "step_tick"], "csv_thread": ["write_batches"]}
 
 
 def inclusive_counts(profile):
@@ -63,11 +66,12 @@ def measure(binary, scenario, duration_s, tmp):
     counts = inclusive_counts(profile)
     total = counts.get("PROGRAM", 0)
     row = {"scenario": scenario, "mount": "rubber", "duration_s": duration_s, "ticks": ticks}
-    for key, fn in PARTS.items():
-        match = [v for k, v in counts.items() if k.endswith(fn)]
+    for key, names in PARTS.items():
+        fn, match = next(((fn, m) for fn in names if (m := [v for k, v in counts.items() if k.endswith(fn)])), (None, []))
         if not match:
-            sys.exit(f"{fn} is not in the profile of {scenario}: is the binary built with debug info?")
+            sys.exit(f"none of {names} is in the profile of {scenario}: is the binary built with debug info?")
         row[f"{key}_instructions_per_tick"] = round(max(match) / ticks)
+        row[f"{key}_counted_from"] = fn
     m = re.search(r"I\s+refs:\s+([\d,]+)", run.stderr)
     if m:
         total = int(m.group(1).replace(",", ""))
@@ -81,7 +85,9 @@ def main():
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--out", default=os.path.join(ROOT, "benches", "results", "instructions.json"))
     args = ap.parse_args()
-    commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    # The commit of the checkout the binary was built in, not necessarily this one.
+    where = os.path.dirname(os.path.abspath(args.bin))
+    commit = subprocess.run(["git", "-C", where, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for sc in SCENARIOS:

@@ -7,6 +7,8 @@
 //! `ROLLER_BENCH_SECONDS` shortens the runs.
 #![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
+mod common;
+
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
@@ -349,9 +351,7 @@ fn main() {
     println!("cyclictest: {ct}");
     let ratio = ours["lateness_us"]["p99"].as_f64().unwrap_or(f64::NAN) / ct["p99_us"].as_f64().unwrap_or(f64::NAN);
     println!("lateness p99 ratio loop / cyclictest: {ratio:.2} (target <= 1.5)");
-    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| {
-        s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-    });
+    let cpu = common::cpu_description();
     let doc = serde_json::json!({"bench": "loop", "cpu": cpu, "loop": ours, "loop_spin": spinning, "loop_poll": polling, "compute_split": split, "loop_spin_intrinsic": intrinsic, "cyclictest": ct, "p99_ratio": ratio, "codec": codec,
         "note": "same session, same priority, same 1 ms period; cyclictest alone on the machine, the loop with its TX thread"});
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/results");

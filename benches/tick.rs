@@ -9,6 +9,8 @@
 //! machine's drift during the run is visible in the same file.
 #![allow(clippy::unwrap_used)] // tests and benches fail loudly by design
 
+mod common;
+
 use std::time::Instant;
 
 use roller_hil::config::rig;
@@ -119,17 +121,6 @@ fn simulate_cli_rtf(scenario: &str) -> Option<f64> {
     Some(55.0 / best)
 }
 
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into())
-}
-
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument is not supported.
     let scenarios = ["travel", "compact-28", "compact-35"];
@@ -176,7 +167,7 @@ fn main() {
     );
     let out = serde_json::json!({
         "bench": "tick",
-        "cpu": cpu_model(),
+        "cpu": common::cpu_description(),
         "threads_available": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
         "warmup_ticks": WARMUP_TICKS,
         "measured_ticks": MEASURED_TICKS,
