@@ -646,8 +646,9 @@ def document():
         "",
         "Back to the [README](../README.md). The figures were measured on this "
         "project's 2-core build machine, a shared VM (Intel Xeon or AMD EPYC: each section names the CPU its run had), unless a section "
-        "says otherwise. The stored runs had a Zen 4 host; one VM of the same "
-        "name was a Zen 3 (family 25, model 1) host, where the same build ran "
+        "says otherwise. Runs before 2026-12-26 name no CPU family; the host of "
+        "the last of them had AVX-512 (Zen 4). One VM of the same name was a Zen 3 "
+        "(family 25, model 1) host, where the same build ran "
         "the travel tick at 3.7-7 µs and no wake-up got faster with "
         "`cpu_dma_latency` (no haltpoll): issue 13's before and after on it, "
         "measured in one session, are in "
