@@ -32,7 +32,8 @@ SCENARIOS = ["travel", "compact-28"]
 # The two threads' entry points in src/cli/simulate.rs, in order of
 # preference. A function the compiler inlined is not in the profile: where
 # `step_batches` is inlined into its thread, the model thread is counted
-# from `Simulator::step_tick` (the step without the hand-off, ~1 % less).
+# from `Simulator::step_tick`: the step without the hand-off, 0.3 % less
+# on travel (26 913 against 26 997 instructions per tick).
 PARTS = {"model_thread": ["step_batches", "step_tick"], "csv_thread": ["write_batches"]}
 
 
