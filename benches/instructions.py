@@ -33,7 +33,8 @@ SCENARIOS = ["travel", "compact-28"]
 # preference. A function the compiler inlined is not in the profile: where
 # `step_batches` is inlined into its thread, the model thread is counted
 # from `Simulator::step_tick`: the step without the hand-off, 0.3 % less
-# on travel (26 913 against 26 997 instructions per tick).
+# on travel (26 913 instructions per tick at e4648ff against 26 997 from
+# step_batches at 994901e, whose model and simulate code are the same).
 PARTS = {"model_thread": ["step_batches", "step_tick"], "csv_thread": ["write_batches"]}
 
 
